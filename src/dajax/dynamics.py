@@ -1,0 +1,137 @@
+"""Rigid-body dynamics of the two arms in closed form (model.md section 4), and the contact.
+
+Every function takes a :class:`~dajax.system.DualArm` and joint states of shape (3,), and
+returns joint-space quantities: ``H q'' + bias = tau + (contact term)`` with
+``bias = C(q, q') q' + g(q)``.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from .kinematics import end_pose, pose_jacobian, pose_jdot_qdot
+from .system import Arm, DualArm
+
+
+def _chain_terms(lengths, masses, inertias, theta, thetad, gravity):
+    """Mass matrix ``M``, velocity term ``c`` and gravity ``g`` of a chain in absolute angles.
+
+    Link i has its mass at ``sum_{j<i} l_j u(theta_j) + (l_i / 2) u(theta_i)``.
+    Shapes: (n, n), (n,), (n,).
+    """
+    n = lengths.shape[0]
+    idx = jnp.arange(n)
+    A = jnp.where(idx[:, None] > idx[None, :], lengths[None, :], 0.0) + jnp.diag(lengths / 2)
+    B = A.T @ (masses[:, None] * A)
+    diff = theta[:, None] - theta[None, :]
+    M = B * jnp.cos(diff) + jnp.diag(inertias)
+    c = (B * jnp.sin(diff)) @ thetad**2
+    g = gravity * jnp.cos(theta) * (masses @ A)
+    return M, c, g
+
+
+def _joint_space(S, lengths, masses, inertias, q, qd, gravity):
+    """Chain terms mapped through ``theta = S q`` (S: (n, 3)) to ``(H, bias)`` in joints."""
+    M, c, g = _chain_terms(lengths, masses, inertias, S @ q, S @ qd, gravity)
+    return S.T @ M @ S, S.T @ (c + g)
+
+
+def _lower_ones(n: int, dtype) -> jax.Array:
+    return jnp.tril(jnp.ones((n, n), dtype))
+
+
+def follower_dynamics(system: DualArm, q_a: jax.Array, qd_a: jax.Array):
+    """Follower (arm a): ``H`` (3, 3) [kg m^2] and ``bias`` (3,) [N m]."""
+    arm = system.follower
+    return _joint_space(
+        _lower_ones(3, q_a.dtype), arm.lengths, arm.masses, arm.inertias, q_a, qd_a, system.gravity
+    )
+
+
+def leader_dynamics(system: DualArm, q_b: jax.Array, qd_b: jax.Array):
+    """Leader with the welded payload (paper eq. 9): ``H_star`` (3, 3) and ``bias`` (3,).
+
+    The payload is a 4th link whose joint is locked at 0, so ``theta_4 = theta_3``.
+    """
+    arm, obj = system.leader, system.payload
+    S = jnp.concatenate([_lower_ones(3, q_b.dtype), jnp.ones((1, 3), q_b.dtype)])
+    lengths = jnp.concatenate([arm.lengths, obj.length[None]])
+    masses = jnp.concatenate([arm.masses, obj.mass[None]])
+    inertias = jnp.concatenate([arm.inertias, obj.inertia[None]])
+    return _joint_space(S, lengths, masses, inertias, q_b, qd_b, system.gravity)
+
+
+def _leader_with(arm: Arm, extra: jax.Array) -> jax.Array:
+    """The leader's link lengths with ``extra`` added to the last one."""
+    return arm.lengths.at[2].add(extra)
+
+
+def contact_pose(system: DualArm, q_b: jax.Array) -> jax.Array:
+    """Pose of the payload's far end, ``x_c = (p_b + L_o u(theta_b3), theta_b3 + pi)``."""
+    lengths = _leader_with(system.leader, system.payload.length)
+    return end_pose(lengths, system.leader.base, q_b) + jnp.array([0.0, 0.0, jnp.pi], q_b.dtype)
+
+
+def contact_jacobian(system: DualArm, q_b: jax.Array) -> jax.Array:
+    """``J_c = d x_c / d q_b``, shape (3, 3)."""
+    return pose_jacobian(_leader_with(system.leader, system.payload.length), q_b)
+
+
+def contact_jdot_qdot(system: DualArm, q_b: jax.Array, qd_b: jax.Array) -> jax.Array:
+    """``J_c' q_b'``, shape (3,)."""
+    return pose_jdot_qdot(_leader_with(system.leader, system.payload.length), q_b, qd_b)
+
+
+def object_pose(system: DualArm, q_b: jax.Array) -> jax.Array:
+    """Pose of the payload's centre, ``(p_b + (L_o/2) u(theta_b3), theta_b3)``."""
+    lengths = _leader_with(system.leader, system.payload.length / 2)
+    return end_pose(lengths, system.leader.base, q_b)
+
+
+def wrap_angle(a: jax.Array) -> jax.Array:
+    """Wrap an angle into (-pi, pi]."""
+    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+
+
+def contact_offset(system: DualArm, q_a: jax.Array, q_b: jax.Array) -> jax.Array:
+    """``x_a - x_c`` with the angle wrapped, shape (3,)."""
+    d = end_pose(system.follower.lengths, system.follower.base, q_a) - contact_pose(system, q_b)
+    return d.at[2].set(wrap_angle(d[2]))
+
+
+def contact_wrench(system: DualArm, q_a: jax.Array, q_b: jax.Array) -> jax.Array:
+    """Wrench that the follower applies to the payload, ``w = K_pp (x_a - x_c)`` (fx, fy, m)."""
+    return system.K_pp * contact_offset(system, q_a, q_b)
+
+
+def total_energy(system: DualArm, q_a, qd_a, q_b, qd_b) -> jax.Array:
+    """Kinetic + gravitational + spring energy [J] of both arms and the payload (scalar)."""
+    H_a, _ = follower_dynamics(system, q_a, qd_a)
+    H_b, _ = leader_dynamics(system, q_b, qd_b)
+    kinetic = 0.5 * (qd_a @ H_a @ qd_a + qd_b @ H_b @ qd_b)
+    potential = system.gravity * (
+        _mass_heights(system.follower, q_a)
+        + _mass_heights(system.leader, q_b)
+        + system.payload.mass * object_pose(system, q_b)[1]
+    )
+    d = contact_offset(system, q_a, q_b)
+    return kinetic + potential + 0.5 * d @ (system.K_pp * d)
+
+
+def _mass_heights(arm: Arm, q: jax.Array) -> jax.Array:
+    """Sum of m_i * y_i over the arm's link centres [kg m]."""
+    rise = arm.lengths * jnp.sin(jnp.cumsum(q))
+    y_centre = arm.base[1] + jnp.cumsum(rise) - 0.5 * rise
+    return arm.masses @ y_centre
+
+
+def coriolis_matrix(dynamics, system: DualArm, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """``C(q, q')`` from the Christoffel symbols of ``H`` (by autodiff), shape (3, 3).
+
+    ``dynamics`` is :func:`leader_dynamics` or :func:`follower_dynamics`. With this ``C``,
+    ``H' - 2 C`` is skew-symmetric. Meant for checks, not for the hot path.
+    """
+    dH = jax.jacfwd(lambda x: dynamics(system, x, qd)[0])(q)  # dH[i, j, k] = dH_ij / dq_k
+    christoffel = 0.5 * (dH + jnp.einsum("ikj->ijk", dH) - jnp.einsum("jki->ijk", dH))
+    return christoffel @ qd

@@ -1,0 +1,82 @@
+"""Diagonal controller gains, and presets from natural frequency and damping ratio."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from ._pytree import pytree_dataclass, set_field
+from ._validate import positive_array
+from .system import FORCE_SCHEMES, check_scheme, paper_system
+
+DAMPING_CASES = {"overdamped": 3.0, "critical": 1.0, "underdamped": 0.2}
+#: Assumed natural frequencies [rad/s] of the paper's presets (model.md, section 5).
+LEADER_OMEGA, LEADER_ZETA = 10.0, 1.0
+FORCE_OMEGA = 50.0
+POSITION_OMEGA = 20.0
+
+
+@pytree_dataclass
+class Gains:
+    """Diagonals of the four gain matrices, each shape (3,), all > 0.
+
+    K_pb [1/s^2], K_db [1/s]: the leader's computed-torque PD (eq. 10).
+    K_pf [1/s^2], K_df [1/s]: the follower's force PD (eq. 18) in the force schemes;
+    in the position schemes they are the paper's K_fp [m/N s^2] and K_fd [m/N s] (eq. 20).
+    """
+
+    K_pb: jax.Array
+    K_db: jax.Array
+    K_pf: jax.Array
+    K_df: jax.Array
+
+    def __post_init__(self):
+        for name in ("K_pb", "K_db", "K_pf", "K_df"):
+            set_field(self, name, positive_array(f"Gains.{name}", getattr(self, name), (3,)))
+
+    @classmethod
+    def from_damping(cls, leader, follower, *, scheme: str = "force_position", K_pp=None) -> Gains:
+        """Gains from ``(omega [rad/s], zeta)`` pairs for each loop (scalars or shape (3,)).
+
+        Each loop ``s^2 + k_d s + k_p`` gets ``k_p = omega^2`` and ``k_d = 2 zeta omega``.
+        In the position schemes the follower loop is ``K_fp K_pp`` and ``K_fd K_pp``, so
+        ``K_pp`` (shape (3,)) is needed; it defaults to :func:`paper_system` for ``scheme``.
+        """
+        check_scheme(scheme)
+        (wb, zb), (wf, zf) = leader, follower
+        kp_f, kd_f = _second_order(wf, zf)
+        if scheme not in FORCE_SCHEMES:
+            K_pp = paper_system(scheme).K_pp if K_pp is None else positive_array("K_pp", K_pp, (3,))
+            kp_f, kd_f = kp_f / K_pp, kd_f / K_pp
+        kp_b, kd_b = _second_order(wb, zb)
+        return cls(K_pb=kp_b, K_db=kd_b, K_pf=kp_f, K_df=kd_f)
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """Plain lists, for JSON."""
+        return {k: [float(v) for v in getattr(self, k)] for k in ("K_pb", "K_db", "K_pf", "K_df")}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> Gains:
+        """Inverse of :meth:`to_dict`; raises ``ValueError`` on missing or extra keys."""
+        keys = {"K_pb", "K_db", "K_pf", "K_df"}
+        if not isinstance(data, dict) or set(data) != keys:
+            got = sorted(data) if isinstance(data, dict) else type(data).__name__
+            raise ValueError(f"gains need exactly the keys {sorted(keys)}, got {got}")
+        return cls(**data)
+
+
+def _second_order(omega, zeta) -> tuple[jax.Array, jax.Array]:
+    omega = jnp.broadcast_to(positive_array("omega", omega, jnp.shape(omega)), (3,))
+    zeta = jnp.broadcast_to(positive_array("zeta", zeta, jnp.shape(zeta)), (3,))
+    return omega**2, 2.0 * zeta * omega
+
+
+def paper_gains(case: str, scheme: str = "force_position") -> Gains:
+    """The assumed preset for ``case`` in {"overdamped", "critical", "underdamped"}."""
+    if case not in DAMPING_CASES:
+        raise ValueError(f"unknown damping case {case!r}; valid cases are {', '.join(DAMPING_CASES)}")
+    check_scheme(scheme)
+    omega_f = FORCE_OMEGA if scheme in FORCE_SCHEMES else POSITION_OMEGA
+    return Gains.from_damping(
+        (LEADER_OMEGA, LEADER_ZETA), (omega_f, DAMPING_CASES[case]), scheme=scheme
+    )

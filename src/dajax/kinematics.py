@@ -1,0 +1,72 @@
+"""Planar chain kinematics: poses (px, py, phi), Jacobians and inverse kinematics.
+
+Angles are relative joint angles ``q``, counter-clockwise positive, the first from +x.
+Absolute link angles are ``theta = cumsum(q)``. Shapes: ``q`` (n,), lengths (n,), base (2,).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+#: |cos q2| may exceed 1 by this much (rounding) before a pose counts as unreachable.
+REACH_TOLERANCE = 1e-12
+
+
+def end_pose(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Array:
+    """Pose of the chain's end point, (px [m], py [m], phi [rad]), shape (3,)."""
+    theta = jnp.cumsum(q)
+    p = base + jnp.stack([lengths @ jnp.cos(theta), lengths @ jnp.sin(theta)])
+    return jnp.concatenate([p, theta[-1:]])
+
+
+def pose_jacobian(lengths: jax.Array, q: jax.Array) -> jax.Array:
+    """d(end pose)/dq, shape (3, n); column k sums the links from k outwards."""
+    theta = jnp.cumsum(q)
+    tail_x = jnp.cumsum((lengths * jnp.cos(theta))[::-1])[::-1]
+    tail_y = jnp.cumsum((lengths * jnp.sin(theta))[::-1])[::-1]
+    return jnp.stack([-tail_y, tail_x, jnp.ones_like(q)])
+
+
+def pose_jdot_qdot(lengths: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
+    """The velocity-product term ``J'(q, qd) qd`` of the end pose, shape (3,)."""
+    theta, thetad = jnp.cumsum(q), jnp.cumsum(qd)
+    centripetal = lengths * thetad**2
+    return jnp.stack(
+        [-centripetal @ jnp.cos(theta), -centripetal @ jnp.sin(theta), jnp.zeros((), q.dtype)]
+    )
+
+
+def elbow_up_sign(wrist: jax.Array) -> jax.Array:
+    """The sign of q2 (+1 or -1) that puts the elbow above the line from the base to
+    ``wrist`` (given relative to the base): -1 when reaching right, +1 when reaching left."""
+    return jnp.where(wrist[0] >= 0, -1.0, 1.0)
+
+
+def inverse_kinematics(lengths: jax.Array, base: jax.Array, pose: jax.Array):
+    """Elbow-up joint angles of a 3R arm for an end pose (px, py, phi).
+
+    Returns ``(q, reach)`` where ``q`` has shape (3,) and ``reach = |cos q2|`` (a pose
+    with ``reach > 1 + REACH_TOLERANCE`` is out of reach; then ``q`` is not a solution).
+    Pure and traceable; :func:`solve_pose` is the checked, eager version.
+    """
+    l1, l2, l3 = lengths[0], lengths[1], lengths[2]
+    phi = pose[2]
+    wrist = pose[:2] - l3 * jnp.stack([jnp.cos(phi), jnp.sin(phi)]) - base
+    r2 = wrist @ wrist
+    c2 = (r2 - l1**2 - l2**2) / (2.0 * l1 * l2)
+    q2 = elbow_up_sign(wrist) * jnp.arccos(jnp.clip(c2, -1.0, 1.0))
+    q1 = jnp.arctan2(wrist[1], wrist[0]) - jnp.arctan2(l2 * jnp.sin(q2), l1 + l2 * jnp.cos(q2))
+    return jnp.stack([q1, q2, phi - q1 - q2]), jnp.abs(c2)
+
+
+def solve_pose(lengths, base, pose, what: str = "pose") -> jax.Array:
+    """:func:`inverse_kinematics` on concrete values; raises ``ValueError`` if out of reach."""
+    q, reach = inverse_kinematics(lengths, base, pose)
+    if float(reach) > 1.0 + REACH_TOLERANCE:
+        raise ValueError(
+            f"{what} {[round(float(v), 6) for v in pose]} is out of reach of the arm with base "
+            f"{[float(v) for v in base]} and lengths {[float(v) for v in lengths]} "
+            f"(|cos q2| = {float(reach):.6g} > 1)"
+        )
+    return q

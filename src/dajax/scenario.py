@@ -1,0 +1,68 @@
+"""The task: move the object's centre from one pose to another, and the simulation settings."""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import numpy as np
+
+from ._pytree import pytree_dataclass, set_field
+from ._validate import finite_array, is_concrete, positive_array
+
+
+@pytree_dataclass(static=("dt", "horizon", "max_joint_speed", "max_wrench"))
+class Scenario:
+    """A point-to-point move of the object's centre (paper section 4).
+
+    dt [s], horizon [s]: integration step and simulated time (static: they set shapes).
+    motion_time [s]: duration of the leader's cubic joint-space reference.
+    x_start, x_end: object-centre poses (px [m], py [m], phi [rad]), shape (3,).
+    w0: initial contact wrench (fx [N], fy [N], m [N m]) set by the follower's start pose.
+    w_d: desired contact wrench, shape (3,); the paper regulates to zero.
+    max_joint_speed [rad/s], max_wrench [N or N m]: bounds past which a rollout is
+    declared diverged (see :mod:`dajax.simulation`).
+    """
+
+    dt: float = 1e-3
+    horizon: float = 3.0
+    motion_time: jax.Array = 2.0
+    x_start: jax.Array = (1.346, 0.0, 0.0)
+    x_end: jax.Array = (1.8, 0.0, 0.0)
+    w0: jax.Array = (10.0, 10.0, 0.0)
+    w_d: jax.Array = (0.0, 0.0, 0.0)
+    max_joint_speed: float = 100.0
+    max_wrench: float = 1e4
+
+    def __post_init__(self):
+        for name in ("dt", "horizon", "max_joint_speed", "max_wrench"):
+            value = getattr(self, name)
+            if not isinstance(value, int | float) or isinstance(value, bool):
+                raise ValueError(f"Scenario.{name} must be a Python float, got {value!r}")
+            if not (math.isfinite(value) and value > 0):
+                raise ValueError(f"Scenario.{name} must be finite and > 0, got {value!r}")
+            set_field(self, name, float(value))
+        set_field(self, "motion_time", positive_array("Scenario.motion_time", self.motion_time, ()))
+        for name in ("x_start", "x_end", "w0", "w_d"):
+            set_field(self, name, finite_array(f"Scenario.{name}", getattr(self, name), (3,)))
+        if self.n_steps < 1:
+            raise ValueError(f"Scenario.horizon={self.horizon} is shorter than one step dt={self.dt}")
+        if is_concrete(self.motion_time) and float(self.motion_time) > self.horizon:
+            raise ValueError(
+                f"Scenario.horizon={self.horizon} s is shorter than the motion "
+                f"(motion_time={float(self.motion_time)} s)"
+            )
+
+    @property
+    def n_steps(self) -> int:
+        """Number of integration steps; a trajectory has ``n_steps + 1`` samples."""
+        return int(round(self.horizon / self.dt))
+
+    def times(self) -> np.ndarray:
+        """Sample times ``k * dt`` for ``k = 0 .. n_steps``, shape (n_steps + 1,)."""
+        return np.arange(self.n_steps + 1) * self.dt
+
+
+def paper_scenario(**overrides) -> Scenario:
+    """The paper's case with the assumed timing: a 2 s move, 3 s horizon, dt = 1 ms."""
+    return Scenario(**overrides)

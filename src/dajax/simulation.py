@@ -1,0 +1,287 @@
+"""Closed-loop simulation: RK4 inside one ``jax.lax.scan``, with divergence detection.
+
+Divergence. After each step the new state is rejected when any entry is non-finite, when a
+joint speed exceeds ``scenario.max_joint_speed`` or when a wrench component exceeds
+``scenario.max_wrench``. From the first rejected step on, the state and the outputs that
+depend on it (``wrench``, ``tau_a``, ``tau_b``, ``x_obj``) stay frozen at the last accepted
+row; ``t``, ``q_ref`` and ``x_obj_ref`` go on. The trajectory says so in ``diverged`` and
+``diverged_step``, and gradients through a diverged rollout stay finite.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._linalg import solve3
+from ._validate import is_concrete
+from .controllers import (
+    Measurement,
+    follower_torque,
+    leader_command,
+    leader_reference,
+    leader_torque,
+)
+from .dynamics import (
+    contact_jacobian,
+    contact_pose,
+    contact_wrench,
+    follower_dynamics,
+    leader_dynamics,
+    object_pose,
+)
+from .gains import Gains
+from .kinematics import REACH_TOLERANCE, inverse_kinematics, pose_jacobian
+from .scenario import Scenario
+from .system import DualArm, check_scheme
+
+#: A follower start with |sin q_a2| below this is singular (its Jacobian has no inverse).
+SINGULAR_SIN_Q2 = 1e-3
+
+
+class Trajectory(NamedTuple):
+    """A rollout, stacked over the ``N + 1`` samples ``t_k = k dt``.
+
+    t (N+1,) [s]; q_a, qd_a, q_b, qd_b, q_ref (N+1, 3) [rad, rad/s]; wrench (N+1, 3)
+    [N, N, N m] applied by the follower to the payload; tau_a, tau_b (N+1, 3) [N m];
+    x_obj, x_obj_ref (N+1, 3): payload-centre pose and its reference (px, py, phi).
+    diverged: bool scalar; diverged_step: int scalar, the first rejected sample, or -1.
+    """
+
+    t: jax.Array
+    q_a: jax.Array
+    qd_a: jax.Array
+    q_b: jax.Array
+    qd_b: jax.Array
+    q_ref: jax.Array
+    wrench: jax.Array
+    tau_a: jax.Array
+    tau_b: jax.Array
+    x_obj: jax.Array
+    x_obj_ref: jax.Array
+    diverged: jax.Array
+    diverged_step: jax.Array
+
+
+def _leader_end_pose(system: DualArm, x_obj: jax.Array) -> jax.Array:
+    """The leader's end pose that puts the payload's centre at ``x_obj``."""
+    phi = x_obj[2]
+    offset = 0.5 * system.payload.length * jnp.stack([jnp.cos(phi), jnp.sin(phi)])
+    return jnp.concatenate([x_obj[:2] - offset, x_obj[2:]])
+
+
+def _follower_start_pose(system: DualArm, scenario: Scenario, q_b0: jax.Array) -> jax.Array:
+    """Follower pose that preloads the contact with ``w0``: ``x_c(q_b0) + K_pp^-1 w0``."""
+    return contact_pose(system, q_b0) + scenario.w0 / system.K_pp
+
+
+class _Start(NamedTuple):
+    """Initial state (12,), the reference's end joints (3,) each, the four IK problems'
+    target poses (4, 3) and reach |cos q2| (4,), and whether the start is valid."""
+
+    x0: jax.Array
+    qr0: jax.Array
+    qrf: jax.Array
+    poses: jax.Array
+    reach: jax.Array
+    ok: jax.Array
+
+
+_START_POSES = (
+    "the leader's start pose (plant)",
+    "the follower's start pose (plant)",
+    "the leader's start pose (model)",
+    "the leader's end pose (model)",
+)
+
+
+def _start(system: DualArm, model: DualArm, scenario: Scenario) -> _Start:
+    """Traceable start: both arms at rest, the leader at the IK of ``x_start``, the
+    follower preloading the contact with ``w0``; the reference from the model's IK."""
+    leader, follower, ml = system.leader, system.follower, model.leader
+    pose_b0 = _leader_end_pose(system, scenario.x_start)
+    q_b0, r0 = inverse_kinematics(leader.lengths, leader.base, pose_b0)
+    pose_a0 = _follower_start_pose(system, scenario, q_b0)
+    q_a0, r1 = inverse_kinematics(follower.lengths, follower.base, pose_a0)
+    pose_r0 = _leader_end_pose(model, scenario.x_start)
+    qr0, r2 = inverse_kinematics(ml.lengths, ml.base, pose_r0)
+    pose_rf = _leader_end_pose(model, scenario.x_end)
+    qrf, r3 = inverse_kinematics(ml.lengths, ml.base, pose_rf)
+    reach = jnp.stack([r0, r1, r2, r3])
+    ok = jnp.all(reach <= 1.0 + REACH_TOLERANCE) & (jnp.abs(jnp.sin(q_a0[1])) >= SINGULAR_SIN_Q2)
+    zero = jnp.zeros_like(q_a0)
+    x0 = jnp.concatenate([q_a0, zero, q_b0, zero])
+    return _Start(x0, qr0, qrf, jnp.stack([pose_b0, pose_a0, pose_r0, pose_rf]), reach, ok)
+
+
+_start_jit = jax.jit(_start)
+
+
+def check_start(system: DualArm, scenario: Scenario, model: DualArm | None = None) -> None:
+    """Raise ``ValueError`` if a start or end pose is out of reach, or the follower starts
+    at a singular configuration. Does nothing for traced inputs."""
+    model = system if model is None else model
+    if not all(is_concrete(x) for x in jax.tree_util.tree_leaves((system, model, scenario))):
+        return
+    with jax.ensure_compile_time_eval():  # concrete values stay concrete inside a jit trace
+        start = jax.device_get(_start_jit(system, model, scenario))
+    for what, pose, reach in zip(_START_POSES, start.poses, start.reach):
+        if reach > 1.0 + REACH_TOLERANCE:
+            raise ValueError(
+                f"{what} {np.round(pose, 6).tolist()} is out of reach (|cos q2| = {reach:.6g} > 1); "
+                f"object centre start {np.asarray(scenario.x_start).tolist()}, "
+                f"end {np.asarray(scenario.x_end).tolist()}"
+            )
+    q_a0 = start.x0[:3]
+    if abs(np.sin(q_a0[1])) < SINGULAR_SIN_Q2:
+        raise ValueError(
+            f"the follower starts at a singular configuration q_a = {np.round(q_a0, 6).tolist()} "
+            f"(|sin q_a2| < {SINGULAR_SIN_Q2}), where its Jacobian cannot be inverted"
+        )
+
+
+def _plant_rates(system: DualArm, x: jax.Array, tau_a: jax.Array, tau_b: jax.Array):
+    """Time derivative (12,) of the plant state ``x`` under torques ``tau_a``, ``tau_b``."""
+    q_a, qd_a, q_b, qd_b = x[0:3], x[3:6], x[6:9], x[9:12]
+    w = contact_wrench(system, q_a, q_b)
+    H_a, b_a = follower_dynamics(system, q_a, qd_a)
+    H_b, b_b = leader_dynamics(system, q_b, qd_b)
+    qdd_a = solve3(H_a, tau_a - pose_jacobian(system.follower.lengths, q_a).T @ w - b_a)
+    qdd_b = solve3(H_b, tau_b + contact_jacobian(system, q_b).T @ w - b_b)
+    return jnp.concatenate([qd_a, qdd_a, qd_b, qdd_b])
+
+
+def _vector_field(system, model, gains, scenario, scheme, qr0, qrf):
+    """``f(t, x) -> (x', (wrench, tau_a, tau_b, q_ref))`` of the closed loop."""
+
+    def field(t, x):
+        q_a, qd_a, q_b, qd_b = x[0:3], x[3:6], x[6:9], x[9:12]
+        ref = leader_reference(qr0, qrf, scenario.motion_time, t)
+        w = contact_wrench(system, q_a, q_b)
+        J_a = pose_jacobian(system.follower.lengths, q_a)
+        J_c = contact_jacobian(system, q_b)
+        sensed = Measurement(q_a, qd_a, q_b, qd_b, w, system.K_pp * (J_a @ qd_a - J_c @ qd_b))
+        v = leader_command(gains, ref, q_b, qd_b)
+        tau_b = leader_torque(model, v, q_b, qd_b)
+        tau_a = follower_torque(scheme, model, gains, scenario.w_d, v, sensed)
+        return _plant_rates(system, x, tau_a, tau_b), (w, tau_a, tau_b, ref.q)
+
+    return field
+
+
+def _rk4_step(field, t, x, dt):
+    """One classic RK4 step of ``field(t, x) -> (x', outputs)``; returns the new state and
+    the outputs of the first stage (those at ``(t, x)``)."""
+    k1, out = field(t, x)
+    k2, _ = field(t + dt / 2, x + dt / 2 * k1)
+    k3, _ = field(t + dt / 2, x + dt / 2 * k2)
+    k4, _ = field(t + dt, x + dt * k3)
+    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), out
+
+
+@partial(jax.jit, static_argnames=("dt", "n_steps"))
+def passive_rollout(system: DualArm, x0: jax.Array, dt: float, n_steps: int) -> jax.Array:
+    """States (n_steps + 1, 12) of the plant with both torques zero, by the same RK4.
+
+    ``x0 = (q_a, qd_a, q_b, qd_b)``. For energy checks; no divergence handling.
+    """
+    zero = jnp.zeros(3, x0.dtype)
+
+    def field(t, x):
+        return _plant_rates(system, x, zero, zero), None
+
+    def step(x, _):
+        x_new, _ = _rk4_step(field, 0.0, x, dt)
+        return x_new, x_new
+
+    _, xs = jax.lax.scan(step, x0, None, length=n_steps)
+    return jnp.concatenate([x0[None], xs])
+
+
+def _accepted(system: DualArm, scenario: Scenario, x: jax.Array) -> jax.Array:
+    """True when the state ``x`` is finite and within the scenario's sane bounds."""
+    speeds = jnp.concatenate([x[3:6], x[9:12]])
+    w = contact_wrench(system, x[0:3], x[6:9])
+    return (
+        jnp.all(jnp.isfinite(x))
+        & (jnp.max(jnp.abs(speeds)) <= scenario.max_joint_speed)
+        & (jnp.max(jnp.abs(w)) <= scenario.max_wrench)
+    )
+
+
+@partial(jax.jit, static_argnames=("scheme",))
+def _rollout(system: DualArm, gains: Gains, scenario: Scenario, model: DualArm, scheme: str):
+    x0, qr0, qrf, _, _, start_ok = _start(system, model, scenario)
+    field = _vector_field(system, model, gains, scenario, scheme, qr0, qrf)
+    dt = scenario.dt
+    dtype = x0.dtype
+
+    def step(carry, k):
+        x, diverged, diverged_step = carry
+        t = k.astype(dtype) * dt
+        # Once diverged, integrate from the (sane) start instead and discard the result,
+        # so that no non-finite value enters the backward pass.
+        x_new, out = _rk4_step(field, t, jnp.where(diverged, x0, x), dt)
+        ok = _accepted(system, scenario, x_new) & ~diverged
+        diverged_step = jnp.where(diverged | ok, diverged_step, k + 1)
+        return (jnp.where(ok, x_new, x), ~ok, diverged_step), (x, out)
+
+    init = (x0, ~start_ok, jnp.where(start_ok, -1, 0))
+    (x_last, diverged, diverged_step), (xs, outs) = jax.lax.scan(
+        step, init, jnp.arange(scenario.n_steps)
+    )
+    _, out_last = field(jnp.asarray(scenario.n_steps * dt, dtype), x_last)
+    xs = jnp.concatenate([xs, x_last[None]])
+    w, tau_a, tau_b, q_ref = (jnp.concatenate([o, ol[None]]) for o, ol in zip(outs, out_last))
+
+    # Freeze the state-dependent outputs from the first rejected sample on.
+    rows = jnp.arange(scenario.n_steps + 1)
+    last_good = jnp.maximum(diverged_step - 1, 0)
+    frozen = diverged & (rows >= diverged_step)
+    w, tau_a, tau_b = (jnp.where(frozen[:, None], a[last_good], a) for a in (w, tau_a, tau_b))
+
+    q_b = xs[:, 6:9]
+    return Trajectory(
+        t=rows.astype(dtype) * dt,
+        q_a=xs[:, 0:3],
+        qd_a=xs[:, 3:6],
+        q_b=q_b,
+        qd_b=xs[:, 9:12],
+        q_ref=q_ref,
+        wrench=w,
+        tau_a=tau_a,
+        tau_b=tau_b,
+        x_obj=jax.vmap(object_pose, (None, 0))(system, q_b),
+        x_obj_ref=jax.vmap(object_pose, (None, 0))(system, q_ref),
+        diverged=diverged,
+        diverged_step=diverged_step,
+    )
+
+
+def rollout(
+    system: DualArm,
+    gains: Gains,
+    scenario: Scenario,
+    scheme: str,
+    *,
+    model: DualArm | None = None,
+) -> Trajectory:
+    """Simulate the closed loop of ``scheme`` (one of :data:`~dajax.SCHEMES`) over the scenario.
+
+    ``model`` is the system the controllers believe in (default: the plant). Pure, jitted
+    and differentiable in ``system``, ``gains``, ``scenario`` leaves and ``model``. Inputs
+    are checked first (unknown scheme, wrong types, unreachable or singular start): those
+    raise ``ValueError``. See the module docstring for how divergence is reported.
+    """
+    check_scheme(scheme)
+    for name, value, cls in (("system", system, DualArm), ("gains", gains, Gains),
+                             ("scenario", scenario, Scenario), ("model", model, DualArm)):
+        if not isinstance(value, cls) and not (name == "model" and value is None):
+            raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    model = system if model is None else model
+    check_start(system, scenario, model)
+    return _rollout(system, gains, scenario, model, scheme)

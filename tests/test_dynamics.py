@@ -1,0 +1,70 @@
+"""Structure of the dynamics and the passive energy invariant."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dajax
+from dajax.dynamics import coriolis_matrix, follower_dynamics, leader_dynamics, total_energy
+from dajax.simulation import passive_rollout
+
+DYNAMICS = {"leader": leader_dynamics, "follower": follower_dynamics}
+
+
+def _states(n, seed):
+    rng = np.random.default_rng(seed)
+    return [(jnp.asarray(rng.uniform(-np.pi, np.pi, 3)), jnp.asarray(rng.uniform(-3, 3, 3)))
+            for _ in range(n)]
+
+
+@pytest.mark.parametrize("which", DYNAMICS)
+@pytest.mark.parametrize("params", ["paper", "random"])
+def test_inertia_spd_and_skew_symmetry(which, params, random_system):
+    system = dajax.paper_system() if params == "paper" else random_system
+    dyn = DYNAMICS[which]
+    for q, qd in _states(10, 3):
+        H, bias = dyn(system, q, qd)
+        np.testing.assert_allclose(H, H.T, atol=1e-14)
+        assert np.linalg.eigvalsh(np.asarray(H)).min() > 0
+        C = coriolis_matrix(dyn, system, q, qd)
+        H_dot = jax.jvp(lambda x: dyn(system, x, qd)[0], (q,), (qd,))[1]
+        N = H_dot - 2 * C
+        np.testing.assert_allclose(N, -N.T, atol=1e-12)
+        # The closed-form bias is the Christoffel C q' plus gravity (the bias at rest).
+        g = dyn(system, q, jnp.zeros(3))[1]
+        np.testing.assert_allclose(bias, C @ qd + g, atol=1e-12)
+
+
+def _energy_drift(system, x0, dt=1e-3, n_steps=3000):
+    xs = passive_rollout(system, x0, dt, n_steps)
+    energy = jax.vmap(lambda x: total_energy(system, x[0:3], x[3:6], x[6:9], x[9:12]))(xs)
+    return float(jnp.max(jnp.abs(energy - energy[0])) / jnp.abs(energy[0]))
+
+
+@pytest.mark.parametrize("params", ["paper", "random"])
+def test_passive_energy_is_conserved(params, random_system):
+    system = dajax.paper_system() if params == "paper" else random_system
+    trajectory = dajax.rollout(system, dajax.paper_gains("critical"), dajax.paper_scenario(),
+                               "force_position")
+    # Start from the paper's preloaded pose with both arms moving; no torques, 3 s at 1 ms.
+    x0 = jnp.concatenate([trajectory.q_a[0], jnp.array([0.5, -1.0, 0.3]),
+                          trajectory.q_b[0], jnp.array([-0.4, 0.8, 1.0])])
+    assert _energy_drift(system, x0) <= 1e-6
+
+
+def test_energy_check_detects_a_wrong_sign(monkeypatch):
+    """The energy test can fail: flipping the contact force on the leader breaks it."""
+    import dajax.simulation as ro
+
+    system = dajax.paper_system()
+    trajectory = dajax.rollout(system, dajax.paper_gains("critical"), dajax.paper_scenario(),
+                               "force_position")
+    x0 = jnp.concatenate([trajectory.q_a[0], jnp.zeros(3), trajectory.q_b[0], jnp.zeros(3)])
+    good = _energy_drift(system, x0)
+    real = ro.contact_jacobian
+    monkeypatch.setattr(ro, "contact_jacobian", lambda s, q: -real(s, q))
+    jax.clear_caches()
+    bad = _energy_drift(system, x0)
+    jax.clear_caches()
+    assert good <= 1e-6 < bad
