@@ -1,0 +1,42 @@
+"""jit against no-jit, and no retracing when only values change."""
+
+import jax
+import numpy as np
+
+import dajax
+import dajax.simulation as simulation
+
+
+def test_jit_matches_no_jit():
+    scenario = dajax.paper_scenario(horizon=0.002, motion_time=0.002)
+    for scheme in dajax.SCHEMES:
+        system, gains = dajax.paper_system(scheme), dajax.paper_gains("underdamped", scheme)
+        jitted = dajax.rollout(system, gains, scenario, scheme)
+        with jax.disable_jit():
+            eager = dajax.rollout(system, gains, scenario, scheme)
+        for a, b in zip(jitted, eager):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12)
+
+
+def test_no_retrace_when_only_gain_values_change():
+    system, scenario = dajax.paper_system(), dajax.paper_scenario(horizon=0.2, motion_time=0.2)
+    traces = []
+    original = simulation._vector_field
+
+    def counting(*args):
+        traces.append(1)
+        return original(*args)
+
+    simulation._vector_field = counting
+    try:
+        jax.clear_caches()
+        user_jit = jax.jit(lambda g: dajax.rollout(system, g, scenario, "force_position").wrench)
+        for call in (lambda g: dajax.rollout(system, g, scenario, "force_position").q_a, user_jit):
+            call(dajax.Gains.from_damping((10.0, 1.0), (50.0, 1.0))).block_until_ready()
+            after_first_call = len(traces)
+            for omega in (30.0, 45.0, 60.0, 80.0):
+                call(dajax.Gains.from_damping((12.0, 0.9), (omega, 0.7))).block_until_ready()
+            assert len(traces) == after_first_call
+    finally:
+        simulation._vector_field = original
+    assert len(traces) >= 1
