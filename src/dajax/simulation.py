@@ -214,7 +214,10 @@ def _accepted(system: DualArm, scenario: Scenario, x: jax.Array) -> jax.Array:
 
 
 @partial(jax.jit, static_argnames=("scheme",))
-def _rollout(system: DualArm, gains: Gains, scenario: Scenario, model: DualArm, scheme: str):
+def _rollout(system: DualArm, gains: Gains, scenario: Scenario, model: DualArm | None, scheme: str):
+    # ``model=None`` is part of the cache key; the plant then doubles as the model, and
+    # XLA shares the dynamics that the controllers and the plant both evaluate.
+    model = system if model is None else model
     x0, qr0, qrf, _, _, start_ok = _start(system, model, scenario)
     field = _vector_field(system, model, gains, scenario, scheme, qr0, qrf)
     dt = scenario.dt
@@ -282,6 +285,5 @@ def rollout(
                              ("scenario", scenario, Scenario), ("model", model, DualArm)):
         if not isinstance(value, cls) and not (name == "model" and value is None):
             raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
-    model = system if model is None else model
     check_start(system, scenario, model)
     return _rollout(system, gains, scenario, model, scheme)
