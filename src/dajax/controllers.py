@@ -63,16 +63,18 @@ def leader_command(gains: Gains, ref: Reference, q_b, qd_b) -> jax.Array:
     return ref.qdd - gains.K_db * (qd_b - ref.qd) - gains.K_pb * (q_b - ref.q)
 
 
-def leader_torque(model: DualArm, v: jax.Array, q_b, qd_b) -> jax.Array:
-    """Computed torque ``tau_b = H*_hat v + b*_hat`` [N m], (3,)."""
+def leader_torque(model: DualArm, v: jax.Array, ref: Reference, q_b, qd_b):
+    """Computed torque ``tau_b = H*_hat v + b*_hat`` [N m], (3,), and its feedback part
+    ``H*_hat (v - q''_r)``: what the PD adds to the reference's feedforward."""
     H, bias = leader_dynamics(model, q_b, qd_b)
-    return H @ v + bias
+    return H @ v + bias, H @ (v - ref.qdd)
 
 
 def follower_torque(
     scheme: str, model: DualArm, gains: Gains, w_d: jax.Array, v: jax.Array, m: Measurement
 ) -> jax.Array:
-    """The follower's torque ``tau_a`` [N m], (3,), for one of the four schemes (static)."""
+    """The follower's torque ``tau_a`` [N m], (3,), for one of the four schemes (static),
+    and its feedback part: the gains' term (force PD or ``P*``) mapped to joint torque."""
     H_a, b_a = follower_dynamics(model, m.q_a, m.qd_a)
     J_a = pose_jacobian(model.follower.lengths, m.q_a)
     Jd_a = pose_jdot_qdot(model.follower.lengths, m.q_a, m.qd_a)
@@ -88,17 +90,20 @@ def follower_torque(
         """Computed torque that yields task acceleration ``xdd_a`` against wrench ``w``."""
         return H_a @ solve3(J_a, xdd_a - Jd_a) + b_a + J_a.T @ w
 
+    def joint_torque(task_acceleration):
+        return H_a @ solve3(J_a, task_acceleration)
+
     if scheme in ("force_position", "force_position_decoupled"):
         xdd_c = contact_acceleration(m.w, scheme == "force_position_decoupled")
-        xdd_a = xdd_c - (gains.K_df * m.w_rate + gains.K_pf * (m.w - w_d)) / model.K_pp
-        return torque(xdd_a, m.w)
+        feedback = -(gains.K_df * m.w_rate + gains.K_pf * (m.w - w_d)) / model.K_pp
+        return torque(xdd_c + feedback, m.w), joint_torque(feedback)
 
     dx = contact_offset(model, m.q_a, m.q_b)
     dxd = J_a @ m.qd_a - J_c @ m.qd_b
     P = -gains.K_pf * (model.K_pp * dx - w_d) - gains.K_df * model.K_pp * dxd
     if scheme == "position_position":
-        return H_a @ solve3(J_a, P) + b_a
+        return joint_torque(P) + b_a, joint_torque(P)
     if scheme == "position_position_feedforward":
         w_hat = model.K_pp * dx
-        return torque(contact_acceleration(w_hat, True) + P, w_hat)
+        return torque(contact_acceleration(w_hat, True) + P, w_hat), joint_torque(P)
     raise ValueError(f"unknown scheme {scheme!r}")

@@ -595,8 +595,9 @@ def _terms(s: _System, x: np.ndarray) -> _Terms:
     )
 
 
-#: A control law ``(t, x, plant_terms, model_terms) -> (tau_a, tau_b)``.
-_Control = Callable[[float, np.ndarray, _Terms, _Terms], tuple[np.ndarray, np.ndarray]]
+#: A control law ``(t, x, plant_terms, model_terms) -> (tau_a, tau_b, fb_a, fb_b)``, where
+#: ``fb_*`` is the feedback part of each torque (the gains' term mapped to joint torque).
+_Control = Callable[[float, np.ndarray, _Terms, _Terms], tuple[np.ndarray, ...]]
 
 
 def _make_controller(
@@ -613,13 +614,14 @@ def _make_controller(
     K_pp_hat = model.K_pp
     g = gains
 
-    def control(t: float, x: np.ndarray, pt: _Terms, mt: _Terms) -> tuple[np.ndarray, np.ndarray]:
+    def control(t: float, x: np.ndarray, pt: _Terms, mt: _Terms) -> tuple[np.ndarray, ...]:
         _, _, q_b, qd_b = _split(x)
         q_r, qd_r, qdd_r = reference_trajectory(q0, qf, T_m, t)
         e = q_b - q_r
         ed = qd_b - qd_r
         v = qdd_r - g.K_db * ed - g.K_pb * e
         tau_b = mt.H_b @ v + mt.b_b
+        fb_b = mt.H_b @ (-g.K_db * ed - g.K_pb * e)
 
         if scheme in _FORCE_SCHEMES:
             w = plant.K_pp * pt.dx  # sensor: true wrench
@@ -628,11 +630,14 @@ def _make_controller(
             if scheme == "force_position_decoupled":
                 a_b = a_b + v
             xdd_c = mt.J_c @ a_b + mt.Jd_c
-            xdd_a = xdd_c - (g.K_df * wd + g.K_pf * (w - w_d)) / K_pp_hat
+            force_pd = -(g.K_df * wd + g.K_pf * (w - w_d)) / K_pp_hat
+            xdd_a = xdd_c + force_pd
             tau_a = mt.H_a @ _solve(mt.J_a, xdd_a - mt.Jd_a) + mt.b_a + mt.J_a.T @ w
+            fb_a = mt.H_a @ _solve(mt.J_a, force_pd)
         else:
             w_hat = K_pp_hat * mt.dx  # a position sensor instead of a force sensor
             p_star = -g.K_pf * (w_hat - w_d) - g.K_df * (K_pp_hat * mt.dxd)
+            fb_a = mt.H_a @ _solve(mt.J_a, p_star)
             if scheme == "position_position":
                 tau_a = mt.H_a @ _solve(mt.J_a, p_star) + mt.b_a
             else:  # position_position_feedforward
@@ -641,14 +646,14 @@ def _make_controller(
                 tau_a = (
                     mt.H_a @ _solve(mt.J_a, xdd_c + p_star - mt.Jd_a) + mt.b_a + mt.J_a.T @ w_hat
                 )
-        return tau_a, tau_b
+        return tau_a, tau_b, fb_a, fb_b
 
     return control
 
 
-def _zero_control(t: float, x: np.ndarray, pt: _Terms, mt: _Terms) -> tuple[np.ndarray, np.ndarray]:
+def _zero_control(t: float, x: np.ndarray, pt: _Terms, mt: _Terms) -> tuple[np.ndarray, ...]:
     """Both arms unactuated."""
-    return np.zeros(3), np.zeros(3)
+    return np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
 
 
 # --------------------------------------------------------------------------------------------
@@ -672,6 +677,8 @@ class _Samples(NamedTuple):
     wrench: np.ndarray  # (N+1, 3)
     tau_a: np.ndarray  # (N+1, 3)
     tau_b: np.ndarray  # (N+1, 3)
+    fb_a: np.ndarray  # (N+1, 3)
+    fb_b: np.ndarray  # (N+1, 3)
     diverged: bool
     diverged_step: int
 
@@ -694,11 +701,12 @@ def _simulate(
     stays at the last accepted one; its outputs too.
     """
 
-    def evaluate(t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def evaluate(t: float, x: np.ndarray) -> tuple[np.ndarray, ...]:
         pt = _terms(plant, x)
         mt = pt if model is plant else _terms(model, x)
-        tau_a, tau_b = control(t, x, pt, mt)
-        return _state_derivative(plant, x, pt, tau_a, tau_b), tau_a, tau_b, plant.K_pp * pt.dx
+        tau_a, tau_b, fb_a, fb_b = control(t, x, pt, mt)
+        xdot = _state_derivative(plant, x, pt, tau_a, tau_b)
+        return xdot, tau_a, tau_b, fb_a, fb_b, plant.K_pp * pt.dx
 
     def field(t: float, x: np.ndarray) -> np.ndarray:
         return evaluate(t, x)[0]
@@ -715,16 +723,18 @@ def _simulate(
     wrench = np.empty((n_steps + 1, 3))
     tau_a = np.empty((n_steps + 1, 3))
     tau_b = np.empty((n_steps + 1, 3))
+    fb_a = np.empty((n_steps + 1, 3))
+    fb_b = np.empty((n_steps + 1, 3))
     x = np.array(x0, dtype=np.float64)
     diverged, diverged_step = False, -1
     half = dt / 2.0
     for k in range(n_steps + 1):
         if diverged:  # frozen: the last accepted row, state and outputs alike
-            for rows in (states, wrench, tau_a, tau_b):
+            for rows in (states, wrench, tau_a, tau_b, fb_a, fb_b):
                 rows[k] = rows[k - 1]
             continue
         t_k = k * dt
-        k1, tau_a[k], tau_b[k], wrench[k] = evaluate(t_k, x)
+        k1, tau_a[k], tau_b[k], fb_a[k], fb_b[k], wrench[k] = evaluate(t_k, x)
         states[k] = x
         if k == n_steps:
             continue
@@ -736,7 +746,7 @@ def _simulate(
             x = x_new
         else:
             diverged, diverged_step = True, k + 1
-    return _Samples(states, wrench, tau_a, tau_b, diverged, diverged_step)
+    return _Samples(states, wrench, tau_a, tau_b, fb_a, fb_b, diverged, diverged_step)
 
 
 def _passive_rollout(system, x0, dt: float, n_steps: int) -> np.ndarray:
@@ -764,6 +774,8 @@ class Trajectory(NamedTuple):
     wrench: np.ndarray  # (N+1, 3) N, N, N m (plant)
     tau_a: np.ndarray  # (N+1, 3) N m
     tau_b: np.ndarray  # (N+1, 3) N m
+    tau_fb_a: np.ndarray  # (N+1, 3) N m, feedback part of tau_a
+    tau_fb_b: np.ndarray  # (N+1, 3) N m, feedback part of tau_b
     x_obj: np.ndarray  # (N+1, 3) object-centre pose from the plant's q_b
     x_obj_ref: np.ndarray  # (N+1, 3) object-centre pose of q_r(t_k), plant kinematics
     diverged: np.ndarray  # () bool
@@ -813,6 +825,8 @@ def rollout(system, gains, scenario, scheme: str, *, model=None) -> Trajectory:
         wrench=samples.wrench,
         tau_a=samples.tau_a,
         tau_b=samples.tau_b,
+        tau_fb_a=samples.fb_a,
+        tau_fb_b=samples.fb_b,
         x_obj=x_obj,
         x_obj_ref=x_obj_ref,
         diverged=np.asarray(samples.diverged, dtype=bool),

@@ -3,7 +3,7 @@
 Divergence. After each step the new state is rejected when any entry is non-finite, when a
 joint speed exceeds ``scenario.max_joint_speed`` or when a wrench component exceeds
 ``scenario.max_wrench``. From the first rejected step on, the state and the outputs that
-depend on it (``wrench``, ``tau_a``, ``tau_b``, ``x_obj``) stay frozen at the last accepted
+depend on it (``wrench``, the torques, ``x_obj``) stay frozen at the last accepted
 row; ``t``, ``q_ref`` and ``x_obj_ref`` go on. The trajectory says so in ``diverged`` and
 ``diverged_step``, and gradients through a diverged rollout stay finite.
 """
@@ -61,6 +61,8 @@ class Trajectory(NamedTuple):
     wrench: jax.Array
     tau_a: jax.Array
     tau_b: jax.Array
+    tau_fb_a: jax.Array
+    tau_fb_b: jax.Array
     x_obj: jax.Array
     x_obj_ref: jax.Array
     diverged: jax.Array
@@ -156,7 +158,7 @@ def _plant_rates(system: DualArm, x: jax.Array, tau_a: jax.Array, tau_b: jax.Arr
 
 
 def _vector_field(system, model, gains, scenario, scheme, qr0, qrf):
-    """``f(t, x) -> (x', (wrench, tau_a, tau_b, q_ref))`` of the closed loop."""
+    """``f(t, x) -> (x', (wrench, tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref))``, closed loop."""
 
     def field(t, x):
         q_a, qd_a, q_b, qd_b = x[0:3], x[3:6], x[6:9], x[9:12]
@@ -166,9 +168,9 @@ def _vector_field(system, model, gains, scenario, scheme, qr0, qrf):
         J_c = contact_jacobian(system, q_b)
         sensed = Measurement(q_a, qd_a, q_b, qd_b, w, system.K_pp * (J_a @ qd_a - J_c @ qd_b))
         v = leader_command(gains, ref, q_b, qd_b)
-        tau_b = leader_torque(model, v, q_b, qd_b)
-        tau_a = follower_torque(scheme, model, gains, scenario.w_d, v, sensed)
-        return _plant_rates(system, x, tau_a, tau_b), (w, tau_a, tau_b, ref.q)
+        tau_b, fb_b = leader_torque(model, v, ref, q_b, qd_b)
+        tau_a, fb_a = follower_torque(scheme, model, gains, scenario.w_d, v, sensed)
+        return _plant_rates(system, x, tau_a, tau_b), (w, tau_a, tau_b, fb_a, fb_b, ref.q)
 
     return field
 
@@ -239,13 +241,17 @@ def _rollout(system: DualArm, gains: Gains, scenario: Scenario, model: DualArm |
     )
     _, out_last = field(jnp.asarray(scenario.n_steps * dt, dtype), x_last)
     xs = jnp.concatenate([xs, x_last[None]])
-    w, tau_a, tau_b, q_ref = (jnp.concatenate([o, ol[None]]) for o, ol in zip(outs, out_last))
+    w, tau_a, tau_b, fb_a, fb_b, q_ref = (
+        jnp.concatenate([o, ol[None]]) for o, ol in zip(outs, out_last)
+    )
 
     # Freeze the state-dependent outputs from the first rejected sample on.
     rows = jnp.arange(scenario.n_steps + 1)
     last_good = jnp.maximum(diverged_step - 1, 0)
     frozen = diverged & (rows >= diverged_step)
-    w, tau_a, tau_b = (jnp.where(frozen[:, None], a[last_good], a) for a in (w, tau_a, tau_b))
+    w, tau_a, tau_b, fb_a, fb_b = (
+        jnp.where(frozen[:, None], a[last_good], a) for a in (w, tau_a, tau_b, fb_a, fb_b)
+    )
 
     q_b = xs[:, 6:9]
     return Trajectory(
@@ -258,6 +264,8 @@ def _rollout(system: DualArm, gains: Gains, scenario: Scenario, model: DualArm |
         wrench=w,
         tau_a=tau_a,
         tau_b=tau_b,
+        tau_fb_a=fb_a,
+        tau_fb_b=fb_b,
         x_obj=jax.vmap(object_pose, (None, 0))(system, q_b),
         x_obj_ref=jax.vmap(object_pose, (None, 0))(system, q_ref),
         diverged=diverged,
