@@ -39,13 +39,17 @@ def main():
         system, gains = dajax.paper_system(scheme), dajax.paper_gains("critical", scheme)
         tr = dajax.rollout(system, gains, scenario, scheme)
         ref = reference.rollout(system, gains, scenario, scheme)
-        err = max(float(np.max(np.abs(np.asarray(getattr(tr, f), float) - getattr(ref, f))))
-                  for f in dajax.Trajectory._fields)
+        err = max(
+            float(np.max(np.abs(np.asarray(getattr(tr, f), float) - getattr(ref, f))))
+            for f in dajax.Trajectory._fields
+        )
         print(f"  {scheme:<31} {err:.2e}")
 
     system = dajax.paper_system()
     tr = dajax.rollout(system, dajax.paper_gains("critical"), scenario, "force_position")
-    x0 = jnp.concatenate([tr.q_a[0], jnp.array([0.5, -1.0, 0.3]), tr.q_b[0], jnp.array([-0.4, 0.8, 1.0])])
+    x0 = jnp.concatenate(
+        [tr.q_a[0], jnp.array([0.5, -1.0, 0.3]), tr.q_b[0], jnp.array([-0.4, 0.8, 1.0])]
+    )
     xs = passive_rollout(system, x0, 1e-3, 3000)
     energy = jax.vmap(lambda x: total_energy(system, x[0:3], x[3:6], x[6:9], x[9:12]))(xs)
     drift = float(jnp.max(jnp.abs(energy - energy[0])) / jnp.abs(energy[0]))
@@ -55,7 +59,9 @@ def main():
     tr = dajax.rollout(system, gains, scenario, "force_position_decoupled")
     t, w = np.asarray(tr.t), 50.0
     exact = np.asarray(scenario.w0)[None, :] * ((1 + w * t) * np.exp(-w * t))[:, None]
-    print(f"force_position_decoupled vs closed form (critical): {np.max(np.abs(np.asarray(tr.wrench) - exact)):.2e} N")
+    print(
+        f"force_position_decoupled vs closed form (critical): {np.max(np.abs(np.asarray(tr.wrench) - exact)):.2e} N"
+    )
 
     def loss(g):
         tr = dajax.rollout(system, g, scenario, "force_position")
@@ -65,8 +71,10 @@ def main():
     vg = jax.jit(jax.value_and_grad(loss))
     t_fwd = median_time(lambda: forward(gains))
     t_vg = median_time(lambda: vg(gains))
-    print(f"jitted 3 s rollout (force_position): {t_fwd * 1e3:.1f} ms; value_and_grad: "
-          f"{t_vg * 1e3:.1f} ms (ratio {t_vg / t_fwd:.2f})")
+    print(
+        f"jitted 3 s rollout (force_position): {t_fwd * 1e3:.1f} ms; value_and_grad: "
+        f"{t_vg * 1e3:.1f} ms (ratio {t_vg / t_fwd:.2f})"
+    )
 
 
 if __name__ == "__main__":

@@ -17,7 +17,9 @@ def second_order_free_response(t, k_p, k_d, y0):
         return y0 * (1 + omega * t) * np.exp(-omega * t)
     if zeta < 1:
         wd = omega * np.sqrt(1 - zeta**2)
-        return y0 * np.exp(-zeta * omega * t) * (np.cos(wd * t) + zeta * omega / wd * np.sin(wd * t))
+        return (
+            y0 * np.exp(-zeta * omega * t) * (np.cos(wd * t) + zeta * omega / wd * np.sin(wd * t))
+        )
     r1, r2 = -omega * (zeta - np.sqrt(zeta**2 - 1)), -omega * (zeta + np.sqrt(zeta**2 - 1))
     return y0 * (r2 * np.exp(r1 * t) - r1 * np.exp(r2 * t)) / (r2 - r1)
 
@@ -30,8 +32,9 @@ def test_decoupled_force_loop_matches_closed_form(case):
     assert not tr.diverged
     t = np.asarray(tr.t)
     for i in range(3):
-        exact = second_order_free_response(t, float(gains.K_pf[i]), float(gains.K_df[i]),
-                                           float(scenario.w0[i]))
+        exact = second_order_free_response(
+            t, float(gains.K_pf[i]), float(gains.K_df[i]), float(scenario.w0[i])
+        )
         assert np.max(np.abs(np.asarray(tr.wrench[:, i]) - exact)) <= 1e-5
 
 
@@ -39,8 +42,9 @@ def test_coupled_force_loop_departs_from_closed_form():
     """In the paper's force_position scheme the leader's motion drives the force loop."""
     gains = dajax.paper_gains("critical")
     tr = dajax.rollout(dajax.paper_system(), gains, dajax.paper_scenario(), "force_position")
-    exact = second_order_free_response(np.asarray(tr.t), float(gains.K_pf[0]),
-                                       float(gains.K_df[0]), 10.0)
+    exact = second_order_free_response(
+        np.asarray(tr.t), float(gains.K_pf[0]), float(gains.K_df[0]), 10.0
+    )
     assert np.max(np.abs(np.asarray(tr.wrench[:, 0]) - exact)) > 1e-2
 
 
@@ -70,4 +74,6 @@ def test_leader_error_obeys_eq_12(scheme):
     keep = np.abs(np.arange(2, len(tr.t) - 2) - k_end) > 3
     scale = np.max(np.abs(np.asarray(rhs)))
     assert scale > 1.0  # the contact really disturbs the leader
-    assert np.max(np.abs(np.asarray(lhs - rhs))[keep]) <= 1e-5 * scale  # fourth-order difference error, ~dt^4 omega_f^4
+    assert (
+        np.max(np.abs(np.asarray(lhs - rhs))[keep]) <= 1e-5 * scale
+    )  # fourth-order difference error, ~dt^4 omega_f^4

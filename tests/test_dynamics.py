@@ -14,8 +14,10 @@ DYNAMICS = {"leader": leader_dynamics, "follower": follower_dynamics}
 
 def _states(n, seed):
     rng = np.random.default_rng(seed)
-    return [(jnp.asarray(rng.uniform(-np.pi, np.pi, 3)), jnp.asarray(rng.uniform(-3, 3, 3)))
-            for _ in range(n)]
+    return [
+        (jnp.asarray(rng.uniform(-np.pi, np.pi, 3)), jnp.asarray(rng.uniform(-3, 3, 3)))
+        for _ in range(n)
+    ]
 
 
 @pytest.mark.parametrize("which", DYNAMICS)
@@ -45,11 +47,18 @@ def _energy_drift(system, x0, dt=1e-3, n_steps=3000):
 @pytest.mark.parametrize("params", ["paper", "random"])
 def test_passive_energy_is_conserved(params, random_system):
     system = dajax.paper_system() if params == "paper" else random_system
-    trajectory = dajax.rollout(system, dajax.paper_gains("critical"), dajax.paper_scenario(),
-                               "force_position")
+    trajectory = dajax.rollout(
+        system, dajax.paper_gains("critical"), dajax.paper_scenario(), "force_position"
+    )
     # Start from the paper's preloaded pose with both arms moving; no torques, 3 s at 1 ms.
-    x0 = jnp.concatenate([trajectory.q_a[0], jnp.array([0.5, -1.0, 0.3]),
-                          trajectory.q_b[0], jnp.array([-0.4, 0.8, 1.0])])
+    x0 = jnp.concatenate(
+        [
+            trajectory.q_a[0],
+            jnp.array([0.5, -1.0, 0.3]),
+            trajectory.q_b[0],
+            jnp.array([-0.4, 0.8, 1.0]),
+        ]
+    )
     assert _energy_drift(system, x0) <= 1e-6
 
 
@@ -58,8 +67,9 @@ def test_energy_check_detects_a_wrong_sign(monkeypatch):
     import dajax.simulation as ro
 
     system = dajax.paper_system()
-    trajectory = dajax.rollout(system, dajax.paper_gains("critical"), dajax.paper_scenario(),
-                               "force_position")
+    trajectory = dajax.rollout(
+        system, dajax.paper_gains("critical"), dajax.paper_scenario(), "force_position"
+    )
     x0 = jnp.concatenate([trajectory.q_a[0], jnp.zeros(3), trajectory.q_b[0], jnp.zeros(3)])
     good = _energy_drift(system, x0)
     real = ro.contact_jacobian

@@ -76,8 +76,9 @@ def test_gradients_in_plant_and_model_parameters():
         return dataclasses.replace(system, payload=dataclasses.replace(system.payload, mass=m))
 
     def loss(m_plant, m_model):
-        tr = dajax.rollout(with_mass(plant, m_plant), gains, SCENARIO, scheme,
-                           model=with_mass(plant, m_model))
+        tr = dajax.rollout(
+            with_mass(plant, m_plant), gains, SCENARIO, scheme, model=with_mass(plant, m_model)
+        )
         return objective(tr)
 
     m0 = 0.5
@@ -87,8 +88,9 @@ def test_gradients_in_plant_and_model_parameters():
 
         def ref_loss(m, a=arg):
             m_plant, m_model = (m, m0) if a == 0 else (m0, m)
-            tr = reference.rollout(with_mass(plant, m_plant), gains, SCENARIO, scheme,
-                                   model=with_mass(plant, m_model))
+            tr = reference.rollout(
+                with_mass(plant, m_plant), gains, SCENARIO, scheme, model=with_mass(plant, m_model)
+            )
             return objective(tr, np)
 
         fd = _central_difference(ref_loss, m0)

@@ -10,8 +10,10 @@ PARITY_ATOL = 1e-8  # float64, every field, whole 3 s horizon
 
 
 def max_field_errors(tr, ref):
-    return {name: float(np.max(np.abs(np.asarray(getattr(tr, name), float) - getattr(ref, name))))
-            for name in dajax.Trajectory._fields}
+    return {
+        name: float(np.max(np.abs(np.asarray(getattr(tr, name), float) - getattr(ref, name))))
+        for name in dajax.Trajectory._fields
+    }
 
 
 def assert_scaled_parity(tr, ref):

@@ -75,8 +75,9 @@ def test_bad_scenario(overrides, match):
 
 def test_unknown_scheme_lists_the_valid_ones():
     with pytest.raises(ValueError, match=r"unknown scheme 'hybrid'.*force_position_decoupled"):
-        dajax.rollout(dajax.paper_system(), dajax.paper_gains("critical"),
-                      dajax.paper_scenario(), "hybrid")
+        dajax.rollout(
+            dajax.paper_system(), dajax.paper_gains("critical"), dajax.paper_scenario(), "hybrid"
+        )
     with pytest.raises(ValueError, match=r"unknown scheme"):
         dajax.paper_system("hybrid")
 
@@ -89,8 +90,9 @@ def test_wrong_argument_types():
 def test_unreachable_end_pose_raises_before_tracing():
     scenario = dajax.paper_scenario(x_end=(3.6, 0.0, 0.0))
     with pytest.raises(ValueError, match=r"leader's end pose.*out of reach.*3.6"):
-        dajax.rollout(dajax.paper_system(), dajax.paper_gains("critical"), scenario,
-                      "force_position")
+        dajax.rollout(
+            dajax.paper_system(), dajax.paper_gains("critical"), scenario, "force_position"
+        )
 
 
 def test_unreachable_start_raises():
@@ -105,8 +107,12 @@ def test_singular_follower_start_raises():
     q = np.asarray(tr.q_a[0])
     theta = np.cumsum(q)
     l = np.asarray(system.follower.lengths)
-    wrist = np.asarray(system.follower.base) + l[:2] @ np.stack([np.cos(theta[:2]), np.sin(theta[:2])], 1)
+    wrist = np.asarray(system.follower.base) + l[:2] @ np.stack(
+        [np.cos(theta[:2]), np.sin(theta[:2])], 1
+    )
     base = wrist + np.array([l[0] + l[1], 0.0])  # wrist straight to the left, arm stretched
-    stretched = dataclasses.replace(system, follower=dataclasses.replace(system.follower, base=base))
+    stretched = dataclasses.replace(
+        system, follower=dataclasses.replace(system.follower, base=base)
+    )
     with pytest.raises(ValueError, match=r"singular configuration"):
         dajax.rollout(stretched, dajax.paper_gains("critical"), scenario, "force_position")

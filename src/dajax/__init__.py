@@ -2,8 +2,8 @@
 
 from .dynamics import contact_wrench, follower_dynamics, leader_dynamics, total_energy
 from .gains import Gains, paper_gains
-from .simulation import Trajectory, rollout
 from .scenario import Scenario, paper_scenario
+from .simulation import Trajectory, rollout
 from .system import SCHEMES, Arm, DualArm, Payload, paper_system
 
 __version__ = "0.1.0"

@@ -24,9 +24,13 @@ def as_float_array(name: str, value, shape: tuple[int, ...]) -> jax.Array:
         try:
             arr = np.asarray(value, dtype=float)
         except (TypeError, ValueError) as err:
-            raise ValueError(f"{name} must be real numbers of shape {shape}, got {value!r}") from err
+            raise ValueError(
+                f"{name} must be real numbers of shape {shape}, got {value!r}"
+            ) from err
     if tuple(np.shape(arr)) != shape:
-        raise ValueError(f"{name} must have shape {shape}, got shape {tuple(np.shape(arr))}: {value!r}")
+        raise ValueError(
+            f"{name} must have shape {shape}, got shape {tuple(np.shape(arr))}: {value!r}"
+        )
     if not jnp.issubdtype(arr.dtype, jnp.floating):
         if jnp.issubdtype(arr.dtype, jnp.complexfloating) or arr.dtype == bool:
             raise ValueError(f"{name} must be real numbers, got dtype {arr.dtype}")

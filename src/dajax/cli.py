@@ -16,18 +16,29 @@ def _simulate(args) -> int:
     from .simulation import rollout
     from .system import paper_system
 
-    scenario = paper_scenario(horizon=args.horizon, dt=args.dt,
-                              motion_time=min(2.0, args.horizon))
-    print(f"dajax simulate: scheme={args.scheme} case={args.case} horizon={scenario.horizon} s "
-          f"dt={scenario.dt} s")
+    scenario = paper_scenario(horizon=args.horizon, dt=args.dt, motion_time=min(2.0, args.horizon))
+    print(
+        f"dajax simulate: scheme={args.scheme} case={args.case} horizon={scenario.horizon} s "
+        f"dt={scenario.dt} s"
+    )
     for case in DAMPING_CASES if args.case == "all" else [args.case]:
-        tr = rollout(paper_system(args.scheme), paper_gains(case, args.scheme), scenario, args.scheme)
+        tr = rollout(
+            paper_system(args.scheme), paper_gains(case, args.scheme), scenario, args.scheme
+        )
         m = trajectory_metrics(tr, scenario.w_d)
         print(f"\n[{case}]")
         for key, value in m.items():
-            unit = {"tracking_rms": "m", "tracking_peak": "m", "orientation_peak": "rad",
-                    "force_rms": "N", "force_peak": "N", "moment_rms": "N m",
-                    "force_settling": "s", "torque_peak_a": "N m", "torque_peak_b": "N m"}.get(key, "")
+            unit = {
+                "tracking_rms": "m",
+                "tracking_peak": "m",
+                "orientation_peak": "rad",
+                "force_rms": "N",
+                "force_peak": "N",
+                "moment_rms": "N m",
+                "force_settling": "s",
+                "torque_peak_a": "N m",
+                "torque_peak_b": "N m",
+            }.get(key, "")
             shown = f"{value:.6g}" if isinstance(value, float) else str(value)
             print(f"  {key:<17} {shown} {unit}")
     return 0

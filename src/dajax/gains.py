@@ -74,7 +74,9 @@ def _second_order(omega, zeta) -> tuple[jax.Array, jax.Array]:
 def paper_gains(case: str, scheme: str = "force_position") -> Gains:
     """The assumed preset for ``case`` in {"overdamped", "critical", "underdamped"}."""
     if case not in DAMPING_CASES:
-        raise ValueError(f"unknown damping case {case!r}; valid cases are {', '.join(DAMPING_CASES)}")
+        raise ValueError(
+            f"unknown damping case {case!r}; valid cases are {', '.join(DAMPING_CASES)}"
+        )
     check_scheme(scheme)
     omega_f = FORCE_OMEGA if scheme in FORCE_SCHEMES else POSITION_OMEGA
     return Gains.from_damping(

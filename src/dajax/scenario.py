@@ -46,7 +46,9 @@ class Scenario:
         for name in ("x_start", "x_end", "w0", "w_d"):
             set_field(self, name, finite_array(f"Scenario.{name}", getattr(self, name), (3,)))
         if self.n_steps < 1:
-            raise ValueError(f"Scenario.horizon={self.horizon} is shorter than one step dt={self.dt}")
+            raise ValueError(
+                f"Scenario.horizon={self.horizon} is shorter than one step dt={self.dt}"
+            )
         if is_concrete(self.motion_time) and float(self.motion_time) > self.horizon:
             raise ValueError(
                 f"Scenario.horizon={self.horizon} s is shorter than the motion "

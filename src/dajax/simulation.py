@@ -289,8 +289,12 @@ def rollout(
     raise ``ValueError``. See the module docstring for how divergence is reported.
     """
     check_scheme(scheme)
-    for name, value, cls in (("system", system, DualArm), ("gains", gains, Gains),
-                             ("scenario", scenario, Scenario), ("model", model, DualArm)):
+    for name, value, cls in (
+        ("system", system, DualArm),
+        ("gains", gains, Gains),
+        ("scenario", scenario, Scenario),
+        ("model", model, DualArm),
+    ):
         if not isinstance(value, cls) and not (name == "model" and value is None):
             raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
     check_start(system, scenario, model)

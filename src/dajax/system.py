@@ -76,11 +76,15 @@ class DualArm:
     def __post_init__(self):
         for name, cls in (("leader", Arm), ("follower", Arm), ("payload", Payload)):
             if not isinstance(getattr(self, name), cls):
-                raise ValueError(f"DualArm.{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+                raise ValueError(
+                    f"DualArm.{name} must be a {cls.__name__}, got {getattr(self, name)!r}"
+                )
         set_field(self, "K_pp", positive_array("DualArm.K_pp", self.K_pp, (3,)))
         g = finite_array("DualArm.gravity", self.gravity, ())
         if not isinstance(g, jax.core.Tracer) and float(g) < 0:
-            raise ValueError(f"DualArm.gravity is a magnitude along -y and must be >= 0, got {float(g)}")
+            raise ValueError(
+                f"DualArm.gravity is a magnitude along -y and must be >= 0, got {float(g)}"
+            )
         set_field(self, "gravity", g)
 
 

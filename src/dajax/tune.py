@@ -1,0 +1,197 @@
+"""Gradient-based gain tuning: optax on log-gains (so gains stay positive), compiled once."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ._progress import Progress
+from .cost import TERMS, CostWeights, cost_terms
+from .gains import Gains
+from .scenario import Scenario
+from .simulation import _rollout, check_start
+from .system import DualArm, check_scheme
+
+OPTIMIZERS = ("lbfgs", "adam")
+
+
+class TuneResult(NamedTuple):
+    """Outcome of :func:`tune`.
+
+    gains: the best gains found. history: per step, "cost", every term of
+    :data:`~dajax.cost.TERMS`, "grad_norm" and "evaluations" (cumulative value-and-grad
+    evaluations, line searches included), as 1-D NumPy arrays; row 0 is the start.
+    initial_cost, final_cost: floats. converged: whether the stopping test was met.
+    message: what happened, in words.
+    """
+
+    gains: Gains
+    history: dict
+    initial_cost: float
+    final_cost: float
+    converged: bool
+    message: str
+
+
+def _log_gains(gains: Gains) -> Gains:
+    return jax.tree.map(jnp.log, gains)
+
+
+def _exp_gains(log_gains: Gains) -> Gains:
+    return jax.tree.map(jnp.exp, log_gains)
+
+
+def make_objective(system, scenario, scheme, *, weights=None, model=None):
+    """``f(log_gains) -> (cost, terms)``: the cost of one rollout as a function of log-gains."""
+    weights = CostWeights() if weights is None else weights
+
+    def objective(log_gains):
+        tr = _rollout(system, _exp_gains(log_gains), scenario, model, scheme)
+        terms = cost_terms(tr, weights, scenario.w_d)
+        return sum(getattr(weights, n) * terms[n] for n in TERMS), terms
+
+    return objective
+
+
+def _optimizer(name_or_tx, learning_rate: float, max_step: float):
+    if isinstance(name_or_tx, optax.GradientTransformation):
+        return name_or_tx, False
+    if name_or_tx == "adam":
+        return optax.chain(optax.clip_by_global_norm(max_step), optax.adam(learning_rate)), False
+    if name_or_tx == "lbfgs":
+        # The line search needs the objective; the step in log-gains is then clipped.
+        return optax.chain(optax.lbfgs(), optax.clip_by_global_norm(max_step)), True
+    raise ValueError(
+        f"unknown optimizer {name_or_tx!r}; valid: {', '.join(OPTIMIZERS)} "
+        "or an optax.GradientTransformation"
+    )
+
+
+def tune(
+    system: DualArm,
+    scenario: Scenario,
+    init_gains: Gains,
+    scheme: str,
+    *,
+    weights: CostWeights | None = None,
+    steps: int = 50,
+    optimizer="lbfgs",
+    model: DualArm | None = None,
+    learning_rate: float = 0.05,
+    max_step: float = 1.0,
+    rtol: float = 1e-5,
+    patience: int = 3,
+    progress: bool = False,
+    callback=None,
+    resume_state=None,
+) -> TuneResult:
+    """Minimise :func:`~dajax.cost.cost` over the 12 gains from ``init_gains``.
+
+    optimizer: "lbfgs" (default; optax.lbfgs with its zoom line search), "adam", or any
+    optax transformation. The step in log-gains is clipped to ``max_step`` (global norm).
+    A non-finite cost or gradient never reaches the optimiser: that step is skipped and
+    reported. Stops after ``steps`` steps or once the cost improved by less than ``rtol``
+    (relative) for ``patience`` steps in a row. ``callback(step, log_gains, opt_state,
+    history)`` runs after every step (checkpointing uses it).
+    """
+    check_scheme(scheme)
+    if not isinstance(init_gains, Gains):
+        raise ValueError(f"init_gains must be a Gains, got {type(init_gains).__name__}")
+    if int(steps) < 0:
+        raise ValueError(f"steps must be >= 0, got {steps}")
+    check_start(system, scenario, model)
+    weights = CostWeights() if weights is None else weights
+    tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
+    objective = make_objective(system, scenario, scheme, weights=weights, model=model)
+    value_and_grad = jax.value_and_grad(objective, has_aux=True)
+
+    def value_fn(p):
+        return objective(p)[0]
+
+    @jax.jit
+    def step_fn(params, opt_state):
+        (value, terms), grad = value_and_grad(params)
+        finite = jnp.isfinite(value) & jnp.all(
+            jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grad)])
+        )
+        grad = jax.tree.map(lambda g: jnp.where(finite, g, 0.0), grad)
+        extra = dict(value=value, grad=grad, value_fn=value_fn) if needs_value_fn else {}
+        updates, new_state = tx.update(grad, opt_state, params, **extra)
+        new_params = optax.apply_updates(params, updates)
+        ok = finite & jnp.all(
+            jnp.stack([jnp.all(jnp.isfinite(p)) for p in jax.tree_util.tree_leaves(new_params)])
+        )
+        new_params = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_params, params)
+        new_state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_state, opt_state)
+        gnorm = optax.tree.norm(grad)
+        return new_params, new_state, value, terms, gnorm, ok
+
+    @jax.jit
+    def evaluate(params):
+        return objective(params)
+
+    if resume_state is None:
+        params = _log_gains(init_gains)
+        opt_state = tx.init(params)
+        history = {k: [] for k in ("cost", *TERMS, "grad_norm", "evaluations")}
+        start = 0
+    else:
+        params, opt_state, history, start = resume_state
+
+    evaluations = history["evaluations"][-1] if history["evaluations"] else 0
+    best_params = params
+    best_cost = min(history["cost"]) if history["cost"] else np.inf
+    quiet, converged, skipped = 0, False, 0
+    with Progress(steps, f"tune {scheme}", enabled=progress) as bar:
+        for k in range(start, steps):
+            new_params, new_state, value, terms, gnorm, ok = step_fn(params, opt_state)
+            value = float(value)
+            evaluations += 1 + (_linesearch_steps(new_state) if needs_value_fn else 0)
+            _record(history, value, terms, float(gnorm), evaluations)
+            if value < best_cost:
+                best_cost, best_params = value, params
+            if not bool(ok):
+                skipped += 1
+            prev = history["cost"][-2] if len(history["cost"]) > 1 else np.inf
+            quiet = quiet + 1 if abs(prev - value) <= rtol * abs(value) else 0
+            params, opt_state = new_params, new_state
+            bar.update(1, f"cost {value:.4g}")
+            if callback is not None:
+                callback(k + 1, params, opt_state, history)
+            if quiet >= patience:
+                converged = True
+                break
+    # Score the last parameters too (the loop scores each step's parameters before the update).
+    final_value, final_terms = evaluate(params)
+    if float(final_value) < best_cost:
+        best_cost, best_params = float(final_value), params
+    gains = _exp_gains(best_params)
+    initial = history["cost"][0] if history["cost"] else float(final_value)
+    msg = "converged" if converged else f"stopped after {steps} steps"
+    if skipped:
+        msg += f"; {skipped} step(s) had a non-finite cost or gradient and were skipped"
+    return TuneResult(
+        gains=gains,
+        history={k: np.asarray(v) for k, v in history.items()},
+        initial_cost=float(initial),
+        final_cost=float(best_cost),
+        converged=converged,
+        message=msg,
+    )
+
+
+def _linesearch_steps(opt_state) -> int:
+    found = optax.tree_utils.tree_get(opt_state, "num_linesearch_steps", default=0)
+    return int(found)
+
+
+def _record(history, value, terms, gnorm, evaluations):
+    history["cost"].append(value)
+    for name in TERMS:
+        history[name].append(float(terms[name]))
+    history["grad_norm"].append(gnorm)
+    history["evaluations"].append(evaluations)
