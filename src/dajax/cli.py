@@ -44,8 +44,186 @@ def _simulate(args) -> int:
     return 0
 
 
+def _scenario(args):
+    from .scenario import paper_scenario
+
+    return paper_scenario(horizon=args.horizon, dt=args.dt, motion_time=min(2.0, args.horizon))
+
+
+def _run_folder(args, command: str):
+    from pathlib import Path
+
+    if args.out:
+        return Path(args.out)
+    import time
+
+    return Path("runs") / (args.name or f"{command}-{time.strftime('%Y%m%d-%H%M%S')}")
+
+
+def _tune(args) -> int:
+    from .cost import CostWeights
+    from .gains import paper_gains
+    from .metrics import trajectory_metrics
+    from .plot import before_after_figure, save_figure, tuning_history_figure
+    from .runs import versions, write_history_csv, write_json
+    from .simulation import rollout
+    from .system import paper_system
+    from .tune import tune
+
+    scenario, weights = _scenario(args), CostWeights()
+    folder = _run_folder(args, "tune")
+    cases = list(DAMPING_CASES) if args.preset == "all" else [args.preset]
+    write_json(
+        folder / "config.json",
+        {
+            "command": "tune",
+            "schemes": args.schemes,
+            "presets": cases,
+            "steps": args.steps,
+            "optimizer": args.optimizer,
+            "scenario": scenario,
+            "weights": weights,
+            "systems": {s: paper_system(s) for s in args.schemes},
+            "versions": versions(),
+        },
+    )
+    rows = []
+    for scheme in args.schemes:
+        system = paper_system(scheme)
+        for case in cases:
+            label = f"{scheme}-{case}"
+            start = paper_gains(case, scheme)
+            result = tune(
+                system,
+                scenario,
+                start,
+                scheme,
+                weights=weights,
+                steps=args.steps,
+                optimizer=args.optimizer,
+                progress=not args.quiet,
+            )
+            write_json(folder / f"gains_{label}.json", result.gains.to_dict())
+            write_history_csv(folder / f"history_{label}.csv", result.history)
+            before = rollout(system, start, scenario, scheme)
+            after = rollout(system, result.gains, scenario, scheme)
+            save_figure(
+                before_after_figure(before, after, title=label),
+                folder / f"before_after_{label}.png",
+            )
+            save_figure(
+                tuning_history_figure(result.history, title=label), folder / f"history_{label}.png"
+            )
+            mb, ma = (
+                trajectory_metrics(before, scenario.w_d),
+                trajectory_metrics(after, scenario.w_d),
+            )
+            rows.append((label, result.initial_cost, result.final_cost, mb, ma, result.message))
+    print(
+        f"\n{'run':<32} {'cost':>21} {'tracking RMS [mm]':>21} {'force RMS [N]':>19} "
+        f"{'settling [s]':>17}"
+    )
+    for label, c0, c1, mb, ma, _ in rows:
+        print(
+            f"{label:<32} {c0:>9.4g} -> {c1:<9.4g} "
+            f"{1e3 * mb['tracking_rms']:>9.3g} -> {1e3 * ma['tracking_rms']:<9.3g} "
+            f"{mb['force_rms']:>8.3g} -> {ma['force_rms']:<8.3g} "
+            f"{mb['force_settling']:>6.3g} -> {ma['force_settling']:<6.3g}"
+        )
+    write_json(
+        folder / "summary.json",
+        [
+            {
+                "run": label,
+                "initial_cost": c0,
+                "final_cost": c1,
+                "before": mb,
+                "after": ma,
+                "message": msg,
+            }
+            for label, c0, c1, mb, ma, msg in rows
+        ],
+    )
+    print(f"\nrun folder: {folder}")
+    return 0
+
+
+def _sweep(args) -> int:
+    import numpy as np
+
+    from .plot import save_figure, sweep_heatmap
+    from .runs import versions, write_json
+    from .sweep import damping_grid, sweep
+    from .system import paper_system
+
+    scenario = _scenario(args)
+    omega = np.geomspace(args.omega_min, args.omega_max, args.n_omega)
+    zeta = np.geomspace(args.zeta_min, args.zeta_max, args.n_zeta)
+    gains, _ = damping_grid([10.0], [1.0], omega, zeta, scheme=args.scheme)
+    folder = _run_folder(args, "sweep")
+    write_json(
+        folder / "config.json",
+        {
+            "command": "sweep",
+            "scheme": args.scheme,
+            "omega": omega,
+            "zeta": zeta,
+            "scenario": scenario,
+            "versions": versions(),
+        },
+    )
+    result = sweep(
+        paper_system(args.scheme),
+        scenario,
+        gains,
+        args.scheme,
+        chunk_size=args.chunk_size,
+        progress=not args.quiet,
+    )
+    shape = (omega.size, zeta.size)
+    cost = result.cost.reshape(shape)
+    diverged = result.diverged.reshape(shape)
+    write_json(
+        folder / "sweep.json",
+        {
+            "omega": omega,
+            "zeta": zeta,
+            "cost": cost,
+            "diverged": diverged,
+            "terms": {k: v.reshape(shape) for k, v in result.terms.items()},
+        },
+    )
+    fig = sweep_heatmap(
+        omega,
+        zeta,
+        cost,
+        diverged=diverged,
+        boundary=diverged if diverged.any() and not diverged.all() else None,
+        title=f"{args.scheme}: cost over the follower's (omega, zeta)",
+    )
+    save_figure(fig, folder / "heatmap.png")
+    i, j = np.unravel_index(np.argmin(cost), shape)
+    print(
+        f"best: omega_f = {omega[i]:.4g} rad/s, zeta_f = {zeta[j]:.4g}, cost = {cost[i, j]:.4g}; "
+        f"{int(diverged.sum())} of {diverged.size} diverged"
+    )
+    print(f"run folder: {folder}")
+    return 0
+
+
+def _positive(kind):
+    def parse(text):
+        value = kind(text)
+        if not value > 0:
+            raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
+        return value
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dajax", description=__doc__)
+    parser.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
     sub = parser.add_subparsers(dest="command", required=True)
     sim = sub.add_parser("simulate", help="simulate the paper's presets and print their metrics")
     sim.add_argument("--scheme", choices=SCHEMES, default="force_position")
@@ -53,11 +231,45 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
     sim.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
     sim.set_defaults(run=_simulate)
+
+    for name, help_ in (
+        ("tune", "tune the gains from the paper's presets"),
+        ("sweep", "sweep the follower's (omega, zeta) and draw a heatmap"),
+    ):
+        p = sub.add_parser(name, help=help_)
+        p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
+        p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
+        p.add_argument("--out", help="run folder (default runs/<name>)")
+        p.add_argument("--name", help="run name under runs/")
+        p.add_argument("--quiet", action="store_true", help="no progress bars")
+    tune_p, sweep_p = sub.choices["tune"], sub.choices["sweep"]
+    tune_p.add_argument(
+        "--schemes", nargs="+", choices=SCHEMES, default=["force_position", "position_position"]
+    )
+    tune_p.add_argument("--preset", choices=[*DAMPING_CASES, "all"], default="all")
+    tune_p.add_argument("--steps", type=_positive(int), default=30)
+    tune_p.add_argument("--optimizer", choices=["lbfgs", "adam"], default="lbfgs")
+    tune_p.set_defaults(run=_tune)
+    sweep_p.add_argument("--scheme", choices=SCHEMES, default="force_position")
+    sweep_p.add_argument("--omega-min", type=_positive(float), default=10.0)
+    sweep_p.add_argument("--omega-max", type=_positive(float), default=300.0)
+    sweep_p.add_argument("--zeta-min", type=_positive(float), default=0.1)
+    sweep_p.add_argument("--zeta-max", type=_positive(float), default=5.0)
+    sweep_p.add_argument("--n-omega", type=_positive(int), default=24)
+    sweep_p.add_argument("--n-zeta", type=_positive(int), default=16)
+    sweep_p.add_argument("--chunk-size", type=_positive(int), default=256)
+    sweep_p.set_defaults(run=_sweep)
     return parser
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    if not args.float32:
+        import jax
+
+        # The command line is an application: it picks float64 unless told otherwise.
+        # (Importing the dajax package never changes JAX's configuration.)
+        jax.config.update("jax_enable_x64", True)
     try:
         return args.run(args)
     except ValueError as err:

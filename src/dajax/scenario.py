@@ -49,7 +49,8 @@ class Scenario:
             raise ValueError(
                 f"Scenario.horizon={self.horizon} is shorter than one step dt={self.dt}"
             )
-        if is_concrete(self.motion_time) and float(self.motion_time) > self.horizon:
+        # (with a float32 margin: motion_time is an array, horizon a Python float)
+        if is_concrete(self.motion_time) and float(self.motion_time) > self.horizon * (1 + 1e-6):
             raise ValueError(
                 f"Scenario.horizon={self.horizon} s is shorter than the motion "
                 f"(motion_time={float(self.motion_time)} s)"

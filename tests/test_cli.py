@@ -1,0 +1,48 @@
+"""The dajax command line, end to end on short horizons, in subprocesses."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+
+def run_cli(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", "dajax.cli", *args], capture_output=True,
+                          text=True, timeout=timeout)
+
+
+def test_simulate_prints_metrics():
+    proc = run_cli("simulate", "--case", "critical", "--horizon", "0.3")
+    assert proc.returncode == 0, proc.stderr
+    assert "[critical]" in proc.stdout and "tracking_rms" in proc.stdout
+
+
+def test_sweep_writes_a_run_folder(tmp_path):
+    out = tmp_path / "sweep"
+    proc = run_cli("sweep", "--horizon", "0.2", "--n-omega", "3", "--n-zeta", "2", "--out",
+                   str(out), "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads((out / "sweep.json").read_text())
+    assert len(data["cost"]) == 3 and len(data["cost"][0]) == 2
+    config = json.loads((out / "config.json").read_text())
+    assert {"dajax", "jax", "optax"} <= set(config["versions"])
+    assert (out / "heatmap.png").stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (("simulate", "--scheme", "hybrid"), "invalid choice: 'hybrid'"),
+        (("simulate", "--case", "soft"), "invalid choice: 'soft'"),
+        (("simulate", "--dt", "-1"), "Scenario.dt must be finite and > 0"),
+        (("sweep", "--n-omega", "0"), "must be > 0"),
+        (("sweep", "--omega-min", "-5"), "must be > 0"),
+        (("tune", "--steps", "-3"), "must be > 0"),
+    ],
+)
+def test_bad_arguments_exit_nonzero_without_traceback(args, message):
+    proc = run_cli(*args)
+    assert proc.returncode == 2
+    assert message in proc.stderr
+    assert "Traceback" not in proc.stderr
