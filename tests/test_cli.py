@@ -8,8 +8,9 @@ import pytest
 
 
 def run_cli(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", "dajax.cli", *args], capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "dajax.cli", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def test_simulate_prints_metrics():
@@ -20,8 +21,9 @@ def test_simulate_prints_metrics():
 
 def test_sweep_writes_a_run_folder(tmp_path):
     out = tmp_path / "sweep"
-    proc = run_cli("sweep", "--horizon", "0.2", "--n-omega", "3", "--n-zeta", "2", "--out",
-                   str(out), "--quiet")
+    proc = run_cli(
+        "sweep", "--horizon", "0.2", "--n-omega", "3", "--n-zeta", "2", "--out", str(out), "--quiet"
+    )
     assert proc.returncode == 0, proc.stderr
     data = json.loads((out / "sweep.json").read_text())
     assert len(data["cost"]) == 3 and len(data["cost"][0]) == 2
