@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._pytree import pytree_dataclass, set_field
 from ._validate import positive_array
@@ -42,14 +43,37 @@ class Gains:
         In the position schemes the follower loop is ``K_fp K_pp`` and ``K_fd K_pp``, so
         ``K_pp`` (shape (3,)) is needed; it defaults to :func:`paper_system` for ``scheme``.
         """
-        check_scheme(scheme)
         (wb, zb), (wf, zf) = leader, follower
-        kp_f, kd_f = _second_order(wf, zf)
-        if scheme not in FORCE_SCHEMES:
-            K_pp = paper_system(scheme).K_pp if K_pp is None else positive_array("K_pp", K_pp, (3,))
-            kp_f, kd_f = kp_f / K_pp, kd_f / K_pp
-        kp_b, kd_b = _second_order(wb, zb)
-        return cls(K_pb=kp_b, K_db=kd_b, K_pf=kp_f, K_df=kd_f)
+        checked = [
+            positive_array(n, v, jnp.shape(v))
+            for n, v in (("omega", wb), ("zeta", zb), ("omega", wf), ("zeta", zf))
+        ]
+        return cls(**damping_fields(*checked, scheme=scheme, K_pp=K_pp))
+
+    @classmethod
+    def batch(cls, K_pb, K_db, K_pf, K_df) -> Gains:
+        """B gain sets in one Gains whose leaves have shape (B, 3) (for sweeps).
+
+        Raises ``ValueError`` naming the first gain set with a non-finite or non-positive entry.
+        """
+        fields = dict(K_pb=K_pb, K_db=K_db, K_pf=K_pf, K_df=K_df)
+        for name, value in fields.items():
+            value = np.asarray(value)
+            if value.ndim != 2 or value.shape[1] != 3 or value.shape[0] == 0:
+                raise ValueError(
+                    f"batched Gains.{name} must have shape (B, 3) with B >= 1, "
+                    f"got shape {value.shape}"
+                )
+            bad = ~(np.isfinite(value) & (value > 0))
+            if bad.any():
+                i = int(np.argwhere(bad)[0, 0])
+                raise ValueError(
+                    f"Gains.{name} must be finite and > 0; gain set {i} has {value[i].tolist()}"
+                )
+        gains = object.__new__(cls)  # leaves of shape (B, 3): bypass the (3,) check
+        for name, value in fields.items():
+            set_field(gains, name, jnp.asarray(value))
+        return gains
 
     def to_dict(self) -> dict[str, list[float]]:
         """Plain lists, for JSON."""
@@ -65,10 +89,32 @@ class Gains:
         return cls(**data)
 
 
-def _second_order(omega, zeta) -> tuple[jax.Array, jax.Array]:
-    omega = jnp.broadcast_to(positive_array("omega", omega, jnp.shape(omega)), (3,))
-    zeta = jnp.broadcast_to(positive_array("zeta", zeta, jnp.shape(zeta)), (3,))
-    return omega**2, 2.0 * zeta * omega
+def damping_fields(
+    leader_omega,
+    leader_zeta,
+    follower_omega,
+    follower_zeta,
+    *,
+    scheme: str = "force_position",
+    K_pp=None,
+) -> dict[str, jax.Array]:
+    """The four gain diagonals from (omega, zeta) of each loop, broadcast to a trailing axis
+    of 3: ``k_p = omega^2``, ``k_d = 2 zeta omega``, and the follower's gains divided by
+    ``K_pp`` in the position schemes (default: :func:`paper_system`'s for ``scheme``).
+    Inputs of shape () or (3,) give (3,); shape (B, 1) gives (B, 3). No value checks."""
+    check_scheme(scheme)
+    K = jnp.ones(3)
+    if scheme not in FORCE_SCHEMES:
+        K = paper_system(scheme).K_pp if K_pp is None else positive_array("K_pp", K_pp, (3,))
+
+    def loop(omega, zeta):
+        omega, zeta = jnp.asarray(omega), jnp.asarray(zeta)
+        shape = jnp.broadcast_shapes(omega.shape, zeta.shape, (3,))
+        return jnp.broadcast_to(omega**2, shape), jnp.broadcast_to(2.0 * zeta * omega, shape)
+
+    kp_b, kd_b = loop(leader_omega, leader_zeta)
+    kp_f, kd_f = loop(follower_omega, follower_zeta)
+    return dict(K_pb=kp_b, K_db=kd_b, K_pf=kp_f / K, K_df=kd_f / K)
 
 
 def paper_gains(case: str, scheme: str = "force_position") -> Gains:

@@ -146,14 +146,24 @@ def check_start(system: DualArm, scenario: Scenario, model: DualArm | None = Non
         )
 
 
-def _plant_rates(system: DualArm, x: jax.Array, tau_a: jax.Array, tau_b: jax.Array):
-    """Time derivative (12,) of the plant state ``x`` under torques ``tau_a``, ``tau_b``."""
+def _contact(system: DualArm, q_a: jax.Array, q_b: jax.Array):
+    """The plant's contact wrench (3,) and the Jacobians ``J_a``, ``J_c`` (3, 3)."""
+    return (
+        contact_wrench(system, q_a, q_b),
+        pose_jacobian(system.follower.lengths, q_a),
+        contact_jacobian(system, q_b),
+    )
+
+
+def _plant_rates(system: DualArm, x: jax.Array, tau_a, tau_b, contact) -> jax.Array:
+    """Time derivative (12,) of the plant state ``x`` under torques ``tau_a``, ``tau_b``;
+    ``contact = _contact(system, q_a, q_b)`` at the same state."""
     q_a, qd_a, q_b, qd_b = x[0:3], x[3:6], x[6:9], x[9:12]
-    w = contact_wrench(system, q_a, q_b)
+    w, J_a, J_c = contact
     H_a, b_a = follower_dynamics(system, q_a, qd_a)
     H_b, b_b = leader_dynamics(system, q_b, qd_b)
-    qdd_a = solve3(H_a, tau_a - pose_jacobian(system.follower.lengths, q_a).T @ w - b_a)
-    qdd_b = solve3(H_b, tau_b + contact_jacobian(system, q_b).T @ w - b_b)
+    qdd_a = solve3(H_a, tau_a - J_a.T @ w - b_a)
+    qdd_b = solve3(H_b, tau_b + J_c.T @ w - b_b)
     return jnp.concatenate([qd_a, qdd_a, qd_b, qdd_b])
 
 
@@ -163,14 +173,13 @@ def _vector_field(system, model, gains, scenario, scheme, qr0, qrf):
     def field(t, x):
         q_a, qd_a, q_b, qd_b = x[0:3], x[3:6], x[6:9], x[9:12]
         ref = leader_reference(qr0, qrf, scenario.motion_time, t)
-        w = contact_wrench(system, q_a, q_b)
-        J_a = pose_jacobian(system.follower.lengths, q_a)
-        J_c = contact_jacobian(system, q_b)
+        contact = w, J_a, J_c = _contact(system, q_a, q_b)
         sensed = Measurement(q_a, qd_a, q_b, qd_b, w, system.K_pp * (J_a @ qd_a - J_c @ qd_b))
         v = leader_command(gains, ref, q_b, qd_b)
         tau_b, fb_b = leader_torque(model, v, ref, q_b, qd_b)
         tau_a, fb_a = follower_torque(scheme, model, gains, scenario.w_d, v, sensed)
-        return _plant_rates(system, x, tau_a, tau_b), (w, tau_a, tau_b, fb_a, fb_b, ref.q)
+        xdot = _plant_rates(system, x, tau_a, tau_b, contact)
+        return xdot, (w, tau_a, tau_b, fb_a, fb_b, ref.q)
 
     return field
 
@@ -194,7 +203,7 @@ def passive_rollout(system: DualArm, x0: jax.Array, dt: float, n_steps: int) -> 
     zero = jnp.zeros(3, x0.dtype)
 
     def field(t, x):
-        return _plant_rates(system, x, zero, zero), None
+        return _plant_rates(system, x, zero, zero, _contact(system, x[0:3], x[6:9])), None
 
     def step(x, _):
         x_new, _ = _rk4_step(field, 0.0, x, dt)

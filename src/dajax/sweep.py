@@ -12,10 +12,10 @@ import numpy as np
 
 from ._progress import Progress
 from .cost import TERMS, CostWeights, cost_terms
-from .gains import Gains
+from .gains import Gains, damping_fields
 from .scenario import Scenario
 from .simulation import _rollout, check_start
-from .system import FORCE_SCHEMES, DualArm, check_scheme
+from .system import DualArm, check_scheme
 
 
 class SweepResult(NamedTuple):
@@ -71,26 +71,9 @@ def damping_grid(
             raise ValueError(f"{name} must be a non-empty 1-D range, got {a!r}")
         if not np.all(np.isfinite(a)) or not np.all(a > 0):
             raise ValueError(f"{name} must be finite and > 0, got {a!r}")
-    wb, zb, wf, zf = (g.ravel() for g in np.meshgrid(*axes, indexing="ij"))
-    kp_b, kd_b = wb**2, 2 * zb * wb
-    kp_f, kd_f = wf**2, 2 * zf * wf
-    if scheme not in FORCE_SCHEMES:
-        from .system import paper_system
-
-        K = np.asarray(paper_system(scheme).K_pp if K_pp is None else K_pp, float)
-    else:
-        K = np.ones(3)
-    col = lambda v: np.repeat(v[:, None], 3, axis=1)  # noqa: E731
-    gains = jax.tree.unflatten(
-        jax.tree.structure(Gains.from_damping((1.0, 1.0), (1.0, 1.0))),
-        [
-            jnp.asarray(col(kp_b)),
-            jnp.asarray(col(kd_b)),
-            jnp.asarray(col(kp_f) / K),
-            jnp.asarray(col(kd_f) / K),
-        ],
-    )
-    return gains, tuple(a.size for a in axes)
+    grids = (g.ravel()[:, None] for g in np.meshgrid(*axes, indexing="ij"))
+    fields = damping_fields(*grids, scheme=scheme, K_pp=K_pp)
+    return Gains.batch(**fields), tuple(a.size for a in axes)
 
 
 def _evaluate(system, gains, scenario, model, weights, scheme):
@@ -109,16 +92,7 @@ def _evaluate_batch(system, gains, scenario, model, weights, scheme):
 
 def _check_batch(gains_batch: Gains) -> int:
     n = batch_size(gains_batch)
-    if n == 0:
-        raise ValueError("the gains batch is empty")
-    for name in ("K_pb", "K_db", "K_pf", "K_df"):
-        values = np.asarray(getattr(gains_batch, name))
-        if not np.all(np.isfinite(values)) or not np.all(values > 0):
-            bad = np.argwhere(~(np.isfinite(values) & (values > 0)))[0]
-            raise ValueError(
-                f"Gains.{name} must be finite and > 0; gain set {bad[0]} has "
-                f"{values[bad[0]].tolist()}"
-            )
+    Gains.batch(*(getattr(gains_batch, k) for k in ("K_pb", "K_db", "K_pf", "K_df")))
     return n
 
 
