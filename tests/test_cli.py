@@ -48,3 +48,48 @@ def test_bad_arguments_exit_nonzero_without_traceback(args, message):
     assert proc.returncode == 2
     assert message in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path):
+    import dajax
+
+    out = tmp_path / "tune"
+    args = (
+        "tune",
+        "--horizon",
+        "0.2",
+        "--steps",
+        "2",
+        "--preset",
+        "critical",
+        "--schemes",
+        "force_position",
+        "--out",
+        str(out),
+        "--quiet",
+    )
+    proc = run_cli(*args)
+    assert proc.returncode == 0, proc.stderr
+    assert "force_position-critical" in proc.stdout and "tracking RMS" in proc.stdout
+    gains = dajax.Gains.from_dict(
+        json.loads((out / "gains_force_position-critical.json").read_text())
+    )
+    assert gains.K_pf.shape == (3,)
+    history = (out / "history_force_position-critical.csv").read_text().splitlines()
+    assert history[0].startswith("step,cost,") and len(history) == 3
+    config = json.loads((out / "config.json").read_text())
+    assert config["steps"] == 2 and "optax" in config["versions"]
+    assert (out / "before_after_force_position-critical.png").stat().st_size > 1000
+    # A finished run resumes to the same table without tuning again.
+    again = run_cli("tune", "--resume", str(out), "--quiet")
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.split("run folder")[0] == proc.stdout.split("run folder")[0]
+
+
+@pytest.mark.parametrize("content", [None, "{not json", '{"schemes": []}'])
+def test_resume_of_a_missing_or_corrupt_run_is_a_clear_error(tmp_path, content):
+    if content is not None:
+        (tmp_path / "config.json").write_text(content)
+    proc = run_cli("tune", "--resume", str(tmp_path))
+    assert proc.returncode == 2
+    assert "--resume" in proc.stderr and "Traceback" not in proc.stderr

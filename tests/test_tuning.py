@@ -45,7 +45,14 @@ def test_cost_terms_on_a_hand_computable_trajectory():
     terms = cost_terms(_fake_trajectory())
     # (2 mm / 1 mm)^2 + (0.01 / 0.01)^2 = 5; |(3, 4)|^2 / 1 N^2 = 25; (0.2 / 0.1)^2 = 4;
     # (10 / 10)^2 = 1; no divergence.
-    expected = {"tracking": 5.0, "force": 25.0, "moment": 4.0, "effort": 1.0, "divergence": 0.0}
+    expected = {
+        "tracking": 5.0,
+        "force": 25.0,
+        "moment": 4.0,
+        "effort": 1.0,
+        "torque_rate": 0.0,
+        "divergence": 0.0,
+    }
     for name, value in expected.items():
         assert float(terms[name]) == pytest.approx(value, rel=1e-9), name
     weights = CostWeights(tracking=2.0, force=0.5, moment=1.0, effort=3.0)
@@ -53,6 +60,10 @@ def test_cost_terms_on_a_hand_computable_trajectory():
     # Desired wrench (3, 4, 0.2) removes the force and moment terms.
     terms = cost_terms(_fake_trajectory(), w_d=jnp.array([3.0, 4.0, 0.2]))
     assert float(terms["force"]) == 0.0 and float(terms["moment"]) == 0.0
+    # A leader feedback torque ramping at 300 N m/s is one unit of torque_rate.
+    ramp = _fake_trajectory()
+    ramp = ramp._replace(tau_fb_b=jnp.zeros((11, 3)).at[:, 1].set(300.0 * ramp.t))
+    assert float(cost_terms(ramp)["torque_rate"]) == pytest.approx(1.0, rel=1e-9)
     # Diverged at sample 3 of 11: 8/11 of the horizon lost.
     assert float(cost_terms(_fake_trajectory(diverged_step=3))["divergence"]) == pytest.approx(
         8 / 11
@@ -150,3 +161,34 @@ def test_adam_tuner_lowers_the_cost():
     )
     assert result.final_cost < result.initial_cost
     assert len(result.history["cost"]) >= 1
+
+
+def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
+    from dajax.runs import load_checkpoint, save_checkpoint
+
+    # Same problem as the L-BFGS test above, so the compiled step is reused.
+    scenario, system = SHORT, dajax.paper_system()
+    start = dajax.paper_gains("overdamped")
+    common = dict(optimizer="lbfgs", rtol=0.0)
+    full = tune(system, scenario, start, "force_position", steps=4, **common)
+    path = tmp_path / "checkpoint.pkl"
+    tune(
+        system,
+        scenario,
+        start,
+        "force_position",
+        steps=2,
+        **common,
+        on_step=lambda ck: save_checkpoint(path, ck),
+    )
+    resumed = tune(
+        system, scenario, start, "force_position", steps=4, **common, resume=load_checkpoint(path)
+    )
+    for name in ("K_pb", "K_db", "K_pf", "K_df"):
+        np.testing.assert_array_equal(getattr(full.gains, name), getattr(resumed.gains, name))
+    for key, values in full.history.items():
+        np.testing.assert_array_equal(values, resumed.history[key], err_msg=key)
+    assert len(full.history["cost"]) == 4
+    path.write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="corrupt checkpoint"):
+        load_checkpoint(path)

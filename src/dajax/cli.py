@@ -60,38 +60,76 @@ def _run_folder(args, command: str):
     return Path("runs") / (args.name or f"{command}-{time.strftime('%Y%m%d-%H%M%S')}")
 
 
-def _tune(args) -> int:
+def _tune_config(args) -> tuple:
+    """(folder, config) of a new run, or of the run named by ``--resume``."""
+    import json
+    from pathlib import Path
+
+    from .runs import versions, write_json
+
+    if args.resume:
+        folder = Path(args.resume)
+        try:
+            config = json.loads((folder / "config.json").read_text())
+            keys = {"schemes", "presets", "steps", "optimizer", "horizon", "dt"}
+            if not isinstance(config, dict) or not keys <= set(config):
+                raise ValueError(f"missing {sorted(keys - set(config))}")
+        except FileNotFoundError:
+            raise ValueError(f"--resume {folder}: not a tune run folder (no config.json)") from None
+        except (ValueError, TypeError) as err:
+            raise ValueError(f"--resume {folder}: corrupt config.json ({err})") from None
+        return folder, config
     from .cost import CostWeights
-    from .gains import paper_gains
+    from .system import paper_system
+
+    folder = _run_folder(args, "tune")
+    config = {
+        "command": "tune",
+        "schemes": args.schemes,
+        "presets": list(DAMPING_CASES) if args.preset == "all" else [args.preset],
+        "steps": args.steps,
+        "optimizer": args.optimizer,
+        "horizon": args.horizon,
+        "dt": args.dt,
+        "scenario": _scenario(args),
+        "weights": CostWeights(),
+        "systems": {s: paper_system(s) for s in args.schemes},
+        "versions": versions(),
+    }
+    write_json(folder / "config.json", config)
+    return folder, config
+
+
+def _tune(args) -> int:
+    import json
+
+    from .cost import CostWeights
+    from .gains import Gains, paper_gains
     from .metrics import trajectory_metrics
     from .plot import before_after_figure, save_figure, tuning_history_figure
-    from .runs import versions, write_history_csv, write_json
+    from .runs import load_checkpoint, save_checkpoint, write_history_csv, write_json
+    from .scenario import paper_scenario
     from .simulation import rollout
     from .system import paper_system
     from .tune import tune
 
-    scenario, weights = _scenario(args), CostWeights()
-    folder = _run_folder(args, "tune")
-    cases = list(DAMPING_CASES) if args.preset == "all" else [args.preset]
-    write_json(
-        folder / "config.json",
-        {
-            "command": "tune",
-            "schemes": args.schemes,
-            "presets": cases,
-            "steps": args.steps,
-            "optimizer": args.optimizer,
-            "scenario": scenario,
-            "weights": weights,
-            "systems": {s: paper_system(s) for s in args.schemes},
-            "versions": versions(),
-        },
+    folder, config = _tune_config(args)
+    horizon = float(config["horizon"])
+    scenario = paper_scenario(
+        horizon=horizon, dt=float(config["dt"]), motion_time=min(2.0, horizon)
     )
+    weights = CostWeights()
     rows = []
-    for scheme in args.schemes:
+    for scheme in config["schemes"]:
         system = paper_system(scheme)
-        for case in cases:
+        for case in config["presets"]:
             label = f"{scheme}-{case}"
+            done = folder / f"result_{label}.json"
+            if done.exists():  # finished before an interruption
+                rows.append(json.loads(done.read_text()))
+                continue
+            checkpoint = folder / f"checkpoint_{label}.pkl"
+            resume = load_checkpoint(checkpoint) if checkpoint.exists() else None
             start = paper_gains(case, scheme)
             result = tune(
                 system,
@@ -99,14 +137,16 @@ def _tune(args) -> int:
                 start,
                 scheme,
                 weights=weights,
-                steps=args.steps,
-                optimizer=args.optimizer,
+                steps=int(config["steps"]),
+                optimizer=config["optimizer"],
                 progress=not args.quiet,
+                resume=resume,
+                on_step=lambda ck, path=checkpoint: save_checkpoint(path, ck),
             )
             write_json(folder / f"gains_{label}.json", result.gains.to_dict())
             write_history_csv(folder / f"history_{label}.csv", result.history)
             before = rollout(system, start, scenario, scheme)
-            after = rollout(system, result.gains, scenario, scheme)
+            after = rollout(system, Gains.from_dict(result.gains.to_dict()), scenario, scheme)
             save_figure(
                 before_after_figure(before, after, title=label),
                 folder / f"before_after_{label}.png",
@@ -114,36 +154,29 @@ def _tune(args) -> int:
             save_figure(
                 tuning_history_figure(result.history, title=label), folder / f"history_{label}.png"
             )
-            mb, ma = (
-                trajectory_metrics(before, scenario.w_d),
-                trajectory_metrics(after, scenario.w_d),
-            )
-            rows.append((label, result.initial_cost, result.final_cost, mb, ma, result.message))
+            row = {
+                "run": label,
+                "initial_cost": result.initial_cost,
+                "final_cost": result.final_cost,
+                "before": trajectory_metrics(before, scenario.w_d),
+                "after": trajectory_metrics(after, scenario.w_d),
+                "message": result.message,
+            }
+            write_json(done, row)
+            rows.append(row)
     print(
         f"\n{'run':<32} {'cost':>21} {'tracking RMS [mm]':>21} {'force RMS [N]':>19} "
         f"{'settling [s]':>17}"
     )
-    for label, c0, c1, mb, ma, _ in rows:
+    for r in rows:
+        mb, ma = r["before"], r["after"]
         print(
-            f"{label:<32} {c0:>9.4g} -> {c1:<9.4g} "
+            f"{r['run']:<32} {r['initial_cost']:>9.4g} -> {r['final_cost']:<9.4g} "
             f"{1e3 * mb['tracking_rms']:>9.3g} -> {1e3 * ma['tracking_rms']:<9.3g} "
             f"{mb['force_rms']:>8.3g} -> {ma['force_rms']:<8.3g} "
             f"{mb['force_settling']:>6.3g} -> {ma['force_settling']:<6.3g}"
         )
-    write_json(
-        folder / "summary.json",
-        [
-            {
-                "run": label,
-                "initial_cost": c0,
-                "final_cost": c1,
-                "before": mb,
-                "after": ma,
-                "message": msg,
-            }
-            for label, c0, c1, mb, ma, msg in rows
-        ],
-    )
+    write_json(folder / "summary.json", rows)
     print(f"\nrun folder: {folder}")
     return 0
 
@@ -249,6 +282,7 @@ def build_parser() -> argparse.ArgumentParser:
     tune_p.add_argument("--preset", choices=[*DAMPING_CASES, "all"], default="all")
     tune_p.add_argument("--steps", type=_positive(int), default=30)
     tune_p.add_argument("--optimizer", choices=["lbfgs", "adam"], default="lbfgs")
+    tune_p.add_argument("--resume", metavar="RUN", help="continue an interrupted run folder")
     tune_p.set_defaults(run=_tune)
     sweep_p.add_argument("--scheme", choices=SCHEMES, default="force_position")
     sweep_p.add_argument("--omega-min", type=_positive(float), default=10.0)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from ._pytree import pytree_dataclass
 
-TERMS = ("tracking", "force", "moment", "effort", "divergence")
+TERMS = ("tracking", "force", "moment", "effort", "torque_rate", "divergence")
 
 
 @pytree_dataclass
@@ -26,12 +26,14 @@ class CostWeights:
     force: float = 1.0
     moment: float = 1.0
     effort: float = 1.0
+    torque_rate: float = 1.0
     divergence: float = 1e3
     position_scale: float = 1e-3  # m
     orientation_scale: float = 1e-2  # rad
     force_scale: float = 1.0  # N
     moment_scale: float = 0.1  # N m
     torque_scale: float = 10.0  # N m
+    torque_rate_scale: float = 300.0  # N m / s
 
 
 def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict[str, jax.Array]:
@@ -41,6 +43,8 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
     force: mean |(fx, fy) - (fx, fy)_d|^2 / force_scale^2;  moment: likewise for m.
     effort: mean (|tau_fb_a|^2 + |tau_fb_b|^2) / torque_scale^2, the feedback torque beyond the
     model-based feedforward (what the gains add).
+    torque_rate: mean |d tau_fb / dt|^2 / torque_rate_scale^2 over both arms (forward
+    differences between samples): what a motor's bandwidth pays for fast feedback.
     divergence: the fraction of the horizon lost to divergence (0 for a clean run).
     ``w_d`` is the desired wrench (3,), default zero.
     """
@@ -50,6 +54,8 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
     dphi = tr.x_obj[:, 2] - tr.x_obj_ref[:, 2]
     dw = tr.wrench if w_d is None else tr.wrench - w_d
     n = tr.t.shape[0]
+    fb = jnp.concatenate([tr.tau_fb_a, tr.tau_fb_b], axis=1)
+    fb_rate = jnp.diff(fb, axis=0) / (tr.t[1] - tr.t[0])
     lost = jnp.where(tr.diverged, (n - jnp.maximum(tr.diverged_step, 0)) / n, 0.0)
     return {
         "tracking": jnp.mean(jnp.sum(dp**2, axis=1)) / weights.position_scale**2
@@ -58,6 +64,7 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
         "moment": jnp.mean(dw[:, 2] ** 2) / weights.moment_scale**2,
         "effort": jnp.mean(jnp.sum(tr.tau_fb_a**2 + tr.tau_fb_b**2, axis=1))
         / weights.torque_scale**2,
+        "torque_rate": jnp.mean(jnp.sum(fb_rate**2, axis=1)) / weights.torque_rate_scale**2,
         "divergence": lost.astype(tr.t.dtype),
     }
 

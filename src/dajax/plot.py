@@ -569,6 +569,34 @@ def before_after_figure(
 # --------------------------------------------------------------------------- saving
 
 
+def budget_figure(
+    panels: dict[str, dict[str, tuple]],
+    title: str | None = None,
+    reference: dict[str, float] | None = None,
+) -> Figure:
+    """Best cost so far against the rollouts spent, one panel per problem.
+
+    ``panels[problem][method] = (rollouts, best_cost)`` (1-D arrays); ``reference[problem]``
+    is an optional horizontal line (e.g. a dense sweep's best cost).
+    """
+    fig = _figure((4.2 * len(panels), 3.8))
+    axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
+    for ax, (problem, curves) in zip(axes, panels.items()):
+        for method, (rollouts, best) in curves.items():
+            ax.step(_arr(rollouts), _arr(best), where="post", lw=1.6, label=method)
+        if reference and problem in reference:
+            ax.axhline(reference[problem], color="0.3", ls=":", lw=1.2, label="dense sweep best")
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("rollout-equivalents spent")
+        ax.set_ylabel("best cost so far")
+        ax.set_title(problem)
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle(title or "best cost against budget")
+    return fig
+
+
 def save_figure(fig: Figure, path) -> Path:
     """Write ``fig`` to ``path`` as a PNG at 120 dpi and close it; returns ``path`` as a Path.
 

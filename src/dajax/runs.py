@@ -12,6 +12,7 @@ import dataclasses
 import io
 import json
 import os
+import pickle
 import tempfile
 from pathlib import Path
 
@@ -20,12 +21,18 @@ import numpy as np
 
 def atomic_write_text(path, text: str) -> Path:
     """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
+    return atomic_write_bytes(path, text.encode())
+
+
+def atomic_write_bytes(path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` through a temporary file and ``os.replace``: a reader sees
+    the old file or the new one, never a part."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
@@ -76,3 +83,27 @@ def versions() -> dict[str, str]:
         "optax": optax.__version__,
         "numpy": np.__version__,
     }
+
+
+def save_checkpoint(path, checkpoint) -> Path:
+    """Write a :class:`~dajax.tune.TuneCheckpoint` (arrays pulled to the host) atomically."""
+    import jax
+
+    return atomic_write_bytes(path, pickle.dumps(jax.device_get(checkpoint)))
+
+
+def load_checkpoint(path):
+    """Read a checkpoint written by :func:`save_checkpoint`. Checkpoints are pickles: load
+    only run folders you (or dajax) wrote. Raises ``ValueError`` if it is missing or corrupt."""
+    from .tune import TuneCheckpoint
+
+    path = Path(path)
+    try:
+        checkpoint = pickle.loads(path.read_bytes())
+    except FileNotFoundError as err:
+        raise ValueError(f"no checkpoint at {path}") from err
+    except Exception as err:  # truncated or foreign file
+        raise ValueError(f"corrupt checkpoint {path}: {err}") from err
+    if not isinstance(checkpoint, TuneCheckpoint):
+        raise ValueError(f"corrupt checkpoint {path}: holds a {type(checkpoint).__name__}")
+    return checkpoint

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import functools
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -37,6 +39,20 @@ class TuneResult(NamedTuple):
     message: str
 
 
+class TuneCheckpoint(NamedTuple):
+    """Everything :func:`tune` needs to continue: steps done, log-gains, optimiser state,
+    history (lists), the best log-gains and cost so far, and the stopping counters."""
+
+    step: int
+    params: Gains
+    opt_state: object
+    history: dict
+    best_params: Gains
+    best_cost: float
+    quiet: int
+    skipped: int
+
+
 def _log_gains(gains: Gains) -> Gains:
     return jax.tree.map(jnp.log, gains)
 
@@ -57,7 +73,10 @@ def make_objective(system, scenario, scheme, *, weights=None, model=None):
     return objective
 
 
+@functools.cache
 def _optimizer(name_or_tx, learning_rate: float, max_step: float):
+    """``(transformation, needs_value_fn)``; cached, so that equal settings give the very same
+    (hashable) transformation and the jitted step is reused across :func:`tune` calls."""
     if isinstance(name_or_tx, optax.GradientTransformation):
         return name_or_tx, False
     if name_or_tx == "adam":
@@ -69,6 +88,35 @@ def _optimizer(name_or_tx, learning_rate: float, max_step: float):
         f"unknown optimizer {name_or_tx!r}; valid: {', '.join(OPTIMIZERS)} "
         "or an optax.GradientTransformation"
     )
+
+
+def _all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
+
+
+@partial(jax.jit, static_argnames=("scheme", "tx", "needs_value_fn"))
+def _tune_step(params, opt_state, problem, *, scheme, tx, needs_value_fn):
+    """One guarded optimiser step on log-gains; ``problem = (system, scenario, model, weights)``."""
+    system, scenario, model, weights = problem
+    objective = make_objective(system, scenario, scheme, weights=weights, model=model)
+    (value, terms), grad = jax.value_and_grad(objective, has_aux=True)(params)
+    finite = jnp.isfinite(value) & _all_finite(grad)
+    grad = jax.tree.map(lambda g: jnp.where(finite, g, 0.0), grad)
+    extra = {}
+    if needs_value_fn:
+        extra = dict(value=value, grad=grad, value_fn=lambda p: objective(p)[0])
+    updates, new_state = tx.update(grad, opt_state, params, **extra)
+    new_params = optax.apply_updates(params, updates)
+    ok = finite & _all_finite(new_params)
+    new_params = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_params, params)
+    new_state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_state, opt_state)
+    return new_params, new_state, value, terms, optax.tree.norm(grad), ok
+
+
+@partial(jax.jit, static_argnames=("scheme",))
+def _tune_cost(params, problem, *, scheme):
+    system, scenario, model, weights = problem
+    return make_objective(system, scenario, scheme, weights=weights, model=model)(params)
 
 
 def tune(
@@ -86,8 +134,8 @@ def tune(
     rtol: float = 1e-5,
     patience: int = 3,
     progress: bool = False,
-    callback=None,
-    resume_state=None,
+    on_step=None,
+    resume: TuneCheckpoint | None = None,
 ) -> TuneResult:
     """Minimise :func:`~dajax.cost.cost` over the 12 gains from ``init_gains``.
 
@@ -95,8 +143,9 @@ def tune(
     optax transformation. The step in log-gains is clipped to ``max_step`` (global norm).
     A non-finite cost or gradient never reaches the optimiser: that step is skipped and
     reported. Stops after ``steps`` steps or once the cost improved by less than ``rtol``
-    (relative) for ``patience`` steps in a row. ``callback(step, log_gains, opt_state,
-    history)`` runs after every step (checkpointing uses it).
+    (relative) for ``patience`` steps in a row. ``on_step(checkpoint)`` receives a
+    :class:`TuneCheckpoint` after every step; passing one back as ``resume`` continues the run
+    exactly where it stopped (same result as an uninterrupted run).
     """
     check_scheme(scheme)
     if not isinstance(init_gains, Gains):
@@ -106,76 +155,69 @@ def tune(
     check_start(system, scenario, model)
     weights = CostWeights() if weights is None else weights
     tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
-    objective = make_objective(system, scenario, scheme, weights=weights, model=model)
-    value_and_grad = jax.value_and_grad(objective, has_aux=True)
+    problem = (system, scenario, model, weights)
 
-    def value_fn(p):
-        return objective(p)[0]
-
-    @jax.jit
     def step_fn(params, opt_state):
-        (value, terms), grad = value_and_grad(params)
-        finite = jnp.isfinite(value) & jnp.all(
-            jnp.stack([jnp.all(jnp.isfinite(g)) for g in jax.tree_util.tree_leaves(grad)])
+        return _tune_step(
+            params, opt_state, problem, scheme=scheme, tx=tx, needs_value_fn=needs_value_fn
         )
-        grad = jax.tree.map(lambda g: jnp.where(finite, g, 0.0), grad)
-        extra = dict(value=value, grad=grad, value_fn=value_fn) if needs_value_fn else {}
-        updates, new_state = tx.update(grad, opt_state, params, **extra)
-        new_params = optax.apply_updates(params, updates)
-        ok = finite & jnp.all(
-            jnp.stack([jnp.all(jnp.isfinite(p)) for p in jax.tree_util.tree_leaves(new_params)])
-        )
-        new_params = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_params, params)
-        new_state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_state, opt_state)
-        gnorm = optax.tree.norm(grad)
-        return new_params, new_state, value, terms, gnorm, ok
 
-    @jax.jit
     def evaluate(params):
-        return objective(params)
+        return _tune_cost(params, problem, scheme=scheme)
 
-    if resume_state is None:
+    if resume is None:
         params = _log_gains(init_gains)
-        opt_state = tx.init(params)
-        history = {k: [] for k in ("cost", *TERMS, "grad_norm", "evaluations")}
-        start = 0
-    else:
-        params, opt_state, history, start = resume_state
-
+        resume = TuneCheckpoint(
+            step=0,
+            params=params,
+            opt_state=tx.init(params),
+            history={k: [] for k in ("cost", *TERMS, "grad_norm", "evaluations")},
+            best_params=params,
+            best_cost=np.inf,
+            quiet=0,
+            skipped=0,
+        )
+    ck = resume
+    params, opt_state, history = (
+        ck.params,
+        ck.opt_state,
+        {k: list(v) for k, v in ck.history.items()},
+    )
+    best_params, best_cost, quiet, skipped = ck.best_params, ck.best_cost, ck.quiet, ck.skipped
     evaluations = history["evaluations"][-1] if history["evaluations"] else 0
-    best_params = params
-    best_cost = min(history["cost"]) if history["cost"] else np.inf
-    quiet, converged, skipped = 0, False, 0
-    with Progress(steps, f"tune {scheme}", enabled=progress) as bar:
-        for k in range(start, steps):
+    converged = quiet >= patience
+    with Progress(steps - ck.step, f"tune {scheme}", enabled=progress) as bar:
+        for k in range(ck.step, steps):
+            if converged:
+                break
             new_params, new_state, value, terms, gnorm, ok = step_fn(params, opt_state)
             value = float(value)
             evaluations += 1 + (_linesearch_steps(new_state) if needs_value_fn else 0)
             _record(history, value, terms, float(gnorm), evaluations)
             if value < best_cost:
                 best_cost, best_params = value, params
-            if not bool(ok):
-                skipped += 1
+            skipped += not bool(ok)
             prev = history["cost"][-2] if len(history["cost"]) > 1 else np.inf
             quiet = quiet + 1 if abs(prev - value) <= rtol * abs(value) else 0
+            converged = quiet >= patience
             params, opt_state = new_params, new_state
             bar.update(1, f"cost {value:.4g}")
-            if callback is not None:
-                callback(k + 1, params, opt_state, history)
-            if quiet >= patience:
-                converged = True
-                break
+            if on_step is not None:
+                on_step(
+                    TuneCheckpoint(
+                        k + 1, params, opt_state, history, best_params, best_cost, quiet, skipped
+                    )
+                )
     # Score the last parameters too (the loop scores each step's parameters before the update).
-    final_value, final_terms = evaluate(params)
+    final_value, _ = evaluate(params)
     if float(final_value) < best_cost:
         best_cost, best_params = float(final_value), params
-    gains = _exp_gains(best_params)
     initial = history["cost"][0] if history["cost"] else float(final_value)
     msg = "converged" if converged else f"stopped after {steps} steps"
     if skipped:
         msg += f"; {skipped} step(s) had a non-finite cost or gradient and were skipped"
     return TuneResult(
-        gains=gains,
+        gains=_exp_gains(best_params),
         history={k: np.asarray(v) for k, v in history.items()},
         initial_cost=float(initial),
         final_cost=float(best_cost),

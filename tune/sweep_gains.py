@@ -1,0 +1,109 @@
+"""Dense isotropic sweep of all four loops' (omega, zeta) and the follower's heatmap.
+
+    python tune/sweep_gains.py --scheme force_position --per-axis 10 --out runs/sweep-fp
+
+Evaluates per_axis**4 gain sets (leader omega, zeta x follower omega, zeta, log-spaced over
+the box in tune/_setup.py) with dajax.sweep.sweep, writes sweep.json, and draws the
+(omega_f, zeta_f) heatmap at the best leader setting with the stability boundary (diverged
+cells) and, if --tuned points at a gains JSON, the gradient-tuned point.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import _setup  # noqa: F401  (must come before JAX)
+import numpy as np
+
+import dajax
+from dajax.plot import save_figure, sweep_heatmap
+from dajax.runs import versions, write_json
+from dajax.sweep import damping_grid, sweep
+
+
+def implied_damping(gains: dajax.Gains, scheme: str):
+    """Mean (omega, zeta) of the follower loop implied by (possibly anisotropic) gains."""
+    kp, kd = np.asarray(gains.K_pf), np.asarray(gains.K_df)
+    if scheme not in ("force_position", "force_position_decoupled"):
+        K = np.asarray(dajax.paper_system(scheme).K_pp)
+        kp, kd = kp * K, kd * K
+    omega = np.sqrt(kp)
+    return float(np.exp(np.mean(np.log(omega)))), float(np.exp(np.mean(np.log(kd / (2 * omega)))))
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scheme", default="force_position", choices=dajax.SCHEMES)
+    parser.add_argument("--per-axis", type=int, default=10)
+    parser.add_argument("--horizon", type=float, default=3.0)
+    parser.add_argument("--chunk-size", type=int, default=256)
+    parser.add_argument("--tuned", help="gains JSON of a tuned run to mark")
+    parser.add_argument("--out", default=None)
+    args = parser.parse_args(argv)
+
+    family = "force_position" if args.scheme.startswith("force") else "position_position"
+    (wb, zb), (wf, zf) = _setup.BOXES["leader"], _setup.BOXES[family]
+    n = args.per_axis
+    axes = [np.geomspace(*r, n) for r in (wb, zb, wf, zf)]
+    gains, shape = damping_grid(*axes, scheme=args.scheme)
+    scenario = dajax.paper_scenario(horizon=args.horizon, motion_time=min(2.0, args.horizon))
+    system = dajax.paper_system(args.scheme)
+    t0 = time.perf_counter()
+    result = sweep(system, scenario, gains, args.scheme, chunk_size=args.chunk_size, progress=True)
+    seconds = time.perf_counter() - t0
+
+    cost = result.cost.reshape(shape)
+    diverged = result.diverged.reshape(shape)
+    best = np.unravel_index(np.argmin(cost), shape)
+    best_point = {
+        k: float(a[i]) for k, a, i in zip(("omega_b", "zeta_b", "omega_f", "zeta_f"), axes, best)
+    }
+    interior = all(0 < i < n - 1 for i in best)
+    out = Path(args.out or f"runs/sweep-{args.scheme}")
+    summary = {
+        "scheme": args.scheme,
+        "gain_sets": int(cost.size),
+        "seconds": seconds,
+        "steps_per_second": cost.size * scenario.n_steps / seconds,
+        "devices": len(__import__("jax").local_devices()),
+        "best_cost": float(cost[best]),
+        "best": best_point,
+        "best_index": [int(i) for i in best],
+        "best_is_interior": interior,
+        "diverged": int(diverged.sum()),
+        "best_terms": {k: float(v.reshape(shape)[best]) for k, v in result.terms.items()},
+        "axes": {k: a for k, a in zip(("omega_b", "zeta_b", "omega_f", "zeta_f"), axes)},
+        "versions": versions(),
+    }
+    write_json(out / "sweep.json", summary)
+    np.savez_compressed(
+        out / "sweep_grid.npz",
+        cost=cost,
+        diverged=diverged,
+        **{f"term_{k}": v.reshape(shape) for k, v in result.terms.items()},
+    )
+
+    marker = None
+    if args.tuned:
+        tuned = dajax.Gains.from_dict(json.loads(Path(args.tuned).read_text()))
+        w, z = implied_damping(tuned, args.scheme)
+        marker = (w, z, "gradient-tuned (mean implied)")
+    sl = cost[best[0], best[1]]
+    div = diverged[best[0], best[1]]
+    fig = sweep_heatmap(
+        axes[2],
+        axes[3],
+        sl,
+        diverged=div,
+        boundary=div if div.any() and not div.all() else None,
+        marker=marker,
+        title=f"{args.scheme}: cost over (omega_f, zeta_f) at omega_b = "
+        f"{best_point['omega_b']:.3g}, zeta_b = {best_point['zeta_b']:.3g}",
+    )
+    save_figure(fig, out / "heatmap.png")
+    print(json.dumps({k: v for k, v in summary.items() if k not in ("axes", "versions")}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
