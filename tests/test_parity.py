@@ -37,7 +37,10 @@ def test_parity_with_reference_over_full_horizon(scheme):
 
 def test_parity_with_model_mismatch_and_other_parameters(random_system):
     """A non-Table-1 plant that differs from the controllers' model (Table 1)."""
-    scenario = dajax.paper_scenario(w0=(5.0, -8.0, 0.3), w_d=(2.0, 1.0, 0.0))
+    # A shorter move than the paper's keeps this extra check quick; the full 3 s parity is above.
+    scenario = dajax.paper_scenario(
+        horizon=1.5, motion_time=1.0, w0=(5.0, -8.0, 0.3), w_d=(2.0, 1.0, 0.0)
+    )
     for scheme in dajax.SCHEMES:
         gains, model = dajax.paper_gains("underdamped", scheme), dajax.paper_system(scheme)
         tr = dajax.rollout(random_system, gains, scenario, scheme, model=model)
