@@ -13,10 +13,12 @@ def run_cli(*args, timeout=600):
     )
 
 
-def test_simulate_prints_metrics():
-    proc = run_cli("simulate", "--case", "critical", "--horizon", "0.3")
+def test_simulate_prints_metrics_and_writes_plots(tmp_path):
+    proc = run_cli("simulate", "--case", "critical", "--horizon", "0.3", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     assert "[critical]" in proc.stdout and "tracking_rms" in proc.stdout
+    assert (tmp_path / "trajectory_critical.png").stat().st_size > 1000
+    assert json.loads((tmp_path / "metrics.json").read_text())["critical"]["diverged"] is False
 
 
 def test_sweep_writes_a_run_folder(tmp_path):

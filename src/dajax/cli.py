@@ -8,39 +8,64 @@ import sys
 from .gains import DAMPING_CASES
 from .system import SCHEMES
 
+_UNITS = {
+    "tracking_rms": "m",
+    "tracking_peak": "m",
+    "orientation_peak": "rad",
+    "force_rms": "N",
+    "force_peak": "N",
+    "moment_rms": "N m",
+    "force_settling": "s",
+    "torque_peak_a": "N m",
+    "torque_peak_b": "N m",
+}
+
 
 def _simulate(args) -> int:
     from .gains import paper_gains
     from .metrics import trajectory_metrics
-    from .scenario import paper_scenario
+    from .plot import damping_comparison_figure, save_figure, trajectory_figure
+    from .runs import versions, write_json
     from .simulation import rollout
     from .system import paper_system
 
-    scenario = paper_scenario(horizon=args.horizon, dt=args.dt, motion_time=min(2.0, args.horizon))
+    scenario, system = _scenario(args), paper_system(args.scheme)
+    folder = _run_folder(args, "simulate")
     print(
         f"dajax simulate: scheme={args.scheme} case={args.case} horizon={scenario.horizon} s "
         f"dt={scenario.dt} s"
     )
+    trajectories, metrics = {}, {}
     for case in DAMPING_CASES if args.case == "all" else [args.case]:
-        tr = rollout(
-            paper_system(args.scheme), paper_gains(case, args.scheme), scenario, args.scheme
-        )
-        m = trajectory_metrics(tr, scenario.w_d)
+        gains = paper_gains(case, args.scheme)
+        tr = trajectories[case] = rollout(system, gains, scenario, args.scheme)
+        m = metrics[case] = trajectory_metrics(tr, scenario.w_d)
         print(f"\n[{case}]")
         for key, value in m.items():
-            unit = {
-                "tracking_rms": "m",
-                "tracking_peak": "m",
-                "orientation_peak": "rad",
-                "force_rms": "N",
-                "force_peak": "N",
-                "moment_rms": "N m",
-                "force_settling": "s",
-                "torque_peak_a": "N m",
-                "torque_peak_b": "N m",
-            }.get(key, "")
             shown = f"{value:.6g}" if isinstance(value, float) else str(value)
-            print(f"  {key:<17} {shown} {unit}")
+            print(f"  {key:<17} {shown} {_UNITS.get(key, '')}")
+        save_figure(
+            trajectory_figure(tr, title=f"{args.scheme}, {case} gains"),
+            folder / f"trajectory_{case}.png",
+        )
+        write_json(folder / f"gains_{case}.json", gains.to_dict())
+    if len(trajectories) > 1:
+        save_figure(
+            damping_comparison_figure(trajectories, title=f"{args.scheme}: damping cases"),
+            folder / "damping_comparison.png",
+        )
+    write_json(
+        folder / "config.json",
+        {
+            "command": "simulate",
+            "scheme": args.scheme,
+            "system": system,
+            "scenario": scenario,
+            "versions": versions(),
+        },
+    )
+    write_json(folder / "metrics.json", metrics)
+    print(f"\nrun folder: {folder}")
     return 0
 
 
@@ -184,6 +209,7 @@ def _tune(args) -> int:
 def _sweep(args) -> int:
     import numpy as np
 
+    from .cost import CostWeights
     from .plot import save_figure, sweep_heatmap
     from .runs import versions, write_json
     from .sweep import damping_grid, sweep
@@ -199,6 +225,8 @@ def _sweep(args) -> int:
         {
             "command": "sweep",
             "scheme": args.scheme,
+            "system": paper_system(args.scheme),
+            "weights": CostWeights(),
             "omega": omega,
             "zeta": zeta,
             "scenario": scenario,
@@ -263,6 +291,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--case", choices=[*DAMPING_CASES, "all"], default="all")
     sim.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
     sim.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
+    sim.add_argument("--out", help="run folder for the plots (default runs/<name>)")
+    sim.add_argument("--name", help="run name under runs/")
     sim.set_defaults(run=_simulate)
 
     for name, help_ in (
