@@ -40,6 +40,7 @@ def main(argv=None):
     parser.add_argument("--chunk-size", type=int, default=256)
     parser.add_argument("--tuned", help="gains JSON of a tuned run to mark")
     parser.add_argument("--out", default=None)
+    parser.add_argument("--replot", action="store_true", help="redraw from the saved grid")
     args = parser.parse_args(argv)
 
     family = "force_position" if args.scheme.startswith("force") else "position_position"
@@ -49,40 +50,49 @@ def main(argv=None):
     gains, shape = damping_grid(*axes, scheme=args.scheme)
     scenario = dajax.paper_scenario(horizon=args.horizon, motion_time=min(2.0, args.horizon))
     system = dajax.paper_system(args.scheme)
-    t0 = time.perf_counter()
-    result = sweep(system, scenario, gains, args.scheme, chunk_size=args.chunk_size, progress=True)
-    seconds = time.perf_counter() - t0
-
-    cost = result.cost.reshape(shape)
-    diverged = result.diverged.reshape(shape)
-    best = np.unravel_index(np.argmin(cost), shape)
-    best_point = {
-        k: float(a[i]) for k, a, i in zip(("omega_b", "zeta_b", "omega_f", "zeta_f"), axes, best)
-    }
-    interior = all(0 < i < n - 1 for i in best)
     out = Path(args.out or f"runs/sweep-{args.scheme}")
-    summary = {
-        "scheme": args.scheme,
-        "gain_sets": int(cost.size),
-        "seconds": seconds,
-        "steps_per_second": cost.size * scenario.n_steps / seconds,
-        "devices": len(__import__("jax").local_devices()),
-        "best_cost": float(cost[best]),
-        "best": best_point,
-        "best_index": [int(i) for i in best],
-        "best_is_interior": interior,
-        "diverged": int(diverged.sum()),
-        "best_terms": {k: float(v.reshape(shape)[best]) for k, v in result.terms.items()},
-        "axes": {k: a for k, a in zip(("omega_b", "zeta_b", "omega_f", "zeta_f"), axes)},
-        "versions": versions(),
-    }
-    write_json(out / "sweep.json", summary)
-    np.savez_compressed(
-        out / "sweep_grid.npz",
-        cost=cost,
-        diverged=diverged,
-        **{f"term_{k}": v.reshape(shape) for k, v in result.terms.items()},
-    )
+    if args.replot:  # redraw from a finished sweep, e.g. to mark a tuned point
+        grid = np.load(out / "sweep_grid.npz")
+        cost, diverged = grid["cost"], grid["diverged"]
+        best = np.unravel_index(np.argmin(cost), shape)
+        best_point = json.loads((out / "sweep.json").read_text())["best"]
+    else:
+        t0 = time.perf_counter()
+        result = sweep(
+            system, scenario, gains, args.scheme, chunk_size=args.chunk_size, progress=True
+        )
+        seconds = time.perf_counter() - t0
+
+        cost = result.cost.reshape(shape)
+        diverged = result.diverged.reshape(shape)
+        best = np.unravel_index(np.argmin(cost), shape)
+        best_point = {
+            k: float(a[i])
+            for k, a, i in zip(("omega_b", "zeta_b", "omega_f", "zeta_f"), axes, best)
+        }
+        interior = all(0 < i < n - 1 for i in best)
+        summary = {
+            "scheme": args.scheme,
+            "gain_sets": int(cost.size),
+            "seconds": seconds,
+            "steps_per_second": cost.size * scenario.n_steps / seconds,
+            "devices": len(__import__("jax").local_devices()),
+            "best_cost": float(cost[best]),
+            "best": best_point,
+            "best_index": [int(i) for i in best],
+            "best_is_interior": interior,
+            "diverged": int(diverged.sum()),
+            "best_terms": {k: float(v.reshape(shape)[best]) for k, v in result.terms.items()},
+            "axes": {k: a for k, a in zip(("omega_b", "zeta_b", "omega_f", "zeta_f"), axes)},
+            "versions": versions(),
+        }
+        write_json(out / "sweep.json", summary)
+        np.savez_compressed(
+            out / "sweep_grid.npz",
+            cost=cost,
+            diverged=diverged,
+            **{f"term_{k}": v.reshape(shape) for k, v in result.terms.items()},
+        )
 
     marker = None
     if args.tuned:
@@ -102,7 +112,9 @@ def main(argv=None):
         f"{best_point['omega_b']:.3g}, zeta_b = {best_point['zeta_b']:.3g}",
     )
     save_figure(fig, out / "heatmap.png")
-    print(json.dumps({k: v for k, v in summary.items() if k not in ("axes", "versions")}, indent=1))
+    if not args.replot:
+        shown = {k: v for k, v in summary.items() if k not in ("axes", "versions")}
+        print(json.dumps(shown, indent=1))
 
 
 if __name__ == "__main__":
