@@ -95,3 +95,26 @@ def test_resume_of_a_missing_or_corrupt_run_is_a_clear_error(tmp_path, content):
     proc = run_cli("tune", "--resume", str(tmp_path))
     assert proc.returncode == 2
     assert "--resume" in proc.stderr and "Traceback" not in proc.stderr
+
+
+@pytest.mark.parametrize(
+    "gains, message",
+    [
+        (
+            {"K_pb": [100] * 3, "K_db": [20] * 3, "K_pf": [2500] * 3, "K_df": [-1, 1, 1]},
+            "Gains.K_df must be > 0",
+        ),
+        ({"K_pb": [100] * 3, "K_db": [20] * 3, "K_pf": [2500] * 3}, "need exactly the keys"),
+        (
+            {"K_pb": [1] * 3, "K_db": [1] * 3, "K_pf": [1] * 3, "K_df": [1] * 3, "x": 1},
+            "need exactly the keys",
+        ),
+        ("not json", "not JSON"),
+    ],
+)
+def test_bad_gains_file_is_a_clear_error(tmp_path, gains, message):
+    path = tmp_path / "gains.json"
+    path.write_text(gains if isinstance(gains, str) else json.dumps(gains))
+    proc = run_cli("simulate", "--gains", str(path), "--horizon", "0.1")
+    assert proc.returncode == 2
+    assert message in proc.stderr and "Traceback" not in proc.stderr

@@ -21,6 +21,22 @@ _UNITS = {
 }
 
 
+def _load_gains(path):
+    """Gains from a JSON file written by ``dajax tune`` (``Gains.to_dict`` layout)."""
+    import json
+    from pathlib import Path
+
+    from .gains import Gains
+
+    try:
+        data = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ValueError(f"--gains {path}: no such file") from None
+    except json.JSONDecodeError as err:
+        raise ValueError(f"--gains {path}: not JSON ({err})") from None
+    return Gains.from_dict(data)
+
+
 def _simulate(args) -> int:
     from .gains import paper_gains
     from .metrics import trajectory_metrics
@@ -36,8 +52,14 @@ def _simulate(args) -> int:
         f"dt={scenario.dt} s"
     )
     trajectories, metrics = {}, {}
-    for case in DAMPING_CASES if args.case == "all" else [args.case]:
-        gains = paper_gains(case, args.scheme)
+    if args.gains:
+        cases = {"custom": _load_gains(args.gains)}
+    else:
+        cases = {
+            c: paper_gains(c, args.scheme)
+            for c in (DAMPING_CASES if args.case == "all" else [args.case])
+        }
+    for case, gains in cases.items():
         tr = trajectories[case] = rollout(system, gains, scenario, args.scheme)
         m = metrics[case] = trajectory_metrics(tr, scenario.w_d)
         print(f"\n[{case}]")
@@ -291,6 +313,7 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--case", choices=[*DAMPING_CASES, "all"], default="all")
     sim.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
     sim.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
+    sim.add_argument("--gains", metavar="JSON", help="simulate these gains instead of the presets")
     sim.add_argument("--out", help="run folder for the plots (default runs/<name>)")
     sim.add_argument("--name", help="run name under runs/")
     sim.set_defaults(run=_simulate)
