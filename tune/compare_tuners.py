@@ -22,6 +22,7 @@ import numpy as np
 
 import dajax
 import dajax.metrics
+from dajax._progress import Progress
 from dajax.cost import cost
 from dajax.plot import budget_figure, save_figure
 from dajax.runs import versions, write_json
@@ -79,19 +80,21 @@ def black_box(method, system, scenario, scheme, x0, bounds, budget, seed):
         es = cma.CMAEvolutionStrategy(
             x0, 0.5, {"bounds": [list(bounds[0]), list(bounds[1])], "seed": seed, "verbose": -9}
         )
-    while spent < budget:
-        if method == "cma-es":
-            xs = np.array(es.ask())
-        else:
-            xs = rng.uniform(bounds[0], bounds[1], size=(64, 12))
-        xs = xs[: max(1, budget - spent)]
-        values = sweep(system, scenario, to_gains(xs), scheme, chunk_size=64).cost
-        if method == "cma-es" and len(xs) == es.popsize:
-            es.tell(list(xs), list(values))
-        spent += len(xs)
-        best = min(best, float(values.min()))
-        curve[0].append(spent)
-        curve[1].append(best)
+    with Progress(budget, f"{method} {scheme}") as bar:
+        while spent < budget:
+            if method == "cma-es":
+                xs = np.array(es.ask())
+            else:
+                xs = rng.uniform(bounds[0], bounds[1], size=(64, 12))
+            xs = xs[: max(1, budget - spent)]
+            values = sweep(system, scenario, to_gains(xs), scheme, chunk_size=64).cost
+            if method == "cma-es" and len(xs) == es.popsize:
+                es.tell(list(xs), list(values))
+            spent += len(xs)
+            best = min(best, float(values.min()))
+            curve[0].append(spent)
+            curve[1].append(best)
+            bar.update(len(xs), f"best {best:.4g}")
     return curve
 
 
@@ -142,6 +145,7 @@ def main(argv=None):
                     steps=args.steps,
                     optimizer=opt,
                     learning_rate=0.1,
+                    progress=True,
                 )
                 rollouts = r.history["evaluations"] * ratio
                 best = np.minimum.accumulate(r.history["cost"])
