@@ -150,7 +150,7 @@ def _tune_config(args) -> tuple:
 def _tune(args) -> int:
     import json
 
-    from .cost import CostWeights
+    from .cost import TERMS, CostWeights
     from .gains import Gains, paper_gains
     from .metrics import trajectory_metrics
     from .plot import before_after_figure, save_figure, tuning_history_figure
@@ -199,7 +199,10 @@ def _tune(args) -> int:
                 folder / f"before_after_{label}.png",
             )
             save_figure(
-                tuning_history_figure(result.history, title=label), folder / f"history_{label}.png"
+                tuning_history_figure(
+                    {k: result.history[k] for k in ("cost", *TERMS)}, title=label
+                ),
+                folder / f"history_{label}.png",
             )
             row = {
                 "run": label,
