@@ -7,7 +7,8 @@ error against the analytic force response, and the time of one jitted 3 s rollou
 its value_and_grad (median of repeats, after compilation).
 """
 
-import time
+import sys
+from pathlib import Path
 
 import jax
 
@@ -21,15 +22,8 @@ from dajax import reference  # noqa: E402
 from dajax.dynamics import total_energy  # noqa: E402
 from dajax.simulation import passive_rollout  # noqa: E402
 
-
-def median_time(fn, repeats=7):
-    fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_time  # noqa: E402
 
 
 def main():

@@ -14,8 +14,18 @@ def test_jit_matches_no_jit():
         jitted = dajax.rollout(system, gains, scenario, scheme)
         with jax.disable_jit():
             eager = dajax.rollout(system, gains, scenario, scheme)
-        for a, b in zip(jitted, eager):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12)
+        for field, a, b in zip(dajax.Trajectory._fields, jitted, eager):
+            # Rounding differs between fused (jit) and op-by-op code; it scales with the size
+            # of the terms summed, so the bound is relative to the field's largest entry
+            # (tau_b reaches 1.6e6 N m in this 2 ms move; its 5 N m entries cancel such terms).
+            scale = max(1.0, float(np.max(np.abs(np.asarray(b, float)))))
+            np.testing.assert_allclose(
+                np.asarray(a),
+                np.asarray(b),
+                rtol=1e-12,
+                atol=1e-12 * scale,
+                err_msg=f"{scheme} {field}",
+            )
 
 
 def test_no_retrace_when_only_gain_values_change():

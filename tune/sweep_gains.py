@@ -23,13 +23,9 @@ from dajax.sweep import damping_grid, sweep
 
 
 def implied_damping(gains: dajax.Gains, scheme: str):
-    """Mean (omega, zeta) of the follower loop implied by (possibly anisotropic) gains."""
-    kp, kd = np.asarray(gains.K_pf), np.asarray(gains.K_df)
-    if scheme not in ("force_position", "force_position_decoupled"):
-        K = np.asarray(dajax.paper_system(scheme).K_pp)
-        kp, kd = kp * K, kd * K
-    omega = np.sqrt(kp)
-    return float(np.exp(np.mean(np.log(omega)))), float(np.exp(np.mean(np.log(kd / (2 * omega)))))
+    """Geometric-mean (omega, zeta) over the axes of the follower loop that ``gains`` imply."""
+    d = dajax.implied_damping(gains, scheme)
+    return tuple(float(np.exp(np.mean(np.log(d[k])))) for k in ("follower_omega", "follower_zeta"))
 
 
 def main(argv=None):

@@ -1,9 +1,30 @@
-"""Closed-form 3x3 linear algebra (cheaper than LAPACK calls inside a scan, and vmap-friendly)."""
+"""Small dense linear algebra for the hot loop: closed-form 3x3 solves, and products written
+as broadcast-multiply-and-sum.
+
+On a CPU each ``dot`` is its own kernel, while elementwise products and reductions fuse with
+their neighbours; at 3x3 the kernel count, not the arithmetic, sets the speed of a rollout
+(benchmarks/run.py), so the simulator's products go through :func:`mv`, :func:`mm` and
+:func:`vdot` rather than ``@``. All accept leading batch dimensions."""
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+
+
+def vdot(a: jax.Array, b: jax.Array) -> jax.Array:
+    """``a . b`` over the last axis: (..., n), (..., n) -> (...)."""
+    return jnp.sum(a * b, axis=-1)
+
+
+def mv(a: jax.Array, x: jax.Array) -> jax.Array:
+    """Matrix-vector product ``a x``: (..., m, n), (..., n) -> (..., m)."""
+    return jnp.sum(a * x[..., None, :], axis=-1)
+
+
+def mm(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Matrix product ``a b``: (..., m, k), (..., k, n) -> (..., m, n)."""
+    return jnp.sum(a[..., :, :, None] * b[..., None, :, :], axis=-2)
 
 
 def det3(a: jax.Array) -> jax.Array:
@@ -24,4 +45,4 @@ def solve3(a: jax.Array, b: jax.Array) -> jax.Array:
             jnp.cross(a[:, 0], a[:, 1]),
         ]
     )  # rows of the inverse times det
-    return cof @ b / jnp.dot(a[:, 0], cof[0])
+    return mv(cof, b) / vdot(a[:, 0], cof[0])

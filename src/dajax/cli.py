@@ -91,6 +91,14 @@ def _simulate(args) -> int:
     return 0
 
 
+def _figures(args) -> int:
+    from .figures import make_figures
+
+    for path in make_figures(args.out, tune_steps=args.tune_steps, progress=not args.quiet):
+        print(path)
+    return 0
+
+
 def _scenario(args):
     from .scenario import paper_scenario
 
@@ -136,6 +144,7 @@ def _tune_config(args) -> tuple:
         "presets": list(DAMPING_CASES) if args.preset == "all" else [args.preset],
         "steps": args.steps,
         "optimizer": args.optimizer,
+        "grad_checkpoint": args.grad_checkpoint,
         "horizon": args.horizon,
         "dt": args.dt,
         "scenario": _scenario(args),
@@ -188,6 +197,7 @@ def _tune(args) -> int:
                 optimizer=config["optimizer"],
                 progress=not args.quiet,
                 resume=resume,
+                grad_checkpoint=config.get("grad_checkpoint"),
                 on_step=lambda ck, path=checkpoint: save_checkpoint(path, ck),
             )
             write_json(folder / f"gains_{label}.json", result.gains.to_dict())
@@ -339,6 +349,12 @@ def build_parser() -> argparse.ArgumentParser:
     tune_p.add_argument("--steps", type=_positive(int), default=30)
     tune_p.add_argument("--optimizer", choices=["lbfgs", "adam"], default="lbfgs")
     tune_p.add_argument("--resume", metavar="RUN", help="continue an interrupted run folder")
+    tune_p.add_argument(
+        "--grad-checkpoint",
+        type=_positive(int),
+        metavar="STEPS",
+        help="rematerialise the gradient in chunks of STEPS steps (long horizons; same result)",
+    )
     tune_p.set_defaults(run=_tune)
     sweep_p.add_argument("--scheme", choices=SCHEMES, default="force_position")
     sweep_p.add_argument("--omega-min", type=_positive(float), default=10.0)
@@ -349,6 +365,11 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_p.add_argument("--n-zeta", type=_positive(int), default=16)
     sweep_p.add_argument("--chunk-size", type=_positive(int), default=256)
     sweep_p.set_defaults(run=_sweep)
+    fig_p = sub.add_parser("figures", help="regenerate every figure the README shows")
+    fig_p.add_argument("--out", default="docs/figures", help="folder for the PNGs")
+    fig_p.add_argument("--tune-steps", type=_positive(int), default=20, help="L-BFGS steps")
+    fig_p.add_argument("--quiet", action="store_true", help="no progress bars")
+    fig_p.set_defaults(run=_figures)
     return parser
 
 

@@ -12,7 +12,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._linalg import solve3
+from ._linalg import mv, solve3
 from .dynamics import (
     contact_jacobian,
     contact_jdot_qdot,
@@ -67,7 +67,7 @@ def leader_torque(model: DualArm, v: jax.Array, ref: Reference, q_b, qd_b):
     """Computed torque ``tau_b = H*_hat v + b*_hat`` [N m], (3,), and its feedback part
     ``H*_hat (v - q''_r)``: what the PD adds to the reference's feedforward."""
     H, bias = leader_dynamics(model, q_b, qd_b)
-    return H @ v + bias, H @ (v - ref.qdd)
+    return mv(H, v) + bias, mv(H, v - ref.qdd)
 
 
 def follower_torque(
@@ -83,15 +83,15 @@ def follower_torque(
     def contact_acceleration(w, with_command):
         """Predicted ``x''_c*`` from the leader's predicted acceleration ``a_b``."""
         H_b, _ = leader_dynamics(model, m.q_b, m.qd_b)
-        a_b = solve3(H_b, J_c.T @ w) + (v if with_command else 0.0)
-        return J_c @ a_b + contact_jdot_qdot(model, m.q_b, m.qd_b)
+        a_b = solve3(H_b, mv(J_c.T, w)) + (v if with_command else 0.0)
+        return mv(J_c, a_b) + contact_jdot_qdot(model, m.q_b, m.qd_b)
 
     def torque(xdd_a, w):
         """Computed torque that yields task acceleration ``xdd_a`` against wrench ``w``."""
-        return H_a @ solve3(J_a, xdd_a - Jd_a) + b_a + J_a.T @ w
+        return mv(H_a, solve3(J_a, xdd_a - Jd_a)) + b_a + mv(J_a.T, w)
 
     def joint_torque(task_acceleration):
-        return H_a @ solve3(J_a, task_acceleration)
+        return mv(H_a, solve3(J_a, task_acceleration))
 
     if scheme in ("force_position", "force_position_decoupled"):
         xdd_c = contact_acceleration(m.w, scheme == "force_position_decoupled")
@@ -99,7 +99,7 @@ def follower_torque(
         return torque(xdd_c + feedback, m.w), joint_torque(feedback)
 
     dx = contact_offset(model, m.q_a, m.q_b)
-    dxd = J_a @ m.qd_a - J_c @ m.qd_b
+    dxd = mv(J_a, m.qd_a) - mv(J_c, m.qd_b)
     P = -gains.K_pf * (model.K_pp * dx - w_d) - gains.K_df * model.K_pp * dxd
     if scheme == "position_position":
         return joint_torque(P) + b_a, joint_torque(P)

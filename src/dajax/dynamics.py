@@ -10,6 +10,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._linalg import mm, mv
 from .kinematics import end_pose, pose_jacobian, pose_jdot_qdot
 from .system import Arm, DualArm
 
@@ -23,18 +24,18 @@ def _chain_terms(lengths, masses, inertias, theta, thetad, gravity):
     n = lengths.shape[0]
     idx = jnp.arange(n)
     A = jnp.where(idx[:, None] > idx[None, :], lengths[None, :], 0.0) + jnp.diag(lengths / 2)
-    B = A.T @ (masses[:, None] * A)
+    B = mm(A.T, masses[:, None] * A)
     diff = theta[:, None] - theta[None, :]
     M = B * jnp.cos(diff) + jnp.diag(inertias)
-    c = (B * jnp.sin(diff)) @ thetad**2
-    g = gravity * jnp.cos(theta) * (masses @ A)
+    c = mv(B * jnp.sin(diff), thetad**2)
+    g = gravity * jnp.cos(theta) * mv(A.T, masses)
     return M, c, g
 
 
 def _joint_space(S, lengths, masses, inertias, q, qd, gravity):
     """Chain terms mapped through ``theta = S q`` (S: (n, 3)) to ``(H, bias)`` in joints."""
-    M, c, g = _chain_terms(lengths, masses, inertias, S @ q, S @ qd, gravity)
-    return S.T @ M @ S, S.T @ (c + g)
+    M, c, g = _chain_terms(lengths, masses, inertias, mv(S, q), mv(S, qd), gravity)
+    return mm(S.T, mm(M, S)), mv(S.T, c + g)
 
 
 def _lower_ones(n: int, dtype) -> jax.Array:

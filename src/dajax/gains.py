@@ -117,6 +117,25 @@ def damping_fields(
     return dict(K_pb=kp_b, K_db=kd_b, K_pf=kp_f / K, K_df=kd_f / K)
 
 
+def implied_damping(gains: Gains, scheme: str = "force_position", K_pp=None) -> dict:
+    """Per axis, the (omega [rad/s], zeta [-]) of each loop that ``gains`` imply: the inverse
+    of :func:`damping_fields` (``omega = sqrt(k_p)``, ``zeta = k_d / (2 omega)``, the follower's
+    gains times ``K_pp`` in the position schemes). Keys ``leader_omega``, ``leader_zeta``,
+    ``follower_omega``, ``follower_zeta``; NumPy arrays shaped like the gains' leaves."""
+    check_scheme(scheme)
+    K = np.ones(3)
+    if scheme not in FORCE_SCHEMES:
+        K = np.asarray(paper_system(scheme).K_pp if K_pp is None else K_pp, float)
+
+    def loop(kp, kd):
+        omega = np.sqrt(np.asarray(kp, float))
+        return omega, np.asarray(kd, float) / (2.0 * omega)
+
+    w_b, z_b = loop(gains.K_pb, gains.K_db)
+    w_f, z_f = loop(np.asarray(gains.K_pf) * K, np.asarray(gains.K_df) * K)
+    return dict(leader_omega=w_b, leader_zeta=z_b, follower_omega=w_f, follower_zeta=z_f)
+
+
 def paper_gains(case: str, scheme: str = "force_position") -> Gains:
     """The assumed preset for ``case`` in {"overdamped", "critical", "underdamped"}."""
     if case not in DAMPING_CASES:

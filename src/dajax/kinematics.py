@@ -9,6 +9,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ._linalg import vdot
+
 #: |cos q2| may exceed 1 by this much (rounding) before a pose counts as unreachable.
 REACH_TOLERANCE = 1e-12
 
@@ -16,7 +18,7 @@ REACH_TOLERANCE = 1e-12
 def end_pose(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Array:
     """Pose of the chain's end point, (px [m], py [m], phi [rad]), shape (3,)."""
     theta = jnp.cumsum(q)
-    p = base + jnp.stack([lengths @ jnp.cos(theta), lengths @ jnp.sin(theta)])
+    p = base + jnp.stack([vdot(lengths, jnp.cos(theta)), vdot(lengths, jnp.sin(theta))])
     return jnp.concatenate([p, theta[-1:]])
 
 
@@ -33,7 +35,11 @@ def pose_jdot_qdot(lengths: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array
     theta, thetad = jnp.cumsum(q), jnp.cumsum(qd)
     centripetal = lengths * thetad**2
     return jnp.stack(
-        [-centripetal @ jnp.cos(theta), -centripetal @ jnp.sin(theta), jnp.zeros((), q.dtype)]
+        [
+            -vdot(centripetal, jnp.cos(theta)),
+            -vdot(centripetal, jnp.sin(theta)),
+            jnp.zeros((), q.dtype),
+        ]
     )
 
 

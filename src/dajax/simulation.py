@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._linalg import solve3
+from ._linalg import mv, solve3
 from ._validate import is_concrete
 from .controllers import (
     Measurement,
@@ -162,8 +162,8 @@ def _plant_rates(system: DualArm, x: jax.Array, tau_a, tau_b, contact) -> jax.Ar
     w, J_a, J_c = contact
     H_a, b_a = follower_dynamics(system, q_a, qd_a)
     H_b, b_b = leader_dynamics(system, q_b, qd_b)
-    qdd_a = solve3(H_a, tau_a - J_a.T @ w - b_a)
-    qdd_b = solve3(H_b, tau_b + J_c.T @ w - b_b)
+    qdd_a = solve3(H_a, tau_a - mv(J_a.T, w) - b_a)
+    qdd_b = solve3(H_b, tau_b + mv(J_c.T, w) - b_b)
     return jnp.concatenate([qd_a, qdd_a, qd_b, qdd_b])
 
 
@@ -174,7 +174,7 @@ def _vector_field(system, model, gains, scenario, scheme, qr0, qrf):
         q_a, qd_a, q_b, qd_b = x[0:3], x[3:6], x[6:9], x[9:12]
         ref = leader_reference(qr0, qrf, scenario.motion_time, t)
         contact = w, J_a, J_c = _contact(system, q_a, q_b)
-        sensed = Measurement(q_a, qd_a, q_b, qd_b, w, system.K_pp * (J_a @ qd_a - J_c @ qd_b))
+        sensed = Measurement(q_a, qd_a, q_b, qd_b, w, system.K_pp * (mv(J_a, qd_a) - mv(J_c, qd_b)))
         v = leader_command(gains, ref, q_b, qd_b)
         tau_b, fb_b = leader_torque(model, v, ref, q_b, qd_b)
         tau_a, fb_a = follower_torque(scheme, model, gains, scenario.w_d, v, sensed)
@@ -186,12 +186,23 @@ def _vector_field(system, model, gains, scenario, scheme, qr0, qrf):
 
 def _rk4_step(field, t, x, dt):
     """One classic RK4 step of ``field(t, x) -> (x', outputs)``; returns the new state and
-    the outputs of the first stage (those at ``(t, x)``)."""
-    k1, out = field(t, x)
-    k2, _ = field(t + dt / 2, x + dt / 2 * k1)
-    k3, _ = field(t + dt / 2, x + dt / 2 * k2)
-    k4, _ = field(t + dt, x + dt * k3)
-    return x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4), out
+    the outputs of the first stage (those at ``(t, x)``).
+
+    The four stages run as a ``lax.scan`` over the Butcher tableau rather than unrolled:
+    XLA then compiles one vector field instead of four, which halves compile time and, on
+    a CPU, also runs faster (see benchmarks/run.py)."""
+    c = jnp.array([0.0, 0.5, 0.5, 1.0], x.dtype)
+    b = jnp.array([1.0, 2.0, 2.0, 1.0], x.dtype) / 6
+
+    def stage(carry, cb):
+        k_prev, acc = carry
+        c_i, b_i = cb
+        k, out = jax.checkpoint(field)(t + c_i * dt, x + c_i * dt * k_prev)
+        return (k, acc + b_i * k), out
+
+    zero = jnp.zeros_like(x)
+    (_, acc), outs = jax.lax.scan(stage, (zero, zero), (c, b))
+    return x + dt * acc, jax.tree.map(lambda o: o[0], outs)
 
 
 @partial(jax.jit, static_argnames=("dt", "n_steps"))
@@ -224,8 +235,51 @@ def _accepted(system: DualArm, scenario: Scenario, x: jax.Array) -> jax.Array:
     )
 
 
-@partial(jax.jit, static_argnames=("scheme",))
-def _rollout(system: DualArm, gains: Gains, scenario: Scenario, model: DualArm | None, scheme: str):
+def check_grad_checkpoint(grad_checkpoint) -> int | None:
+    """Validate ``grad_checkpoint`` (steps per rematerialised chunk, or None); return it as int."""
+    if grad_checkpoint is None:
+        return None
+    if isinstance(grad_checkpoint, bool) or not isinstance(grad_checkpoint, (int, np.integer)):
+        raise ValueError(f"grad_checkpoint must be a positive int or None, got {grad_checkpoint!r}")
+    if grad_checkpoint < 1:
+        raise ValueError(f"grad_checkpoint must be a positive int or None, got {grad_checkpoint}")
+    return int(grad_checkpoint)
+
+
+def _scan_steps(step, init, n_steps: int, grad_checkpoint: int | None):
+    """``lax.scan(step, init, arange(n_steps))``, or, with ``grad_checkpoint = c``, a scan over
+    chunks of ``c`` steps, each under ``jax.checkpoint``: reverse mode then stores one carry
+    per chunk and recomputes a chunk's residuals when it needs them, instead of storing
+    every step's. A last partial chunk is padded with steps that leave the carry unchanged
+    and whose outputs are dropped, so that only one chunk is compiled."""
+    ks = jnp.arange(n_steps)
+    if grad_checkpoint is None:
+        return jax.lax.scan(step, init, ks)
+    c = min(grad_checkpoint, n_steps)
+    n_chunks = -(-n_steps // c)
+
+    def masked_step(carry, k):
+        new_carry, y = step(carry, k)
+        keep = k < n_steps
+        return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new_carry, carry), y
+
+    @partial(jax.checkpoint, prevent_cse=False)
+    def chunk(carry, chunk_ks):
+        return jax.lax.scan(masked_step if n_chunks * c > n_steps else step, carry, chunk_ks)
+
+    carry, ys = jax.lax.scan(chunk, init, jnp.arange(n_chunks * c).reshape(n_chunks, c))
+    return carry, jax.tree.map(lambda y: y.reshape(n_chunks * c, *y.shape[2:])[:n_steps], ys)
+
+
+@partial(jax.jit, static_argnames=("scheme", "grad_checkpoint"))
+def _rollout(
+    system: DualArm,
+    gains: Gains,
+    scenario: Scenario,
+    model: DualArm | None,
+    scheme: str,
+    grad_checkpoint: int | None = None,
+):
     # ``model=None`` is part of the cache key; the plant then doubles as the model, and
     # XLA shares the dynamics that the controllers and the plant both evaluate.
     model = system if model is None else model
@@ -245,8 +299,8 @@ def _rollout(system: DualArm, gains: Gains, scenario: Scenario, model: DualArm |
         return (jnp.where(ok, x_new, x), ~ok, diverged_step), (x, out)
 
     init = (x0, ~start_ok, jnp.where(start_ok, -1, 0))
-    (x_last, diverged, diverged_step), (xs, outs) = jax.lax.scan(
-        step, init, jnp.arange(scenario.n_steps)
+    (x_last, diverged, diverged_step), (xs, outs) = _scan_steps(
+        step, init, scenario.n_steps, grad_checkpoint
     )
     _, out_last = field(jnp.asarray(scenario.n_steps * dt, dtype), x_last)
     xs = jnp.concatenate([xs, x_last[None]])
@@ -289,6 +343,7 @@ def rollout(
     scheme: str,
     *,
     model: DualArm | None = None,
+    grad_checkpoint: int | None = None,
 ) -> Trajectory:
     """Simulate the closed loop of ``scheme`` (one of :data:`~dajax.SCHEMES`) over the scenario.
 
@@ -296,6 +351,11 @@ def rollout(
     and differentiable in ``system``, ``gains``, ``scenario`` leaves and ``model``. Inputs
     are checked first (unknown scheme, wrong types, unreachable or singular start): those
     raise ``ValueError``. See the module docstring for how divergence is reported.
+
+    ``grad_checkpoint``: None (default) or a number of steps ``c``; then reverse-mode
+    gradients recompute each chunk of ``c`` steps instead of storing it (``jax.checkpoint``),
+    trading about one extra forward pass for memory ``~ n_steps / c + c`` steps. Values
+    are identical either way. ``c ~ sqrt(n_steps)`` minimises memory.
     """
     check_scheme(scheme)
     for name, value, cls in (
@@ -306,5 +366,6 @@ def rollout(
     ):
         if not isinstance(value, cls) and not (name == "model" and value is None):
             raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
     check_start(system, scenario, model)
-    return _rollout(system, gains, scenario, model, scheme)
+    return _rollout(system, gains, scenario, model, scheme, grad_checkpoint)

@@ -15,7 +15,7 @@ from ._progress import Progress
 from .cost import TERMS, CostWeights, cost_terms
 from .gains import Gains
 from .scenario import Scenario
-from .simulation import _rollout, check_start
+from .simulation import _rollout, check_grad_checkpoint, check_start
 from .system import DualArm, check_scheme
 
 OPTIMIZERS = ("lbfgs", "adam")
@@ -61,12 +61,13 @@ def _exp_gains(log_gains: Gains) -> Gains:
     return jax.tree.map(jnp.exp, log_gains)
 
 
-def make_objective(system, scenario, scheme, *, weights=None, model=None):
-    """``f(log_gains) -> (cost, terms)``: the cost of one rollout as a function of log-gains."""
+def make_objective(system, scenario, scheme, *, weights=None, model=None, grad_checkpoint=None):
+    """``f(log_gains) -> (cost, terms)``: the cost of one rollout as a function of log-gains.
+    ``grad_checkpoint`` as in :func:`~dajax.rollout`."""
     weights = CostWeights() if weights is None else weights
 
     def objective(log_gains):
-        tr = _rollout(system, _exp_gains(log_gains), scenario, model, scheme)
+        tr = _rollout(system, _exp_gains(log_gains), scenario, model, scheme, grad_checkpoint)
         terms = cost_terms(tr, weights, scenario.w_d)
         return sum(getattr(weights, n) * terms[n] for n in TERMS), terms
 
@@ -94,11 +95,13 @@ def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
 
 
-@partial(jax.jit, static_argnames=("scheme", "tx", "needs_value_fn"))
-def _tune_step(params, opt_state, problem, *, scheme, tx, needs_value_fn):
+@partial(jax.jit, static_argnames=("scheme", "tx", "needs_value_fn", "grad_checkpoint"))
+def _tune_step(params, opt_state, problem, *, scheme, tx, needs_value_fn, grad_checkpoint):
     """One guarded optimiser step on log-gains; ``problem = (system, scenario, model, weights)``."""
     system, scenario, model, weights = problem
-    objective = make_objective(system, scenario, scheme, weights=weights, model=model)
+    objective = make_objective(
+        system, scenario, scheme, weights=weights, model=model, grad_checkpoint=grad_checkpoint
+    )
     (value, terms), grad = jax.value_and_grad(objective, has_aux=True)(params)
     finite = jnp.isfinite(value) & _all_finite(grad)
     grad = jax.tree.map(lambda g: jnp.where(finite, g, 0.0), grad)
@@ -136,6 +139,7 @@ def tune(
     progress: bool = False,
     on_step=None,
     resume: TuneCheckpoint | None = None,
+    grad_checkpoint: int | None = None,
 ) -> TuneResult:
     """Minimise :func:`~dajax.cost.cost` over the 12 gains from ``init_gains``.
 
@@ -145,13 +149,16 @@ def tune(
     reported. Stops after ``steps`` steps or once the cost improved by less than ``rtol``
     (relative) for ``patience`` steps in a row. ``on_step(checkpoint)`` receives a
     :class:`TuneCheckpoint` after every step; passing one back as ``resume`` continues the run
-    exactly where it stopped (same result as an uninterrupted run).
+    exactly where it stopped (same result as an uninterrupted run). ``grad_checkpoint``: steps
+    per rematerialised chunk of the rollout's gradient (see :func:`~dajax.rollout`), for long
+    horizons; the result is the same.
     """
     check_scheme(scheme)
     if not isinstance(init_gains, Gains):
         raise ValueError(f"init_gains must be a Gains, got {type(init_gains).__name__}")
     if int(steps) < 0:
         raise ValueError(f"steps must be >= 0, got {steps}")
+    grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
     check_start(system, scenario, model)
     weights = CostWeights() if weights is None else weights
     tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
@@ -159,7 +166,13 @@ def tune(
 
     def step_fn(params, opt_state):
         return _tune_step(
-            params, opt_state, problem, scheme=scheme, tx=tx, needs_value_fn=needs_value_fn
+            params,
+            opt_state,
+            problem,
+            scheme=scheme,
+            tx=tx,
+            needs_value_fn=needs_value_fn,
+            grad_checkpoint=grad_checkpoint,
         )
 
     def evaluate(params):

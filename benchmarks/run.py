@@ -1,0 +1,344 @@
+"""dajax's performance benchmark: one table, one JSON, everything measured in one run.
+
+    pip install -e ".[test]"            # mujoco is a test/benchmark-only dependency
+    python benchmarks/run.py            # about 8-10 min on a 2-core machine
+    python benchmarks/run.py --quick    # small sizes, to check that it runs (about 2 min)
+
+Sections (float64 unless said otherwise; medians over repeats, after warm-up):
+
+* rollout: per scheme, one jitted 3 s paper rollout (dt = 1 ms, RK4), its first-call
+  compile time, ``value_and_grad`` of the default tuning cost and its compile time;
+* batched: closed-loop steps/s (batch x steps / wall time) through :func:`dajax.sweep` at
+  batch 1, 64, 1024, 8192, in float64 and float32, over one XLA host device per core;
+* reference: the NumPy oracle's steps/s and dajax's speed-up over it;
+* mujoco: MuJoCo's mass matrix and bias forces against dajax's, then its open-loop rollout
+  of the same two arms (same dt, RK4) with 1 and 2 threads (benchmarks/mujoco_bench.py);
+* memory: peak RSS of ``value_and_grad`` over a 30 s horizon, with and without gradient
+  checkpointing (each in a fresh subprocess);
+* flops: FLOPs per step from XLA's cost analysis, the achieved GFLOP/s of the best batched
+  run, and a float64 matmul on the same machine for scale.
+"""
+
+from __future__ import annotations
+
+import os
+
+# One XLA host device per core, before JAX starts, so that the sweep's sharding uses every core.
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
+
+import argparse  # noqa: E402
+import datetime  # noqa: E402
+import platform  # noqa: E402
+import resource  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import dajax  # noqa: E402
+from dajax import reference  # noqa: E402
+from dajax.cost import cost  # noqa: E402
+from dajax.runs import versions, write_json  # noqa: E402
+from dajax.simulation import _rollout, _start, _vector_field  # noqa: E402
+from dajax.sweep import damping_grid, sweep  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import mujoco_bench  # noqa: E402
+from _timing import first_call, median_time  # noqa: E402
+
+SCHEME_FOR_BATCH = "force_position"
+
+
+def bench_rollouts(scenario, repeats: int) -> dict:
+    """Per scheme: jitted rollout, its compile, value_and_grad of the cost and its compile."""
+    out = {}
+    for scheme in dajax.SCHEMES:
+        system, gains = dajax.paper_system(scheme), dajax.paper_gains("critical", scheme)
+        # Fresh jits per scheme, so that the first call really compiles.
+        forward = jax.jit(lambda g, s=system, sc=scheme: _rollout(s, g, scenario, None, sc))
+        vg = jax.jit(
+            jax.value_and_grad(
+                lambda g, s=system, sc=scheme: cost(_rollout(s, g, scenario, None, sc))
+            )
+        )
+        r = {"compile_forward_s": first_call(lambda: forward(gains))}
+        r["forward_s"] = median_time(lambda: forward(gains), repeats)
+        r["compile_value_and_grad_s"] = first_call(lambda: vg(gains))
+        r["value_and_grad_s"] = median_time(lambda: vg(gains), repeats)
+        r["grad_to_forward"] = r["value_and_grad_s"] / r["forward_s"]
+        out[scheme] = r
+        print(
+            f"  {scheme:<30} rollout {r['forward_s'] * 1e3:7.1f} ms (compile {r['compile_forward_s']:.1f} s)"
+            f"  value_and_grad {r['value_and_grad_s'] * 1e3:7.1f} ms (compile "
+            f"{r['compile_value_and_grad_s']:.1f} s)  ratio {r['grad_to_forward']:.2f}",
+            flush=True,
+        )
+    return out
+
+
+def bench_batched(batches, horizon: float, repeats: int) -> dict:
+    """Closed-loop steps/s through ``sweep`` for each batch size, float64 and float32."""
+    out = {}
+    for label, x64 in (("float64", True), ("float32", False)):
+        with jax.enable_x64(x64):
+            system = dajax.paper_system(SCHEME_FOR_BATCH)
+            scenario = dajax.paper_scenario(horizon=horizon, motion_time=min(2.0, horizon))
+            for b in batches:
+                # b gain sets spread over a range of leader stiffness, critical damping.
+                gains, _ = damping_grid(np.linspace(20.0, 60.0, b), [1.0], [50.0], [1.0])
+                t = median_time(
+                    lambda: sweep(system, scenario, gains, SCHEME_FOR_BATCH).cost, repeats
+                )
+                rate = b * scenario.n_steps / t
+                out[f"{label}/{b}"] = {
+                    "batch": b,
+                    "n_steps": scenario.n_steps,
+                    "wall_s": t,
+                    "steps_per_s": rate,
+                }
+                print(f"  {label} batch {b:>5}: {rate:10.4g} steps/s ({t:.2f} s)", flush=True)
+    return out
+
+
+def bench_reference(scenario, repeats: int) -> dict:
+    system, gains = dajax.paper_system(), dajax.paper_gains("critical")
+    t = median_time(lambda: reference.rollout(system, gains, scenario, "force_position"), repeats)
+    return {"wall_s": t, "steps_per_s": scenario.n_steps / t}
+
+
+_MEMORY_CHILD = """
+import resource, sys, time, jax
+jax.config.update("jax_enable_x64", True)
+import dajax
+from dajax.cost import cost
+from dajax.simulation import _rollout
+ck = None if sys.argv[1] == "none" else int(sys.argv[1])
+system, gains = dajax.paper_system(), dajax.paper_gains("critical")
+scenario = dajax.paper_scenario(horizon=float(sys.argv[2]))
+vg = jax.jit(jax.value_and_grad(lambda g: cost(_rollout(system, g, scenario, None, "force_position", ck))))
+compiled = vg.lower(gains).compile()
+rss_compiled = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+t0 = time.perf_counter()
+value, grad = jax.block_until_ready(compiled(gains))
+wall = time.perf_counter() - t0
+rss_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(rss_compiled * 1024, rss_peak * 1024, compiled.memory_analysis().temp_size_in_bytes, wall, float(value))
+"""
+
+
+def bench_memory(horizon: float, chunks) -> dict:
+    """Peak RSS of value_and_grad over ``horizon`` s, per ``grad_checkpoint`` setting, each in
+    a fresh process (ru_maxrss is a high-water mark)."""
+    out = {}
+    for ck in chunks:
+        res = subprocess.run(
+            [sys.executable, "-c", _MEMORY_CHILD, str(ck), str(horizon)],
+            capture_output=True, text=True, check=True,
+            env={k: v for k, v in os.environ.items() if k != "XLA_FLAGS"},  # one device
+        )  # fmt: skip
+        rss_c, rss_peak, temp, wall, value = (float(x) for x in res.stdout.split())
+        key = f"grad_checkpoint={ck}"
+        out[key] = {
+            "peak_rss_MiB": rss_peak / 2**20,
+            "rss_after_compile_MiB": rss_c / 2**20,
+            "xla_temp_MiB": temp / 2**20,
+            "wall_s": wall,
+            "cost": value,
+        }
+        print(
+            f"  {key:<22} peak RSS {rss_peak / 2**20:7.0f} MiB (after compile {rss_c / 2**20:.0f} MiB,"
+            f" XLA temp {temp / 2**20:.1f} MiB), {wall:.2f} s, cost {value:.6g}",
+            flush=True,
+        )
+    return out
+
+
+def flops_per_step() -> float:
+    """XLA's FLOP count of one RK4 step = 4 closed-loop vector-field evaluations + the update
+    (cost analysis counts a loop body once, so the field is analysed on its own)."""
+    system, scenario = dajax.paper_system(), dajax.paper_scenario()
+    gains = dajax.paper_gains("critical")
+    start = _start(system, system, scenario)
+    field = _vector_field(system, system, gains, scenario, SCHEME_FOR_BATCH, start.qr0, start.qrf)
+    analysis = jax.jit(lambda x: field(0.5, x)[0]).lower(start.x0).compile().cost_analysis()
+    analysis = analysis[0] if isinstance(analysis, list) else analysis
+    return 4 * float(analysis["flops"]) + 4 * 2 * 12
+
+
+def matmul_gflops(n: int, repeats: int) -> float:
+    """Measured float64 GFLOP/s of an n x n matmul on the default device."""
+    a = jax.random.normal(jax.random.key(0), (n, n), jnp.float64)
+    mm = jax.jit(lambda a: a @ a)
+    return 2 * n**3 / median_time(lambda: mm(a), repeats) / 1e9
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--out", default="runs/bench/bench.json", help="JSON file to write")
+    p.add_argument("--quick", action="store_true", help="small sizes, only to check that it runs")
+    args = p.parse_args(argv)
+    quick = args.quick
+    repeats = 3 if quick else 5
+    scenario = dajax.paper_scenario()
+    batches = (1, 64) if quick else (1, 64, 1024, 8192)
+    batch_horizon = 0.2 if quick else 1.0
+    result = {
+        "date": datetime.datetime.now().isoformat(timespec="seconds"),
+        "machine": {
+            "platform": platform.platform(),
+            "processor": platform.processor() or platform.machine(),
+            "cpu_count": os.cpu_count(),
+            "jax_devices": [str(d) for d in jax.devices()],
+        },
+        "versions": versions(),
+        "quick": quick,
+    }
+    print(
+        f"dajax benchmark, {result['date']}, {os.cpu_count()} CPUs, {jax.device_count()} JAX devices"
+    )
+
+    print("one 3 s rollout per scheme (float64):", flush=True)
+    result["rollout"] = bench_rollouts(scenario, repeats)
+
+    print(f"batched throughput through sweep ({batch_horizon} s horizon):", flush=True)
+    result["batched"] = bench_batched(batches, batch_horizon, 3 if not quick else 2)
+
+    ref = bench_reference(scenario, 1 if quick else 3)
+    result["reference"] = ref
+    print(
+        f"NumPy reference: {ref['steps_per_s']:.4g} steps/s ({ref['wall_s']:.2f} s per 3 s rollout)"
+    )
+
+    system = dajax.paper_system(SCHEME_FOR_BATCH)
+    check = mujoco_bench.same_system_check(system)
+    print(
+        f"MuJoCo {mujoco_bench.mujoco.__version__}: same system, max |dajax - MuJoCo| mass matrix "
+        f"{check['mass_matrix']:.1e}, bias {check['bias']:.1e} ({check['n_states']} states)"
+    )
+    mj = {"check": check}
+    big = 64 if quick else 1024
+    n_big = int(round(batch_horizon / scenario.dt))
+    for key, batch, n_steps, nthread in (
+        ("single_1thread", 1, scenario.n_steps, 1),
+        (f"batch{big}_1thread", big, n_big, 1),
+        (f"batch{big}_2threads", big, n_big, 2),
+    ):
+        r = mujoco_bench.mujoco_open_loop(
+            system, dt=scenario.dt, n_steps=n_steps, batch=batch, nthread=nthread, repeats=repeats
+        )
+        mj[key] = r
+        print(
+            f"  MuJoCo open loop {key}: {r['steps_per_s']:.4g} steps/s ({r['median_s'] * 1e3:.1f} ms)",
+            flush=True,
+        )
+    result["mujoco"] = mj
+
+    print(
+        "30 s horizon value_and_grad, peak RSS:" if not quick else "2 s horizon value_and_grad:",
+        flush=True,
+    )
+    result["memory"] = bench_memory(2.0 if quick else 30.0, ("none", 1, 200))
+
+    fps = flops_per_step()
+    best = max(result["batched"].values(), key=lambda r: r["steps_per_s"])
+    best64 = max(
+        (v for k, v in result["batched"].items() if k.startswith("float64")),
+        key=lambda r: r["steps_per_s"],
+    )
+    peak = matmul_gflops(512 if quick else 2048, repeats)
+    result["flops"] = {
+        "per_step": fps,
+        "best_float64_batched_gflops": fps * best64["steps_per_s"] / 1e9,
+        "best_batched_gflops": fps * best["steps_per_s"] / 1e9,
+        "matmul_float64_gflops": peak,
+    }
+
+    # The targets of the performance issue, as ratios measured in this run.
+    fp = result["rollout"][SCHEME_FOR_BATCH]
+    two = mj[f"batch{big}_2threads"]["steps_per_s"]
+    targets = {
+        "batched_float64_over_mujoco_2threads": best64["steps_per_s"] / two,
+        "single_rollout_mujoco_over_dajax": mj["single_1thread"]["median_s"] / fp["forward_s"],
+        "grad_to_forward_worst": max(r["grad_to_forward"] for r in result["rollout"].values()),
+        "compile_forward_worst_s": max(r["compile_forward_s"] for r in result["rollout"].values()),
+        "compile_value_and_grad_worst_s": max(
+            r["compile_value_and_grad_s"] for r in result["rollout"].values()
+        ),
+        "peak_rss_checkpointed_MiB": min(
+            v["peak_rss_MiB"] for k, v in result["memory"].items() if k != "grad_checkpoint=none"
+        ),
+        "speedup_over_reference_single": result["reference"]["wall_s"] / fp["forward_s"],
+        "speedup_over_reference_batched": best64["steps_per_s"]
+        / result["reference"]["steps_per_s"],
+    }
+    result["targets"] = targets
+    result["load_average"] = os.getloadavg()
+    print_table(result)
+    write_json(Path(args.out), result)
+    print(f"wrote {args.out}")
+    print(
+        f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB"
+    )
+    return 0
+
+
+def print_table(r: dict) -> None:
+    t, f = r["targets"], r["flops"]
+    rows = [
+        (
+            "batched float64 throughput / MuJoCo 2-thread open loop",
+            f"{t['batched_float64_over_mujoco_2threads']:.2f}x",
+            ">= 5x",
+        ),
+        (
+            "MuJoCo 1-thread 3 s rollout time / dajax 3 s rollout time",
+            f"{t['single_rollout_mujoco_over_dajax']:.2f}",
+            ">= 1",
+        ),
+        ("value_and_grad / forward (worst scheme)", f"{t['grad_to_forward_worst']:.2f}x", "<= 3x"),
+        (
+            "first-call compile, rollout (worst scheme)",
+            f"{t['compile_forward_worst_s']:.1f} s",
+            "<= 5 s",
+        ),
+        (
+            "first-call compile, value_and_grad (worst scheme)",
+            f"{t['compile_value_and_grad_worst_s']:.1f} s",
+            "<= 10 s",
+        ),
+        (
+            "30 s value_and_grad peak RSS, checkpointed",
+            f"{t['peak_rss_checkpointed_MiB']:.0f} MiB",
+            "< 1024 MiB",
+        ),
+        (
+            "speed-up over the NumPy reference, one rollout",
+            f"{t['speedup_over_reference_single']:.0f}x",
+            "",
+        ),
+        (
+            "speed-up over the NumPy reference, batched float64",
+            f"{t['speedup_over_reference_batched']:.0f}x",
+            "",
+        ),
+        ("FLOPs per closed-loop step (XLA cost analysis)", f"{f['per_step']:.0f}", ""),
+        (
+            "best batched float64 GFLOP/s / float64 matmul GFLOP/s",
+            f"{f['best_float64_batched_gflops']:.2f} / {f['matmul_float64_gflops']:.1f}",
+            "",
+        ),
+    ]
+    print()
+    print("| what | measured | target |\n|---|---|---|")
+    for what, value, target in rows:
+        print(f"| {what} | {value} | {target} |")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,40 @@
+"""Gradient checkpointing of the scan changes memory, never values or gradients."""
+
+import jax
+import numpy as np
+import pytest
+
+import dajax
+from dajax.cost import cost
+
+
+def test_checkpointed_rollout_and_gradient_equal_plain_ones():
+    # 50 steps in chunks of 7: seven full chunks and one padded partial chunk.
+    system, gains = dajax.paper_system(), dajax.paper_gains("underdamped")
+    scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
+
+    def loss(g, chunk):
+        return cost(dajax.rollout(system, g, scenario, "force_position", grad_checkpoint=chunk))
+
+    plain = dajax.rollout(system, gains, scenario, "force_position")
+    chunked = dajax.rollout(system, gains, scenario, "force_position", grad_checkpoint=7)
+    for field, a, b in zip(dajax.Trajectory._fields, plain, chunked):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=field)
+    v0, g0 = jax.value_and_grad(loss)(gains, None)
+    v1, g1 = jax.value_and_grad(loss)(gains, 7)
+    assert float(v0) == float(v1)
+    for a, b in zip(jax.tree.leaves(g0), jax.tree.leaves(g1)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=0)
+    assert all(np.all(np.asarray(g) != 0) for g in (g0.K_pb, g0.K_pf))
+
+
+@pytest.mark.parametrize("bad", [0, -3, 2.5, "10", True])
+def test_bad_grad_checkpoint_is_a_clear_error(bad):
+    with pytest.raises(ValueError, match="grad_checkpoint"):
+        dajax.rollout(
+            dajax.paper_system(),
+            dajax.paper_gains("critical"),
+            dajax.paper_scenario(),
+            "force_position",
+            grad_checkpoint=bad,
+        )
