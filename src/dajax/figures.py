@@ -1,0 +1,171 @@
+"""The figure set of the README: the paper's Figs. 2-4 for both schemes, a paper-style
+rollout, (omega, zeta) sweeps with the stability boundary, and tuning before and after.
+
+``dajax figures --out DIR`` calls :func:`make_figures`; the notebooks call the smaller
+functions here, so the README, the notebooks and the CLI draw the same data the same way.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from .gains import DAMPING_CASES, Gains, implied_damping, paper_gains
+from .scenario import Scenario, paper_scenario
+from .simulation import Trajectory, rollout
+from .sweep import damping_grid, sweep
+from .system import paper_system
+
+#: The leader loop held fixed in the follower sweeps: the presets' (omega [rad/s], zeta).
+SWEEP_LEADER = (10.0, 1.0)
+#: (omega_min, omega_max) [rad/s] and (zeta_min, zeta_max) of the follower sweeps, per scheme.
+SWEEP_BOX = {
+    "force_position": ((10.0, 300.0), (0.1, 3.0)),
+    "force_position_decoupled": ((10.0, 300.0), (0.1, 3.0)),
+    "position_position": ((3.0, 100.0), (0.1, 3.0)),
+    "position_position_feedforward": ((3.0, 100.0), (0.1, 3.0)),
+}
+
+
+def damping_cases(scheme: str, scenario: Scenario | None = None) -> dict[str, Trajectory]:
+    """Rollouts of the three damping presets (overdamped, critical, underdamped) of ``scheme``."""
+    scenario = paper_scenario() if scenario is None else scenario
+    system = paper_system(scheme)
+    return {
+        case: rollout(system, paper_gains(case, scheme), scenario, scheme) for case in DAMPING_CASES
+    }
+
+
+class FollowerSweep(NamedTuple):
+    """A follower (omega, zeta) sweep at fixed leader gains: ``omega`` (n,) [rad/s], ``zeta``
+    (m,), and ``cost``, ``diverged`` of shape (n, m)."""
+
+    omega: np.ndarray
+    zeta: np.ndarray
+    cost: np.ndarray
+    diverged: np.ndarray
+
+
+def follower_sweep(
+    scheme: str,
+    n_omega: int = 24,
+    n_zeta: int = 16,
+    *,
+    scenario: Scenario | None = None,
+    leader=SWEEP_LEADER,
+    box=None,
+    K_pp=None,
+    progress: bool = False,
+) -> FollowerSweep:
+    """Sweep the follower's isotropic (omega, zeta) on a log grid over ``box`` (default
+    :data:`SWEEP_BOX`), leader fixed at ``leader = (omega, zeta)``, in one vmapped
+    :func:`~dajax.sweep`. ``K_pp`` (3,) replaces the plant's contact stiffness (and is the one
+    the position schemes' gains are scaled by)."""
+    scenario = paper_scenario() if scenario is None else scenario
+    (w_lo, w_hi), (z_lo, z_hi) = SWEEP_BOX[scheme] if box is None else box
+    omega, zeta = np.geomspace(w_lo, w_hi, n_omega), np.geomspace(z_lo, z_hi, n_zeta)
+    system = paper_system(scheme)
+    if K_pp is not None:
+        system = dataclasses.replace(system, K_pp=np.asarray(K_pp, float))
+    gains, shape = damping_grid(
+        [leader[0]], [leader[1]], omega, zeta, scheme=scheme, K_pp=system.K_pp
+    )
+    result = sweep(system, scenario, gains, scheme, progress=progress)
+    return FollowerSweep(
+        omega, zeta, result.cost.reshape(n_omega, n_zeta), result.diverged.reshape(n_omega, n_zeta)
+    )
+
+
+def tune_from_preset(
+    scheme: str, case: str = "critical", steps: int = 20, *, scenario=None, progress=False
+):
+    """L-BFGS-tune ``scheme`` from the ``case`` preset; returns ``(TuneResult, before, after)``
+    with the two rollouts."""
+    from .tune import tune
+
+    scenario = paper_scenario() if scenario is None else scenario
+    system, start = paper_system(scheme), paper_gains(case, scheme)
+    result = tune(system, scenario, start, scheme, steps=steps, progress=progress)
+    before = rollout(system, start, scenario, scheme)
+    after = rollout(system, result.gains, scenario, scheme)
+    return result, before, after
+
+
+def _mean_follower_damping(gains: Gains, scheme: str) -> tuple[float, float]:
+    d = implied_damping(gains, scheme)
+    return tuple(float(np.exp(np.mean(np.log(d[k])))) for k in ("follower_omega", "follower_zeta"))
+
+
+def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = False) -> list[Path]:
+    """Write every README figure into ``out`` and return their paths (about 2-3 min on 2 cores).
+
+    damping_<scheme>.png: the three presets side by side (the paper's Figs. 2-4);
+    trajectory_<scheme>.png: the critical preset, paper-style; tuned_<scheme>.png and
+    history_<scheme>.png: L-BFGS from the critical preset (``tune_steps`` steps);
+    sweep_<scheme>.png: follower (omega, zeta) cost maps with the tuned gains' mean implied
+    damping starred, and for force_position the decoupled variant's divergence region as the
+    boundary line. Schemes: force_position and position_position."""
+    from .plot import (
+        before_after_figure,
+        damping_comparison_figure,
+        save_figure,
+        sweep_heatmap,
+        trajectory_figure,
+        tuning_history_figure,
+    )
+
+    out = Path(out)
+    written = []
+
+    def save(fig, name):
+        path = out / name
+        save_figure(fig, path)
+        written.append(path)
+
+    decoupled = follower_sweep("force_position_decoupled", progress=progress)
+    for scheme in ("force_position", "position_position"):
+        cases = damping_cases(scheme)
+        save(
+            damping_comparison_figure(cases, title=f"{scheme}: damping presets"),
+            f"damping_{scheme}.png",
+        )
+        save(
+            trajectory_figure(cases["critical"], title=f"{scheme}, critical preset"),
+            f"trajectory_{scheme}.png",
+        )
+        result, before, after = tune_from_preset(scheme, steps=tune_steps, progress=progress)
+        save(
+            before_after_figure(
+                before, after, labels=("critical preset", "L-BFGS tuned"), title=scheme
+            ),
+            f"tuned_{scheme}.png",
+        )
+        save(
+            tuning_history_figure(
+                result.history, title=f"{scheme}: L-BFGS from the critical preset"
+            ),
+            f"history_{scheme}.png",
+        )
+        sw = follower_sweep(scheme, progress=progress)
+        w, z = _mean_follower_damping(result.gains, scheme)
+        boundary = None
+        title = f"{scheme}: follower sweep, leader omega = {SWEEP_LEADER[0]:g} rad/s, zeta = {SWEEP_LEADER[1]:g}"
+        if scheme == "force_position":
+            boundary = sw.diverged & ~decoupled.diverged
+            title += "\n(line: where the decoupled variant is stable but this scheme diverges)"
+        save(
+            sweep_heatmap(
+                sw.omega,
+                sw.zeta,
+                sw.cost,
+                diverged=sw.diverged,
+                boundary=boundary,
+                marker=(w, z, "tuned (mean implied)"),
+                title=title,
+            ),  # fmt: skip
+            f"sweep_{scheme}.png",
+        )
+    return written
