@@ -45,7 +45,7 @@ class Gains:
         """
         (wb, zb), (wf, zf) = leader, follower
         checked = [
-            positive_array(n, v, jnp.shape(v))
+            positive_array(n, v, np.shape(v))
             for n, v in (("omega", wb), ("zeta", zb), ("omega", wf), ("zeta", zf))
         ]
         return cls(**damping_fields(*checked, scheme=scheme, K_pp=K_pp))
