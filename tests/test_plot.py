@@ -140,6 +140,7 @@ def test_tuning_history_figure():
         "cost": 10 * np.exp(-k / 8) + 0.3,
         "tracking": np.float32(0.02) * np.exp(-k / 5),
         "effort": 100.0 + k,
+        "grad_norm": np.exp(-k / 3),  # bookkeeping, not a cost term: not drawn
     }
     fig = plot.tuning_history_figure(history, title="tuning")
     assert len(fig.axes) == 2

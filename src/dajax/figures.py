@@ -163,7 +163,7 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
                 sw.cost,
                 diverged=sw.diverged,
                 boundary=boundary,
-                marker=(w, z, "tuned (mean implied)"),
+                marker=(w, z, "tuned follower (mean implied)"),
                 title=title,
             ),  # fmt: skip
             f"sweep_{scheme}.png",

@@ -452,7 +452,8 @@ def tuning_history_figure(history: dict[str, np.ndarray], title: str | None = No
     """Progress of a gain-tuning run; ``history`` maps names to 1-D arrays over steps.
 
     ``history["cost"]`` (required) is drawn on a log y axis with its lowest value marked;
-    every other entry (its units are its own) is divided by its first finite non-zero
+    every cost term present (:data:`~dajax.cost.TERMS`; other bookkeeping such as
+    "grad_norm" or "evaluations" is left out) is divided by its first finite non-zero
     value and drawn, log y, in a second panel, so all terms start at 1. x = tuning step.
     Without other entries the figure has one panel. Values that are not all positive use a
     symmetric-log axis instead. Returns the Figure.
@@ -460,7 +461,9 @@ def tuning_history_figure(history: dict[str, np.ndarray], title: str | None = No
     if "cost" not in history:
         raise ValueError(f"history must contain 'cost'; got keys {sorted(history)}")
     cost = _arr(history["cost"]).ravel()
-    terms = {k: _arr(v).ravel() for k, v in history.items() if k != "cost"}
+    from .cost import TERMS
+
+    terms = {k: _arr(history[k]).ravel() for k in TERMS if k in history}
 
     fig = _figure((11.0 if terms else 7.0, 4.5))
     axes = fig.subplots(1, 2 if terms else 1, squeeze=False)[0]
