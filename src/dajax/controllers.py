@@ -35,7 +35,8 @@ class Reference(NamedTuple):
 
 class Measurement(NamedTuple):
     """What the controllers read: joint states (3,) each, and the force sensor's
-    wrench ``w`` and its rate ``w_rate`` (3,) each (used only by the force schemes)."""
+    wrench ``w`` and its rate ``w_rate`` (3,) each (used only by the force schemes); with
+    measurement noise on, each reading includes its noise."""
 
     q_a: jax.Array
     qd_a: jax.Array

@@ -12,9 +12,12 @@ Inputs are read by attribute only (see the spec), and every array is converted w
   ``.base`` (2,)
 - ``system.payload``: ``.length``, ``.mass``, ``.inertia`` (scalars)
 - ``system.K_pp`` (3,), diagonal contact stiffness; ``system.gravity`` (scalar, m/s^2 along -y)
+- ``system.tau_max_a``, ``.tau_max_b`` (3,) N m, per-joint torque limits, inf = none (optional:
+  a system without them is unlimited)
 - ``gains.K_pb``, ``.K_db``, ``.K_pf``, ``.K_df`` (3,) each, diagonals
 - ``scenario.dt``, ``.horizon``, ``.motion_time``, ``.x_start``, ``.x_end``, ``.w0``, ``.w_d``,
-  ``.max_joint_speed``, ``.max_wrench``
+  ``.max_joint_speed``, ``.max_wrench``; optional (default: off): ``.control_period_steps`` (int),
+  ``.sigma_q``, ``.sigma_qd``, ``.sigma_w``, ``.sigma_w_rate`` (3,) noise standard deviations
 
 Conventions: joint angles ``q`` are relative (rad), absolute link angles are ``theta = cumsum(q)``;
 a pose is ``(px, py, phi)`` in metres and radians; a wrench is ``(fx, fy, m)`` in N and N*m.
@@ -54,6 +57,7 @@ __all__ = [
     "contact_wrench",
     "contact_wrench_rate",
     "total_energy",
+    "saturate",
     "leader_joint_endpoints",
     "reference_trajectory",
     "initial_state",
@@ -121,6 +125,8 @@ class _System(NamedTuple):
     payload: _Payload
     K_pp: np.ndarray  # (3,) N/m, N/m, N m/rad
     gravity: float  # m/s^2
+    tau_max_a: np.ndarray  # (3,) N m, follower torque limits (inf: none)
+    tau_max_b: np.ndarray  # (3,) N m, leader torque limits (inf: none)
     # The leader with the object welded on: a 4-link chain (lengths, masses, inertias).
     leader4_lengths: np.ndarray
     leader4_masses: np.ndarray
@@ -139,6 +145,11 @@ def _arm(arm) -> _Arm:
         inertias=_f64(arm.inertias).reshape(3),
         base=_f64(arm.base).reshape(2),
     )
+
+
+def _per_joint(x) -> np.ndarray:
+    """A scalar or (3,) array-like as a float64 (3,) array."""
+    return np.array(np.broadcast_to(_f64(x), (3,)))
 
 
 def _prepare(system) -> _System:
@@ -161,6 +172,8 @@ def _prepare(system) -> _System:
         payload=payload,
         K_pp=_f64(system.K_pp).reshape(3),
         gravity=_scalar(system.gravity),
+        tau_max_a=_per_joint(getattr(system, "tau_max_a", math.inf)),
+        tau_max_b=_per_joint(getattr(system, "tau_max_b", math.inf)),
         leader4_lengths=leader4_lengths,
         leader4_masses=leader4_masses,
         leader4_inertias=leader4_inertias,
@@ -197,6 +210,8 @@ class _Scenario(NamedTuple):
     max_joint_speed: float
     max_wrench: float
     n_steps: int
+    control_period_steps: int  # 0: continuous control
+    sigma: np.ndarray  # (18,) noise std of (q_a, qd_a, q_b, qd_b, w, w_rate)
 
 
 def _prepare_scenario(scenario) -> _Scenario:
@@ -204,6 +219,13 @@ def _prepare_scenario(scenario) -> _Scenario:
         return scenario
     dt = _scalar(scenario.dt)
     horizon = _scalar(scenario.horizon)
+    period = getattr(scenario, "control_period_steps", 0)
+    if isinstance(period, bool) or not isinstance(period, int | np.integer) or period < 0:
+        raise ValueError(f"control_period_steps must be an integer >= 0, got {period!r}")
+    s_q, s_qd, s_w, s_wr = (
+        _per_joint(getattr(scenario, name, 0.0))
+        for name in ("sigma_q", "sigma_qd", "sigma_w", "sigma_w_rate")
+    )
     return _Scenario(
         dt=dt,
         horizon=horizon,
@@ -215,6 +237,8 @@ def _prepare_scenario(scenario) -> _Scenario:
         max_joint_speed=_scalar(scenario.max_joint_speed),
         max_wrench=_scalar(scenario.max_wrench),
         n_steps=int(round(horizon / dt)),
+        control_period_steps=int(period),
+        sigma=np.concatenate([s_q, s_qd, s_q, s_qd, s_w, s_wr]),
     )
 
 
@@ -595,9 +619,11 @@ def _terms(s: _System, x: np.ndarray) -> _Terms:
     )
 
 
-#: A control law ``(t, x, plant_terms, model_terms) -> (tau_a, tau_b, fb_a, fb_b)``, where
-#: ``fb_*`` is the feedback part of each torque (the gains' term mapped to joint torque).
-_Control = Callable[[float, np.ndarray, _Terms, _Terms], tuple[np.ndarray, ...]]
+#: A control law ``(t, y, w_s, wd_s, model_terms) -> (tau_a, tau_b, fb_a, fb_b)``: ``y`` is the
+#: measured state (12,), ``w_s``, ``wd_s`` the force sensor's wrench and rate (3,), the model
+#: terms are evaluated at ``y``; ``fb_*`` is the feedback part of each commanded torque (the
+#: gains' term mapped to joint torque).
+_Control = Callable[[float, np.ndarray, np.ndarray, np.ndarray, _Terms], tuple[np.ndarray, ...]]
 
 
 def _make_controller(
@@ -605,8 +631,8 @@ def _make_controller(
 ) -> _Control:
     """The control law of one scheme.
 
-    Model quantities (H, b, Jacobians, Jdot qd, reference IK, K_pp) come from ``model``; the
-    measured wrench ``w = K_pp dx`` and its rate ``K_pp dxd`` in the force schemes from ``plant``.
+    Model quantities (H, b, Jacobians, Jdot qd, reference IK, K_pp) come from ``model``, at the
+    measured joints; the force schemes read the sensor's wrench and rate.
     """
     q0, qf = leader_joint_endpoints(model, scenario)
     T_m = scenario.motion_time
@@ -614,8 +640,8 @@ def _make_controller(
     K_pp_hat = model.K_pp
     g = gains
 
-    def control(t: float, x: np.ndarray, pt: _Terms, mt: _Terms) -> tuple[np.ndarray, ...]:
-        _, _, q_b, qd_b = _split(x)
+    def control(t: float, y: np.ndarray, w_s, wd_s, mt: _Terms) -> tuple[np.ndarray, ...]:
+        _, _, q_b, qd_b = _split(y)
         q_r, qd_r, qdd_r = reference_trajectory(q0, qf, T_m, t)
         e = q_b - q_r
         ed = qd_b - qd_r
@@ -624,8 +650,7 @@ def _make_controller(
         fb_b = mt.H_b @ (-g.K_db * ed - g.K_pb * e)
 
         if scheme in _FORCE_SCHEMES:
-            w = plant.K_pp * pt.dx  # sensor: true wrench
-            wd = plant.K_pp * pt.dxd  # and its true rate
+            w, wd = w_s, wd_s  # the force sensor
             a_b = _solve(mt.H_b, mt.J_c.T @ w)
             if scheme == "force_position_decoupled":
                 a_b = a_b + v
@@ -651,7 +676,7 @@ def _make_controller(
     return control
 
 
-def _zero_control(t: float, x: np.ndarray, pt: _Terms, mt: _Terms) -> tuple[np.ndarray, ...]:
+def _zero_control(t: float, y: np.ndarray, w_s, wd_s, mt: _Terms) -> tuple[np.ndarray, ...]:
     """Both arms unactuated."""
     return np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3)
 
@@ -670,6 +695,18 @@ def _state_derivative(plant: _System, x: np.ndarray, pt: _Terms, tau_a, tau_b) -
     qdd_a = _solve(pt.H_a, tau_a - pt.J_a.T @ w - pt.b_a)
     qdd_b = _solve(pt.H_b, tau_b + pt.J_c.T @ w - pt.b_b)
     return np.concatenate([x[3:6], qdd_a, x[9:12], qdd_b])
+
+
+def saturate(tau, tau_max) -> np.ndarray:
+    """Torque (3,) N m that motors with limits ``tau_max`` (3,) deliver for a command ``tau``:
+    ``tau_max tanh(tau / tau_max)`` for each joint with a finite limit, ``tau`` where it is inf.
+    """
+    out = _f64(tau).copy()
+    tau_max = _f64(tau_max)
+    for j in range(3):
+        if math.isfinite(tau_max[j]):
+            out[j] = tau_max[j] * math.tanh(out[j] / tau_max[j])
+    return out
 
 
 class _Samples(NamedTuple):
@@ -692,24 +729,30 @@ def _simulate(
     n_steps: int,
     max_joint_speed: float = math.inf,
     max_wrench: float = math.inf,
+    period: int = 0,
+    noise: np.ndarray | None = None,
 ) -> _Samples:
-    """Classic RK4 with the control inside the vector field; freeze at the first rejected state.
+    """Classic RK4; freeze at the first rejected state.
 
-    Stage times ``t_k, t_k + dt/2, t_k + dt/2, t_k + dt`` with ``t_k = k dt``. Row k holds ``x_k``
-    and the plant wrench and torques at ``(t_k, x_k)``. A new state is rejected when it is not
-    finite, ``max |qd| > max_joint_speed`` or ``max |w| > max_wrench``; from then on the state
-    stays at the last accepted one; its outputs too.
+    Stage times ``t_k, t_k + dt/2, t_k + dt/2, t_k + dt`` with ``t_k = k dt``. With ``period``
+    0 the control is evaluated inside the vector field, at every stage; with ``period = p > 0``
+    it is evaluated at ``(t_k, x_k)`` for k a multiple of p and held until the next such k.
+    ``noise`` (N+1, 18), if given, is added to what the controllers read at sample k: row k, in
+    the order (q_a, qd_a, q_b, qd_b, w, wd); over all four stages of step k when continuous.
+    Torques pass through ``saturate`` with the plant's limits. Row k holds ``x_k``, the plant
+    wrench at ``x_k`` and the torques in effect from ``t_k`` on. A new state is rejected when it
+    is not finite, ``max |qd| > max_joint_speed`` or ``max |w| > max_wrench``; from then on
+    the state stays at the last accepted one; its outputs too.
     """
 
-    def evaluate(t: float, x: np.ndarray) -> tuple[np.ndarray, ...]:
-        pt = _terms(plant, x)
-        mt = pt if model is plant else _terms(model, x)
-        tau_a, tau_b, fb_a, fb_b = control(t, x, pt, mt)
-        xdot = _state_derivative(plant, x, pt, tau_a, tau_b)
-        return xdot, tau_a, tau_b, fb_a, fb_b, plant.K_pp * pt.dx
-
-    def field(t: float, x: np.ndarray) -> np.ndarray:
-        return evaluate(t, x)[0]
+    def command(k: int, t: float, x: np.ndarray, pt: _Terms) -> tuple[np.ndarray, ...]:
+        """Applied torques and feedback parts of the controllers run at (t, x), sample k."""
+        y, w_s, wd_s = x, plant.K_pp * pt.dx, plant.K_pp * pt.dxd
+        if noise is not None:
+            y, w_s, wd_s = x + noise[k, :12], w_s + noise[k, 12:15], wd_s + noise[k, 15:18]
+        mt = pt if (model is plant and y is x) else _terms(model, y)
+        tau_a, tau_b, fb_a, fb_b = control(t, y, w_s, wd_s, mt)
+        return saturate(tau_a, plant.tau_max_a), saturate(tau_b, plant.tau_max_b), fb_a, fb_b
 
     def accept(x: np.ndarray) -> bool:
         if not np.all(np.isfinite(x)):
@@ -734,10 +777,21 @@ def _simulate(
                 rows[k] = rows[k - 1]
             continue
         t_k = k * dt
-        k1, tau_a[k], tau_b[k], fb_a[k], fb_b[k], wrench[k] = evaluate(t_k, x)
+        pt = _terms(plant, x)
+        if period == 0 or k % period == 0:
+            u = command(k, t_k, x, pt)
+        tau_a[k], tau_b[k], fb_a[k], fb_b[k] = u
+        wrench[k] = plant.K_pp * pt.dx
         states[k] = x
         if k == n_steps:
             continue
+
+        def field(t: float, y: np.ndarray, k: int = k, u: tuple = u) -> np.ndarray:
+            py = _terms(plant, y)
+            applied = command(k, t, y, py) if period == 0 else u
+            return _state_derivative(plant, y, py, applied[0], applied[1])
+
+        k1 = _state_derivative(plant, x, pt, u[0], u[1])
         k2 = field(t_k + half, x + half * k1)
         k3 = field(t_k + half, x + half * k2)
         k4 = field(t_k + dt, x + dt * k3)
@@ -772,17 +826,17 @@ class Trajectory(NamedTuple):
     qd_b: np.ndarray  # (N+1, 3) rad/s
     q_ref: np.ndarray  # (N+1, 3) rad, q_r(t_k)
     wrench: np.ndarray  # (N+1, 3) N, N, N m (plant)
-    tau_a: np.ndarray  # (N+1, 3) N m
-    tau_b: np.ndarray  # (N+1, 3) N m
-    tau_fb_a: np.ndarray  # (N+1, 3) N m, feedback part of tau_a
-    tau_fb_b: np.ndarray  # (N+1, 3) N m, feedback part of tau_b
+    tau_a: np.ndarray  # (N+1, 3) N m, applied to the plant (saturated)
+    tau_b: np.ndarray  # (N+1, 3) N m, applied to the plant (saturated)
+    tau_fb_a: np.ndarray  # (N+1, 3) N m, feedback part of the commanded tau_a (unsaturated)
+    tau_fb_b: np.ndarray  # (N+1, 3) N m, feedback part of the commanded tau_b (unsaturated)
     x_obj: np.ndarray  # (N+1, 3) object-centre pose from the plant's q_b
     x_obj_ref: np.ndarray  # (N+1, 3) object-centre pose of q_r(t_k), plant kinematics
     diverged: np.ndarray  # () bool
     diverged_step: np.ndarray  # () int64, -1 if it never diverged
 
 
-def rollout(system, gains, scenario, scheme: str, *, model=None) -> Trajectory:
+def rollout(system, gains, scenario, scheme: str, *, model=None, noise=None) -> Trajectory:
     """Simulate the dual-arm system under one control scheme (see ``SCHEMES``).
 
     ``system`` is the plant; ``model`` (default: the plant) is what the controllers believe in.
@@ -790,6 +844,11 @@ def rollout(system, gains, scenario, scheme: str, *, model=None) -> Trajectory:
     the first step that is non-finite, too fast (``max |qd| > max_joint_speed``) or too forceful
     (``max |w| > max_wrench``). Raises ``ValueError`` for an unknown scheme, an unreachable pose or
     a singular follower start.
+
+    Digital control (``scenario.control_period_steps``), torque limits (``system.tau_max_*``) and
+    measurement noise follow the spec. ``noise`` is an (n_steps + 1, 18) array of standard-normal
+    draws, row k for sample k, columns (q_a, qd_a, q_b, qd_b, w, wd); each column is scaled by
+    its ``scenario.sigma_*``. ``None``: no noise (then every sigma must be zero).
     """
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; valid schemes are: {', '.join(SCHEMES)}")
@@ -800,10 +859,28 @@ def rollout(system, gains, scenario, scheme: str, *, model=None) -> Trajectory:
     x0 = initial_state(plant, sc)
     q0, qf = leader_joint_endpoints(model_s, sc)
     n = sc.n_steps
+    if noise is None:
+        if np.any(sc.sigma != 0):
+            raise ValueError("the scenario's noise standard deviations are not zero: pass noise=")
+        scaled = None
+    else:
+        draws = _f64(noise)
+        if draws.shape != (n + 1, 18):
+            raise ValueError(f"noise must have shape {(n + 1, 18)}, got {draws.shape}")
+        scaled = draws * sc.sigma
 
     with np.errstate(all="ignore"):
         samples = _simulate(
-            plant, model_s, control, x0, sc.dt, n, sc.max_joint_speed, sc.max_wrench
+            plant,
+            model_s,
+            control,
+            x0,
+            sc.dt,
+            n,
+            sc.max_joint_speed,
+            sc.max_wrench,
+            sc.control_period_steps,
+            scaled,
         )
         t = np.arange(n + 1) * sc.dt
         q_ref = np.empty((n + 1, 3))

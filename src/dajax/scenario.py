@@ -9,9 +9,13 @@ import numpy as np
 
 from ._pytree import pytree_dataclass, set_field
 from ._validate import finite_array, is_concrete, positive_array
+from .system import per_joint_array
+
+#: The Scenario fields that hold measurement-noise standard deviations.
+NOISE_FIELDS = ("sigma_q", "sigma_qd", "sigma_w", "sigma_w_rate")
 
 
-@pytree_dataclass(static=("dt", "horizon", "max_joint_speed", "max_wrench"))
+@pytree_dataclass(static=("dt", "horizon", "max_joint_speed", "max_wrench", "control_period_steps"))
 class Scenario:
     """A point-to-point move of the object's centre (paper section 4).
 
@@ -22,6 +26,14 @@ class Scenario:
     w_d: desired contact wrench, shape (3,); the paper regulates to zero.
     max_joint_speed [rad/s], max_wrench [N or N m]: bounds past which a rollout is
     declared diverged (see :mod:`dajax.simulation`).
+
+    Measurement noise (zero-mean Gaussian standard deviations, shape (3,), a scalar is
+    broadcast; default 0): sigma_q [rad] and sigma_qd [rad/s] on each joint angle and rate of
+    both arms, sigma_w (N, N, N m) and sigma_w_rate (N/s, N/s, N m/s) on the force sensor's
+    wrench and rate. Noise needs a key: ``rollout(..., key=...)``.
+    control_period_steps (static int >= 0): 0 evaluates the control continuously, inside the
+    vector field; p > 0 samples it every p steps (period p dt) and holds it (zero-order hold).
+    A horizon that is not a whole number of periods ends with a shorter last period.
     """
 
     dt: float = 1e-3
@@ -33,6 +45,11 @@ class Scenario:
     w_d: jax.Array = (0.0, 0.0, 0.0)
     max_joint_speed: float = 100.0
     max_wrench: float = 1e4
+    sigma_q: jax.Array = 0.0
+    sigma_qd: jax.Array = 0.0
+    sigma_w: jax.Array = 0.0
+    sigma_w_rate: jax.Array = 0.0
+    control_period_steps: int = 0
 
     def __post_init__(self):
         for name in ("dt", "horizon", "max_joint_speed", "max_wrench"):
@@ -45,6 +62,21 @@ class Scenario:
         set_field(self, "motion_time", positive_array("Scenario.motion_time", self.motion_time, ()))
         for name in ("x_start", "x_end", "w0", "w_d"):
             set_field(self, name, finite_array(f"Scenario.{name}", getattr(self, name), (3,)))
+        for name in NOISE_FIELDS:
+            sigma = per_joint_array(f"Scenario.{name}", getattr(self, name))
+            if is_concrete(sigma) and not np.all(np.asarray(sigma) >= 0):  # NaN fails too
+                raise ValueError(
+                    f"Scenario.{name} is a standard deviation and must be >= 0, "
+                    f"got {np.asarray(sigma)!r}"
+                )
+            set_field(self, name, finite_array(f"Scenario.{name}", sigma, (3,)))
+        p = self.control_period_steps
+        if isinstance(p, bool) or not isinstance(p, int | np.integer) or p < 0:
+            raise ValueError(
+                f"Scenario.control_period_steps must be an int >= 0 (0: continuous control), "
+                f"got {p!r}"
+            )
+        set_field(self, "control_period_steps", int(p))
         if self.n_steps < 1:
             raise ValueError(
                 f"Scenario.horizon={self.horizon} is shorter than one step dt={self.dt}"

@@ -6,6 +6,24 @@ joint speed exceeds ``scenario.max_joint_speed`` or when a wrench component exce
 depend on it (``wrench``, the torques, ``x_obj``) stay frozen at the last accepted
 row; ``t``, ``q_ref`` and ``x_obj_ref`` go on. The trajectory says so in ``diverged`` and
 ``diverged_step``, and gradients through a diverged rollout stay finite.
+
+Actuation and sensing, each off by default (and then the rollout is exactly the plain one):
+
+- Torque limits. Each arm's motors deliver ``saturate(tau, tau_max)`` of the commanded
+  torque, with the plant's ``DualArm.tau_max_a`` and ``tau_max_b``. The trajectory's
+  ``tau_a``, ``tau_b`` are these applied torques; ``tau_fb_a``, ``tau_fb_b`` stay the
+  controllers' commanded feedback parts, before saturation.
+- Measurement noise. Given ``rollout(..., key=key)``, the controllers read the joint angles
+  and rates of both arms and, in the force schemes, the force sensor's wrench and rate, each
+  plus ``sigma * z``: ``sigma`` from the Scenario's ``sigma_*`` fields, ``z`` row k of
+  :func:`noise_draws`, drawn once per sample k and held until the next one (over the four
+  RK4 stages of step k under continuous control, over the period under digital control).
+  The position schemes' wrench estimate is computed from the noisy joint readings.
+- Digital control. With ``Scenario.control_period_steps = p > 0`` the controllers run only at
+  ``t_k``, ``k = 0, p, 2p, ...`` (on the state ``x_k``), and their torques are held (zero-order
+  hold) while RK4 integrates the plant at ``dt``. Row k of the trajectory holds the torques
+  in effect from ``t_k`` on (at a sample, the new ones). When ``p`` does not divide the
+  number of steps, the last period is cut short by the horizon.
 """
 
 from __future__ import annotations
@@ -36,7 +54,7 @@ from .dynamics import (
 )
 from .gains import Gains
 from .kinematics import REACH_TOLERANCE, inverse_kinematics, pose_jacobian
-from .scenario import Scenario
+from .scenario import NOISE_FIELDS, Scenario
 from .system import DualArm, check_scheme
 
 #: A follower start with |sin q_a2| below this is singular (its Jacobian has no inverse).
@@ -47,7 +65,9 @@ class Trajectory(NamedTuple):
     """A rollout, stacked over the ``N + 1`` samples ``t_k = k dt``.
 
     t (N+1,) [s]; q_a, qd_a, q_b, qd_b, q_ref (N+1, 3) [rad, rad/s]; wrench (N+1, 3)
-    [N, N, N m] applied by the follower to the payload; tau_a, tau_b (N+1, 3) [N m];
+    [N, N, N m] applied by the follower to the payload; tau_a, tau_b (N+1, 3) [N m]: the
+    torques applied to the plant (after any saturation); tau_fb_a, tau_fb_b (N+1, 3) [N m]:
+    the feedback part of the commanded torques (the gains' term, before saturation);
     x_obj, x_obj_ref (N+1, 3): payload-centre pose and its reference (px, py, phi).
     diverged: bool scalar; diverged_step: int scalar, the first rejected sample, or -1.
     """
@@ -167,19 +187,97 @@ def _plant_rates(system: DualArm, x: jax.Array, tau_a, tau_b, contact) -> jax.Ar
     return jnp.concatenate([qd_a, qdd_a, qd_b, qdd_b])
 
 
+def saturate(tau: jax.Array, tau_max: jax.Array) -> jax.Array:
+    """Smooth actuator saturation ``tau_max tanh(tau / tau_max)`` [N m], elementwise (3,);
+    the identity where ``tau_max`` is inf, and then inf never enters the arithmetic, so
+    values and gradients stay finite."""
+    unlimited = jnp.isinf(tau_max)
+    safe = jnp.where(unlimited, 1.0, tau_max)
+    return jnp.where(unlimited, tau, safe * jnp.tanh(tau / safe))
+
+
+#: Width of one noise draw: the blocks (q_a, qd_a, q_b, qd_b, w, w_rate) of a Measurement.
+NOISE_SIZE = 18
+
+
+def _draw(key: jax.Array, k, dtype) -> jax.Array:
+    """The standard-normal draw (18,) of sample ``k``."""
+    return jax.random.normal(jax.random.fold_in(key, k), (NOISE_SIZE,), dtype)
+
+
+def noise_draws(key: jax.Array, n_steps: int, dtype=None) -> jax.Array:
+    """The standard-normal draws (n_steps + 1, 18) that a rollout given ``key`` reads.
+
+    Row k is ``normal(fold_in(key, k))``, so it depends on ``(key, k)`` alone; columns are the
+    blocks (q_a, qd_a, q_b, qd_b, w, w_rate), each (3,). Pass the result to
+    ``dajax.reference.rollout(..., noise=...)`` for the same noisy run. ``dtype``: the
+    rollout's float type (default: JAX's default float)."""
+    dtype = jnp.result_type(float) if dtype is None else dtype
+    return jax.vmap(lambda k: _draw(key, k, dtype))(jnp.arange(n_steps + 1))
+
+
+def _noise_scale(scenario: Scenario) -> jax.Array:
+    """Standard deviations (18,) of the blocks of a noise draw."""
+    s = scenario
+    return jnp.concatenate(
+        [s.sigma_q, s.sigma_qd, s.sigma_q, s.sigma_qd, s.sigma_w, s.sigma_w_rate]
+    )
+
+
+def _split(x: jax.Array) -> tuple[jax.Array, ...]:
+    """``(q_a, qd_a, q_b, qd_b)``, (3,) each, of a state (12,)."""
+    return x[0:3], x[3:6], x[6:9], x[9:12]
+
+
+def _sense(system: DualArm, state, contact, noise) -> Measurement:
+    """What the controllers read at the plant state ``_split(x)``: the joint states and the
+    force sensor's wrench and rate, each plus its block of ``noise`` (18,) unless None."""
+    q_a, qd_a, q_b, qd_b = state
+    w, J_a, J_c = contact
+    m = Measurement(q_a, qd_a, q_b, qd_b, w, system.K_pp * (mv(J_a, qd_a) - mv(J_c, qd_b)))
+    if noise is None:
+        return m
+    return Measurement(*(a + n for a, n in zip(m, jnp.split(noise, 6))))
+
+
+def _controller(system, model, gains, scenario, scheme, qr0, qrf):
+    """``control(t, state, contact, noise) -> (tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref)``: both
+    controllers on the measurement at ``(t, state = _split(x))``, ``contact`` there, with the
+    applied (saturated) torques."""
+
+    def control(t, state, contact, noise=None):
+        ref = leader_reference(qr0, qrf, scenario.motion_time, t)
+        m = _sense(system, state, contact, noise)
+        v = leader_command(gains, ref, m.q_b, m.qd_b)
+        tau_b, fb_b = leader_torque(model, v, ref, m.q_b, m.qd_b)
+        tau_a, fb_a = follower_torque(scheme, model, gains, scenario.w_d, v, m)
+        tau_a, tau_b = saturate(tau_a, system.tau_max_a), saturate(tau_b, system.tau_max_b)
+        return tau_a, tau_b, fb_a, fb_b, ref.q
+
+    return control
+
+
 def _vector_field(system, model, gains, scenario, scheme, qr0, qrf):
-    """``f(t, x) -> (x', (wrench, tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref))``, closed loop."""
+    """``f(t, x, noise=None) -> (x', (wrench, tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref))``,
+    the closed loop with the control evaluated inside (continuous control)."""
+    control = _controller(system, model, gains, scenario, scheme, qr0, qrf)
+
+    def field(t, x, noise=None):
+        state = q_a, _, q_b, _ = _split(x)
+        contact = _contact(system, q_a, q_b)
+        tau_a, tau_b, fb_a, fb_b, q_ref = control(t, state, contact, noise)
+        xdot = _plant_rates(system, x, tau_a, tau_b, contact)
+        return xdot, (contact[0], tau_a, tau_b, fb_a, fb_b, q_ref)
+
+    return field
+
+
+def _held_field(system: DualArm, tau_a: jax.Array, tau_b: jax.Array):
+    """``f(t, x) -> (x', wrench)``: the plant under torques held constant (digital control)."""
 
     def field(t, x):
-        q_a, qd_a, q_b, qd_b = x[0:3], x[3:6], x[6:9], x[9:12]
-        ref = leader_reference(qr0, qrf, scenario.motion_time, t)
-        contact = w, J_a, J_c = _contact(system, q_a, q_b)
-        sensed = Measurement(q_a, qd_a, q_b, qd_b, w, system.K_pp * (mv(J_a, qd_a) - mv(J_c, qd_b)))
-        v = leader_command(gains, ref, q_b, qd_b)
-        tau_b, fb_b = leader_torque(model, v, ref, q_b, qd_b)
-        tau_a, fb_a = follower_torque(scheme, model, gains, scenario.w_d, v, sensed)
-        xdot = _plant_rates(system, x, tau_a, tau_b, contact)
-        return xdot, (w, tau_a, tau_b, fb_a, fb_b, ref.q)
+        contact = _contact(system, x[0:3], x[6:9])
+        return _plant_rates(system, x, tau_a, tau_b, contact), contact[0]
 
     return field
 
@@ -235,6 +333,40 @@ def _accepted(system: DualArm, scenario: Scenario, x: jax.Array) -> jax.Array:
     )
 
 
+def check_key(key) -> jax.Array | None:
+    """Return ``key`` if it is None or a JAX PRNG key: a typed key (``jax.random.key``) or a
+    raw uint32 (2,) one (``jax.random.PRNGKey``); else raise ``ValueError``."""
+    if key is None:
+        return None
+    if isinstance(key, jax.Array) and (
+        (jnp.issubdtype(key.dtype, jax.dtypes.prng_key) and key.shape == ())
+        or (key.dtype == jnp.uint32 and key.shape == (2,))
+    ):
+        return key
+    raise ValueError(
+        "key must be None or a JAX PRNG key (jax.random.key(seed) or "
+        f"jax.random.PRNGKey(seed)), got {key!r}"
+    )
+
+
+def noise_key(scenario: Scenario, key) -> jax.Array | None:
+    """The key a rollout draws its noise with: None when every noise standard deviation is
+    concretely zero (so that such a run is exactly the noise-free one), else ``key``. Raises
+    ``ValueError`` when ``key`` is None but a concrete standard deviation is not zero."""
+    sigmas = {name: getattr(scenario, name) for name in NOISE_FIELDS}
+    if key is None:
+        for name, sigma in sigmas.items():
+            if is_concrete(sigma) and np.any(np.asarray(sigma) != 0):
+                raise ValueError(
+                    f"Scenario.{name}={np.asarray(sigma).tolist()} asks for measurement noise, "
+                    "which needs a PRNG key: rollout(..., key=jax.random.key(seed))"
+                )
+        return None
+    if all(is_concrete(s) and not np.any(np.asarray(s) != 0) for s in sigmas.values()):
+        return None
+    return key
+
+
 def check_grad_checkpoint(grad_checkpoint) -> int | None:
     """Validate ``grad_checkpoint`` (steps per rematerialised chunk, or None); return it as int."""
     if grad_checkpoint is None:
@@ -279,30 +411,72 @@ def _rollout(
     model: DualArm | None,
     scheme: str,
     grad_checkpoint: int | None = None,
+    key: jax.Array | None = None,
 ):
     # ``model=None`` is part of the cache key; the plant then doubles as the model, and
-    # XLA shares the dynamics that the controllers and the plant both evaluate.
+    # XLA shares the dynamics that the controllers and the plant both evaluate. So is
+    # ``key=None``: no noise is drawn at all.
     model = system if model is None else model
     x0, qr0, qrf, _, _, start_ok = _start(system, model, scenario)
-    field = _vector_field(system, model, gains, scenario, scheme, qr0, qrf)
-    dt = scenario.dt
+    dt, n, p = scenario.dt, scenario.n_steps, scenario.control_period_steps
     dtype = x0.dtype
+    scale = _noise_scale(scenario)
+
+    def noise(k):
+        """The measurement noise (18,) of sample ``k``, or None without a key."""
+        return None if key is None else scale * _draw(key, k, dtype)
+
+    if p == 0:  # continuous control: inside the vector field, at every RK4 stage
+        field = _vector_field(system, model, gains, scenario, scheme, qr0, qrf)
+
+        def advance(t, k, x, held, resample):
+            """One step from ``x``; returns the new state, row k's outputs, ``held`` (unused)."""
+            z = noise(k)
+            x_new, out = _rk4_step(lambda s, y: field(s, y, z), t, x, dt)
+            return x_new, out, held
+
+        def last_outputs(t, x, held):
+            return field(t, x, noise(n))[1]
+
+        held0 = ()
+    else:  # digital control: sampled every p steps, held in between
+        control = _controller(system, model, gains, scenario, scheme, qr0, qrf)
+
+        def sample(t, k, x):
+            """The held outputs (tau_a, tau_b, tau_fb_a, tau_fb_b) of a sample at ``(t, x)``."""
+            state = q_a, _, q_b, _ = _split(x)
+            return control(t, state, _contact(system, q_a, q_b), noise(k))[:4]
+
+        def q_ref(t):
+            return leader_reference(qr0, qrf, scenario.motion_time, t).q
+
+        def advance(t, k, x, held, resample):
+            held = jax.lax.cond((k % p == 0) | resample, lambda: sample(t, k, x), lambda: held)
+            x_new, w = _rk4_step(_held_field(system, held[0], held[1]), t, x, dt)
+            return x_new, (w, *held, q_ref(t)), held
+
+        def last_outputs(t, x, held):
+            held = sample(t, n, x) if n % p == 0 else held
+            return (contact_wrench(system, x[0:3], x[6:9]), *held, q_ref(t))
+
+        held0 = (jnp.zeros(3, dtype),) * 4
 
     def step(carry, k):
-        x, diverged, diverged_step = carry
+        x, diverged, diverged_step, held = carry
         t = k.astype(dtype) * dt
         # Once diverged, integrate from the (sane) start instead and discard the result,
-        # so that no non-finite value enters the backward pass.
-        x_new, out = _rk4_step(field, t, jnp.where(diverged, x0, x), dt)
+        # so that no non-finite value enters the backward pass; a digital controller then
+        # resamples at every step, so that the discarded step uses torques computed at x0.
+        x_new, out, held = advance(t, k, jnp.where(diverged, x0, x), held, diverged)
         ok = _accepted(system, scenario, x_new) & ~diverged
         diverged_step = jnp.where(diverged | ok, diverged_step, k + 1)
-        return (jnp.where(ok, x_new, x), ~ok, diverged_step), (x, out)
+        return (jnp.where(ok, x_new, x), ~ok, diverged_step, held), (x, out)
 
-    init = (x0, ~start_ok, jnp.where(start_ok, -1, 0))
-    (x_last, diverged, diverged_step), (xs, outs) = _scan_steps(
-        step, init, scenario.n_steps, grad_checkpoint
+    init = (x0, ~start_ok, jnp.where(start_ok, -1, 0), held0)
+    (x_last, diverged, diverged_step, held_last), (xs, outs) = _scan_steps(
+        step, init, n, grad_checkpoint
     )
-    _, out_last = field(jnp.asarray(scenario.n_steps * dt, dtype), x_last)
+    out_last = last_outputs(jnp.asarray(n * dt, dtype), x_last, held_last)
     xs = jnp.concatenate([xs, x_last[None]])
     w, tau_a, tau_b, fb_a, fb_b, q_ref = (
         jnp.concatenate([o, ol[None]]) for o, ol in zip(outs, out_last)
@@ -344,6 +518,7 @@ def rollout(
     *,
     model: DualArm | None = None,
     grad_checkpoint: int | None = None,
+    key: jax.Array | None = None,
 ) -> Trajectory:
     """Simulate the closed loop of ``scheme`` (one of :data:`~dajax.SCHEMES`) over the scenario.
 
@@ -356,6 +531,12 @@ def rollout(
     gradients recompute each chunk of ``c`` steps instead of storing it (``jax.checkpoint``),
     trading about one extra forward pass for memory ``~ n_steps / c + c`` steps. Values
     are identical either way. ``c ~ sqrt(n_steps)`` minimises memory.
+
+    ``key``: a JAX PRNG key that drives the measurement noise (the Scenario's ``sigma_*``),
+    required when any of them is non-zero; a given key reproduces the rollout exactly, and
+    :func:`noise_draws` returns what it draws. ``None`` (default): no noise. With all
+    ``sigma_*`` concretely zero the key is unused and the run is exactly the noise-free one;
+    with traced zero ``sigma_*`` (under a transform) it agrees to rounding only.
     """
     check_scheme(scheme)
     for name, value, cls in (
@@ -367,5 +548,6 @@ def rollout(
         if not isinstance(value, cls) and not (name == "model" and value is None):
             raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
     grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
+    key = noise_key(scenario, check_key(key))
     check_start(system, scenario, model)
-    return _rollout(system, gains, scenario, model, scheme, grad_checkpoint)
+    return _rollout(system, gains, scenario, model, scheme, grad_checkpoint, key)

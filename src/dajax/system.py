@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import math
+
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 from ._pytree import pytree_dataclass, set_field
-from ._validate import finite_array, positive_array
+from ._validate import as_float_array, finite_array, is_concrete, positive_array
 
 SCHEMES = (
     "force_position",
@@ -59,12 +63,34 @@ class Payload:
             set_field(self, name, positive_array(f"Payload.{name}", getattr(self, name), ()))
 
 
+def per_joint_array(name: str, value) -> jax.Array:
+    """``value`` as a float array of shape (3,), a scalar repeated for each joint; raises
+    ``ValueError`` naming ``name`` for anything else."""
+    if isinstance(value, jax.Array):
+        value = jnp.broadcast_to(value, (3,)) if value.ndim == 0 else value
+    elif np.ndim(value) == 0:
+        value = [value] * 3
+    return as_float_array(name, value, (3,))
+
+
+def torque_limit_array(name: str, value) -> jax.Array:
+    """Per-joint torque limits [N m], shape (3,): each > 0, inf meaning unlimited."""
+    arr = per_joint_array(name, value)
+    if is_concrete(arr) and not np.all(np.asarray(arr) > 0):  # NaN fails too
+        raise ValueError(f"{name} must be > 0 (inf for no limit), got {np.asarray(arr)!r}")
+    return arr
+
+
 @pytree_dataclass
 class DualArm:
     """Leader (arm b, grasps the payload) and follower (arm a, touches it through a spring).
 
     K_pp: diagonal contact stiffness (N/m, N/m, N m/rad), shape (3,).
     gravity: magnitude [m/s^2] along -y, scalar (0 is allowed).
+    tau_max_a, tau_max_b: the follower's and the leader's per-joint torque limits [N m],
+    shape (3,) (a scalar is broadcast), each > 0; inf (the default) is unlimited. The motors
+    deliver ``tau_max tanh(tau / tau_max)`` of a commanded ``tau``. Only the plant's limits
+    act; a controller model's are ignored (the controllers do not know them).
     """
 
     leader: Arm
@@ -72,6 +98,8 @@ class DualArm:
     payload: Payload
     K_pp: jax.Array
     gravity: jax.Array = 9.81
+    tau_max_a: jax.Array = math.inf
+    tau_max_b: jax.Array = math.inf
 
     def __post_init__(self):
         for name, cls in (("leader", Arm), ("follower", Arm), ("payload", Payload)):
@@ -86,6 +114,8 @@ class DualArm:
                 f"DualArm.gravity is a magnitude along -y and must be >= 0, got {float(g)}"
             )
         set_field(self, "gravity", g)
+        for name in ("tau_max_a", "tau_max_b"):
+            set_field(self, name, torque_limit_array(f"DualArm.{name}", getattr(self, name)))
 
 
 #: Table 1 of the paper: one link set for both arms, and the object.
