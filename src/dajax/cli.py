@@ -1,9 +1,21 @@
-"""The ``dajax`` command line. Errors in the arguments print one line and exit with status 2."""
+"""The ``dajax`` command line.
+
+A bad argument prints one line and exits with status 2 (an I/O error: status 1). SIGINT or
+SIGTERM stops any command cleanly with status 130 or 143: every file is written atomically
+and ``tune`` and ``sweep`` checkpoint after every step or chunk, so a stopped run keeps all
+it finished, and ``--resume RUN`` continues it to the result an uninterrupted run gives.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import math
+import shlex
+import signal
 import sys
+import threading
+from pathlib import Path
 
 from .gains import DAMPING_CASES
 from .system import SCHEMES
@@ -21,20 +33,47 @@ _UNITS = {
 }
 
 
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupted(BaseException):
+    """Raised by the SIGINT / SIGTERM handler. A BaseException (like KeyboardInterrupt), so
+    that no ``except Exception`` on the way up swallows it."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _on_signal(signum, frame):
+    for sig in SIGNALS:  # one clean exit is enough: ignore repeats while it runs
+        signal.signal(sig, signal.SIG_IGN)
+    raise Interrupted(signum)
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line (no usage block)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
 def _load_gains(path):
     """Gains from a JSON file written by ``dajax tune`` (``Gains.to_dict`` layout)."""
-    import json
-    from pathlib import Path
-
     from .gains import Gains
 
     try:
         data = json.loads(Path(path).read_text())
     except FileNotFoundError:
         raise ValueError(f"--gains {path}: no such file") from None
-    except json.JSONDecodeError as err:
+    except OSError as err:
+        raise ValueError(f"--gains {path}: cannot read it ({err.strerror})") from None
+    except ValueError as err:  # not JSON, or not text
         raise ValueError(f"--gains {path}: not JSON ({err})") from None
-    return Gains.from_dict(data)
+    try:
+        return Gains.from_dict(data)
+    except ValueError as err:
+        raise ValueError(f"--gains {path}: {err}") from None
 
 
 def _simulate(args) -> int:
@@ -46,12 +85,6 @@ def _simulate(args) -> int:
     from .system import paper_system
 
     scenario, system = _scenario(args), paper_system(args.scheme)
-    folder = _run_folder(args, "simulate")
-    print(
-        f"dajax simulate: scheme={args.scheme} case={args.case} horizon={scenario.horizon} s "
-        f"dt={scenario.dt} s"
-    )
-    trajectories, metrics = {}, {}
     if args.gains:
         cases = {"custom": _load_gains(args.gains)}
     else:
@@ -59,6 +92,12 @@ def _simulate(args) -> int:
             c: paper_gains(c, args.scheme)
             for c in (DAMPING_CASES if args.case == "all" else [args.case])
         }
+    folder = _new_run_folder(args, "simulate")
+    print(
+        f"dajax simulate: scheme={args.scheme} case={args.case} horizon={scenario.horizon} s "
+        f"dt={scenario.dt} s"
+    )
+    trajectories, metrics = {}, {}
     for case, gains in cases.items():
         tr = trajectories[case] = rollout(system, gains, scenario, args.scheme)
         m = metrics[case] = trajectory_metrics(tr, scenario.w_d)
@@ -81,6 +120,7 @@ def _simulate(args) -> int:
         {
             "command": "simulate",
             "scheme": args.scheme,
+            "float32": args.float32,
             "system": system,
             "scenario": scenario,
             "versions": versions(),
@@ -100,44 +140,118 @@ def _figures(args) -> int:
 
 
 def _scenario(args):
+    return _paper_scenario(args.horizon, args.dt)
+
+
+def _paper_scenario(horizon: float, dt: float):
     from .scenario import paper_scenario
 
-    return paper_scenario(horizon=args.horizon, dt=args.dt, motion_time=min(2.0, args.horizon))
+    return paper_scenario(horizon=horizon, dt=dt, motion_time=min(2.0, horizon))
 
 
-def _run_folder(args, command: str):
-    from pathlib import Path
+def _new_run_folder(args, command: str) -> Path:
+    """The folder of a new run: ``--out``, ``runs/<--name>`` or ``runs/<command>-<time>``.
+    It must not hold a run already (that run would be overwritten)."""
+    if args.out or args.name:
+        folder = Path(args.out) if args.out else Path("runs") / args.name
+    else:
+        import time
 
-    if args.out:
-        return Path(args.out)
-    import time
+        base = folder = Path("runs") / f"{command}-{time.strftime('%Y%m%d-%H%M%S')}"
+        for i in range(2, 1000):  # two runs in the same second get their own folders
+            if not folder.exists():
+                break
+            folder = base.with_name(f"{base.name}-{i}")
+    flag = "--out" if args.out else "--name"
+    if folder.exists() and not folder.is_dir():
+        raise ValueError(f"{flag}: {folder} is a file, not a folder")
+    if (folder / "config.json").exists():
+        hint = f"resume it with --resume {folder} or " if command in ("tune", "sweep") else ""
+        raise ValueError(f"{flag}: {folder} already holds a run; {hint}choose another folder")
+    return folder
 
-    return Path("runs") / (args.name or f"{command}-{time.strftime('%Y%m%d-%H%M%S')}")
+
+def _positive_number(v) -> bool:
+    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) and v > 0
+
+
+def _positive_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and v > 0
+
+
+def _one_of(valid):
+    return lambda v: isinstance(v, str) and v in valid
+
+
+def _list_of(test):
+    return lambda v: isinstance(v, list) and len(v) > 0 and all(test(x) for x in v)
+
+
+def _resumed_config(args, command: str, spec: dict) -> tuple[Path, dict]:
+    """(folder, config) of ``--resume RUN``, with every setting ``spec`` names checked:
+    ``spec[key] = (test, what it must be)``. Options besides ``--resume``, ``--quiet`` and a
+    ``--float32`` that matches the run are refused: the settings come from its config.json."""
+    folder = Path(args.resume)
+    extra = sorted(args.given - {"--resume", "--quiet", "--float32"})
+    if extra:
+        raise ValueError(
+            f"--resume {folder} takes the run's settings from its config.json; "
+            f"drop {' '.join(extra)}"
+        )
+    try:
+        config = json.loads((folder / "config.json").read_text())
+    except FileNotFoundError:
+        raise ValueError(
+            f"--resume {folder}: not a {command} run folder (no config.json)"
+        ) from None
+    except (OSError, ValueError) as err:
+        raise ValueError(f"--resume {folder}: cannot read config.json ({err})") from None
+    found = config.get("command") if isinstance(config, dict) else type(config).__name__
+    if found != command:
+        raise ValueError(
+            f"--resume {folder}: not a {command} run (its config.json's command is {found!r})"
+        )
+    for key, (test, what) in spec.items():
+        if key not in config and not test(None):  # a setting that may be null may be absent
+            raise ValueError(f"--resume {folder}: config.json has no {key!r}")
+        if not test(config.get(key)):
+            raise ValueError(
+                f"--resume {folder}: config.json's {key} must be {what}, got {config[key]!r}"
+            )
+    if config.get("float32", False) != args.float32:
+        flag = "--float32 " if config.get("float32", False) else ""
+        raise ValueError(
+            f"--resume {folder}: the run was made in {'float32' if flag else 'float64'}; "
+            f"resume it with: dajax {flag}{command} --resume {shlex.quote(str(folder))}"
+        )
+    args.folder = folder
+    return folder, config
+
+
+_RUN_SPEC = {
+    "horizon": (_positive_number, "a number > 0"),
+    "dt": (_positive_number, "a number > 0"),
+}
 
 
 def _tune_config(args) -> tuple:
     """(folder, config) of a new run, or of the run named by ``--resume``."""
-    import json
-    from pathlib import Path
-
     from .runs import versions, write_json
 
     if args.resume:
-        folder = Path(args.resume)
-        try:
-            config = json.loads((folder / "config.json").read_text())
-            keys = {"schemes", "presets", "steps", "optimizer", "horizon", "dt"}
-            if not isinstance(config, dict) or not keys <= set(config):
-                raise ValueError(f"missing {sorted(keys - set(config))}")
-        except FileNotFoundError:
-            raise ValueError(f"--resume {folder}: not a tune run folder (no config.json)") from None
-        except (ValueError, TypeError) as err:
-            raise ValueError(f"--resume {folder}: corrupt config.json ({err})") from None
-        return folder, config
+        spec = {
+            **_RUN_SPEC,
+            "schemes": (_list_of(_one_of(SCHEMES)), f"a list of {', '.join(SCHEMES)}"),
+            "presets": (_list_of(_one_of(DAMPING_CASES)), f"a list of {', '.join(DAMPING_CASES)}"),
+            "steps": (_positive_int, "an integer > 0"),
+            "optimizer": (_one_of(("lbfgs", "adam")), "lbfgs or adam"),
+            "grad_checkpoint": (lambda v: v is None or _positive_int(v), "null or an integer > 0"),
+        }
+        return _resumed_config(args, "tune", spec)
     from .cost import CostWeights
     from .system import paper_system
 
-    folder = _run_folder(args, "tune")
+    folder = _new_run_folder(args, "tune")
     config = {
         "command": "tune",
         "schemes": args.schemes,
@@ -147,33 +261,57 @@ def _tune_config(args) -> tuple:
         "grad_checkpoint": args.grad_checkpoint,
         "horizon": args.horizon,
         "dt": args.dt,
+        "float32": args.float32,
         "scenario": _scenario(args),
         "weights": CostWeights(),
         "systems": {s: paper_system(s) for s in args.schemes},
         "versions": versions(),
     }
     write_json(folder / "config.json", config)
+    args.folder = folder
     return folder, config
 
 
-def _tune(args) -> int:
-    import json
+#: What the table of ``dajax tune`` reads from each result_<label>.json.
+RESULT_KEYS = ("run", "initial_cost", "final_cost", "before", "after")
 
+
+def _read_json(path: Path, what: str, keys=()):
+    """A JSON object a run wrote, with ``keys``; raises ``ValueError`` naming ``path`` if it
+    is unreadable or lacks them (``what``: what to do about it)."""
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, ValueError) as err:
+        raise ValueError(f"corrupt {path} ({err}); {what}") from None
+    if not isinstance(data, dict) or not set(keys) <= set(data):
+        raise ValueError(f"corrupt {path} (not an object with {', '.join(keys)}); {what}")
+    return data
+
+
+def _load_run_checkpoint(path: Path, kind, what: str):
+    """The checkpoint at ``path`` if there is one, else None; a clear error if corrupt."""
+    from .runs import load_checkpoint
+
+    if not path.exists():
+        return None
+    try:
+        return load_checkpoint(path, kind)
+    except ValueError as err:
+        raise ValueError(f"{err}; {what}") from None
+
+
+def _tune(args) -> int:
     from .cost import TERMS, CostWeights
     from .gains import Gains, paper_gains
     from .metrics import trajectory_metrics
     from .plot import before_after_figure, save_figure, tuning_history_figure
-    from .runs import load_checkpoint, save_checkpoint, write_history_csv, write_json
-    from .scenario import paper_scenario
+    from .runs import save_checkpoint, write_history_csv, write_json
     from .simulation import rollout
     from .system import paper_system
-    from .tune import tune
+    from .tune import TuneCheckpoint, tune
 
     folder, config = _tune_config(args)
-    horizon = float(config["horizon"])
-    scenario = paper_scenario(
-        horizon=horizon, dt=float(config["dt"]), motion_time=min(2.0, horizon)
-    )
+    scenario = _paper_scenario(float(config["horizon"]), float(config["dt"]))
     weights = CostWeights()
     rows = []
     for scheme in config["schemes"]:
@@ -181,13 +319,15 @@ def _tune(args) -> int:
         for case in config["presets"]:
             label = f"{scheme}-{case}"
             done = folder / f"result_{label}.json"
+            redo = f"delete it to redo {label}"
             if done.exists():  # finished before an interruption
-                rows.append(json.loads(done.read_text()))
+                rows.append(_read_json(done, redo, RESULT_KEYS))
                 continue
             checkpoint = folder / f"checkpoint_{label}.pkl"
-            resume = load_checkpoint(checkpoint) if checkpoint.exists() else None
+            restart = f"delete it to restart {label} from its preset"
+            resume = _load_run_checkpoint(checkpoint, TuneCheckpoint, restart)
             start = paper_gains(case, scheme)
-            result = tune(
+            result = _resuming(checkpoint, restart, tune)(
                 system,
                 scenario,
                 start,
@@ -241,40 +381,88 @@ def _tune(args) -> int:
     return 0
 
 
-def _sweep(args) -> int:
+def _resuming(checkpoint: Path, what: str, run):
+    """``run`` (tune or sweep), with the error of a checkpoint that does not fit the problem
+    (``resume: ...``) naming the checkpoint's file and ``what`` to do about it."""
+
+    def call(*a, **kw):
+        try:
+            return run(*a, **kw)
+        except ValueError as err:
+            if not str(err).startswith("resume:"):
+                raise
+            raise ValueError(f"{checkpoint}: {err}; {what}") from None
+
+    return call
+
+
+def _sweep_config(args) -> tuple:
+    """(folder, config) of a new sweep, or of the one named by ``--resume``."""
     import numpy as np
 
     from .cost import CostWeights
-    from .plot import save_figure, sweep_heatmap
     from .runs import versions, write_json
-    from .sweep import damping_grid, sweep
     from .system import paper_system
 
-    scenario = _scenario(args)
-    omega = np.geomspace(args.omega_min, args.omega_max, args.n_omega)
-    zeta = np.geomspace(args.zeta_min, args.zeta_max, args.n_zeta)
-    gains, _ = damping_grid([10.0], [1.0], omega, zeta, scheme=args.scheme)
-    folder = _run_folder(args, "sweep")
-    write_json(
-        folder / "config.json",
-        {
-            "command": "sweep",
-            "scheme": args.scheme,
-            "system": paper_system(args.scheme),
-            "weights": CostWeights(),
-            "omega": omega,
-            "zeta": zeta,
-            "scenario": scenario,
-            "versions": versions(),
-        },
-    )
-    result = sweep(
-        paper_system(args.scheme),
+    if args.resume:
+        axis = (_list_of(_positive_number), "a non-empty list of numbers > 0")
+        spec = {
+            **_RUN_SPEC,
+            "scheme": (_one_of(SCHEMES), f"one of {', '.join(SCHEMES)}"),
+            "omega": axis,
+            "zeta": axis,
+            "chunk_size": (_positive_int, "an integer > 0"),
+        }
+        return _resumed_config(args, "sweep", spec)
+    for name in ("omega", "zeta"):
+        low, high = getattr(args, f"{name}_min"), getattr(args, f"{name}_max")
+        if low > high:
+            raise ValueError(f"--{name}-min {low:g} is above --{name}-max {high:g}")
+    _scenario(args)  # bad values fail here, before a folder is made
+    folder = _new_run_folder(args, "sweep")
+    config = {
+        "command": "sweep",
+        "scheme": args.scheme,
+        "omega": np.geomspace(args.omega_min, args.omega_max, args.n_omega),
+        "zeta": np.geomspace(args.zeta_min, args.zeta_max, args.n_zeta),
+        "horizon": args.horizon,
+        "dt": args.dt,
+        "chunk_size": args.chunk_size,
+        "float32": args.float32,
+        "system": paper_system(args.scheme),
+        "weights": CostWeights(),
+        "scenario": _scenario(args),
+        "versions": versions(),
+    }
+    write_json(folder / "config.json", config)
+    args.folder = folder
+    return folder, config
+
+
+def _sweep(args) -> int:
+    import numpy as np
+
+    from .plot import save_figure, sweep_heatmap
+    from .runs import save_checkpoint, write_json
+    from .sweep import SweepCheckpoint, damping_grid, sweep
+    from .system import paper_system
+
+    folder, config = _sweep_config(args)
+    scheme = config["scheme"]
+    scenario = _paper_scenario(float(config["horizon"]), float(config["dt"]))
+    omega, zeta = (np.asarray(config[k], dtype=float) for k in ("omega", "zeta"))
+    gains, _ = damping_grid([10.0], [1.0], omega, zeta, scheme=scheme)
+    checkpoint = folder / "checkpoint.pkl"
+    restart = "delete it to restart the sweep"
+    result = _resuming(checkpoint, restart, sweep)(
+        paper_system(scheme),
         scenario,
         gains,
-        args.scheme,
-        chunk_size=args.chunk_size,
+        scheme,
+        chunk_size=config["chunk_size"],
         progress=not args.quiet,
+        resume=_load_run_checkpoint(checkpoint, SweepCheckpoint, restart),
+        on_chunk=lambda ck: save_checkpoint(checkpoint, ck),
     )
     shape = (omega.size, zeta.size)
     cost = result.cost.reshape(shape)
@@ -295,7 +483,7 @@ def _sweep(args) -> int:
         cost,
         diverged=diverged,
         boundary=diverged if diverged.any() and not diverged.all() else None,
-        title=f"{args.scheme}: cost over the follower's (omega, zeta)",
+        title=f"{scheme}: cost over the follower's (omega, zeta)",
     )
     save_figure(fig, folder / "heatmap.png")
     i, j = np.unravel_index(np.argmin(cost), shape)
@@ -309,7 +497,13 @@ def _sweep(args) -> int:
 
 def _positive(kind):
     def parse(text):
-        value = kind(text)
+        try:
+            value = kind(text)
+        except ValueError:
+            what = "an integer" if kind is int else "a number"
+            raise argparse.ArgumentTypeError(f"must be {what} > 0, got {text!r}") from None
+        if not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text}")
         if not value > 0:
             raise argparse.ArgumentTypeError(f"must be > 0, got {text}")
         return value
@@ -318,10 +512,17 @@ def _positive(kind):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="dajax", description=__doc__)
+    # No abbreviated options: ``--resume`` checks which options were given by their names.
+    parser = _Parser(
+        prog="dajax",
+        description=__doc__,
+        allow_abbrev=False,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
     sub = parser.add_subparsers(dest="command", required=True)
-    sim = sub.add_parser("simulate", help="simulate the paper's presets and print their metrics")
+    add = lambda name, help_: sub.add_parser(name, help=help_, allow_abbrev=False)  # noqa: E731
+    sim = add("simulate", "simulate the paper's presets and print their metrics")
     sim.add_argument("--scheme", choices=SCHEMES, default="force_position")
     sim.add_argument("--case", choices=[*DAMPING_CASES, "all"], default="all")
     sim.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
@@ -335,12 +536,17 @@ def build_parser() -> argparse.ArgumentParser:
         ("tune", "tune the gains from the paper's presets"),
         ("sweep", "sweep the follower's (omega, zeta) and draw a heatmap"),
     ):
-        p = sub.add_parser(name, help=help_)
+        p = add(name, help_)
         p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
         p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
         p.add_argument("--out", help="run folder (default runs/<name>)")
         p.add_argument("--name", help="run name under runs/")
         p.add_argument("--quiet", action="store_true", help="no progress bars")
+        p.add_argument(
+            "--resume",
+            metavar="RUN",
+            help="continue an interrupted run folder, with its own settings",
+        )
     tune_p, sweep_p = sub.choices["tune"], sub.choices["sweep"]
     tune_p.add_argument(
         "--schemes", nargs="+", choices=SCHEMES, default=["force_position", "position_position"]
@@ -348,7 +554,6 @@ def build_parser() -> argparse.ArgumentParser:
     tune_p.add_argument("--preset", choices=[*DAMPING_CASES, "all"], default="all")
     tune_p.add_argument("--steps", type=_positive(int), default=30)
     tune_p.add_argument("--optimizer", choices=["lbfgs", "adam"], default="lbfgs")
-    tune_p.add_argument("--resume", metavar="RUN", help="continue an interrupted run folder")
     tune_p.add_argument(
         "--grad-checkpoint",
         type=_positive(int),
@@ -365,7 +570,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_p.add_argument("--n-zeta", type=_positive(int), default=16)
     sweep_p.add_argument("--chunk-size", type=_positive(int), default=256)
     sweep_p.set_defaults(run=_sweep)
-    fig_p = sub.add_parser("figures", help="regenerate every figure the README shows")
+    fig_p = add("figures", "regenerate every figure the README shows")
     fig_p.add_argument("--out", default="docs/figures", help="folder for the PNGs")
     fig_p.add_argument("--tune-steps", type=_positive(int), default=20, help="L-BFGS steps")
     fig_p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -374,18 +579,48 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
-    if not args.float32:
-        import jax
-
-        # The command line is an application: it picks float64 unless told otherwise.
-        # (Importing the dajax package never changes JAX's configuration.)
-        jax.config.update("jax_enable_x64", True)
+    args.given = {a.split("=", 1)[0] for a in argv if a.startswith("--")}
+    args.folder = None  # the run folder, once it holds a config.json
+    handlers = {}  # the previous ones, restored on the way out
     try:
+        if threading.current_thread() is threading.main_thread():
+            for sig in SIGNALS:
+                handlers[sig] = signal.signal(sig, _on_signal)
+        if not args.float32:
+            import jax
+
+            # The command line is an application: it picks float64 unless told otherwise.
+            # (Importing the dajax package never changes JAX's configuration.)
+            jax.config.update("jax_enable_x64", True)
         return args.run(args)
     except ValueError as err:
         print(f"dajax {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except OSError as err:
+        print(f"dajax {args.command}: error: {err}", file=sys.stderr)
+        return 1
+    except Interrupted as stop:
+        print(_interrupted(args, stop.signum), file=sys.stderr)
+        return 128 + stop.signum
+    finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
+
+
+def _interrupted(args, signum: int) -> str:
+    """The one line printed when a signal stops a command."""
+    said = f"dajax {args.command}: stopped by {signal.Signals(signum).name}"
+    if args.command not in ("tune", "sweep"):
+        return said
+    if args.folder is None:
+        return f"{said} before it wrote a run folder; nothing to resume"
+    flag = "--float32 " if args.float32 else ""
+    return (
+        f"{said}; {args.folder} keeps every finished step; continue with: "
+        f"dajax {flag}{args.command} --resume {shlex.quote(str(args.folder))}"
+    )
 
 
 if __name__ == "__main__":

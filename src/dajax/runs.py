@@ -85,17 +85,36 @@ def versions() -> dict[str, str]:
     }
 
 
+def fingerprint(*trees) -> str:
+    """A hash of pytrees' structure (static fields included) and leaf values: equal for the
+    same problem, whatever the process, so that a checkpoint can check what it belongs to."""
+    import hashlib
+
+    import jax
+
+    leaves, treedef = jax.tree_util.tree_flatten(trees)
+    digest = hashlib.sha256(str(treedef).encode())
+    for leaf in leaves:
+        arr = np.asarray(leaf)
+        digest.update(f"{arr.dtype}{arr.shape}".encode())
+        digest.update(np.ascontiguousarray(arr).tobytes())
+    return digest.hexdigest()
+
+
 def save_checkpoint(path, checkpoint) -> Path:
-    """Write a :class:`~dajax.tune.TuneCheckpoint` (arrays pulled to the host) atomically."""
+    """Write a checkpoint (a :class:`~dajax.tune.TuneCheckpoint` or
+    :class:`~dajax.sweep.SweepCheckpoint`; arrays pulled to the host) atomically."""
     import jax
 
     return atomic_write_bytes(path, pickle.dumps(jax.device_get(checkpoint)))
 
 
-def load_checkpoint(path):
-    """Read a checkpoint written by :func:`save_checkpoint`. Checkpoints are pickles: load
-    only run folders you (or dajax) wrote. Raises ``ValueError`` if it is missing or corrupt."""
-    from .tune import TuneCheckpoint
+def load_checkpoint(path, kind=None):
+    """Read a checkpoint written by :func:`save_checkpoint`; ``kind``: the class it must be
+    (default :class:`~dajax.tune.TuneCheckpoint`). Checkpoints are pickles: load only run
+    folders you (or dajax) wrote. Raises ``ValueError`` if it is missing or corrupt."""
+    if kind is None:
+        from .tune import TuneCheckpoint as kind
 
     path = Path(path)
     try:
@@ -104,6 +123,8 @@ def load_checkpoint(path):
         raise ValueError(f"no checkpoint at {path}") from err
     except Exception as err:  # truncated or foreign file
         raise ValueError(f"corrupt checkpoint {path}: {err}") from err
-    if not isinstance(checkpoint, TuneCheckpoint):
-        raise ValueError(f"corrupt checkpoint {path}: holds a {type(checkpoint).__name__}")
+    if not isinstance(checkpoint, kind):
+        raise ValueError(
+            f"corrupt checkpoint {path}: holds a {type(checkpoint).__name__}, not a {kind.__name__}"
+        )
     return checkpoint

@@ -13,9 +13,11 @@ import numpy as np
 from ._progress import Progress
 from .cost import TERMS, CostWeights, cost_terms
 from .gains import Gains, damping_fields
+from .runs import fingerprint
 from .scenario import Scenario
-from .simulation import _rollout, check_start
+from .simulation import _rollout
 from .system import DualArm, check_scheme
+from .tune import check_number, check_problem
 
 
 class SweepResult(NamedTuple):
@@ -28,11 +30,30 @@ class SweepResult(NamedTuple):
     diverged_step: np.ndarray
 
 
+class SweepCheckpoint(NamedTuple):
+    """A sweep's first ``done`` results (a :class:`SweepResult` of that length) and the
+    :func:`~dajax.runs.fingerprint` of the sweep they belong to; pass it back to
+    :func:`sweep` as ``resume`` to evaluate only the rest."""
+
+    done: int
+    result: SweepResult
+    problem: str
+
+
 def stack_gains(gain_sets) -> Gains:
     """Stack a sequence of :class:`Gains` into one batched Gains with leaves of shape (B, 3)."""
     gain_sets = list(gain_sets)
     if not gain_sets:
         raise ValueError("stack_gains needs at least one Gains, got an empty sequence")
+    for i, g in enumerate(gain_sets):
+        if not isinstance(g, Gains):
+            raise ValueError(f"stack_gains: item {i} is a {type(g).__name__}, not a Gains")
+        shapes = sorted({np.shape(x) for x in jax.tree_util.tree_leaves(g)})
+        if shapes != [(3,)]:
+            raise ValueError(
+                f"stack_gains: item {i} must be one gain set (leaves of shape (3,)), "
+                f"got shapes {shapes}"
+            )
     return jax.tree.map(lambda *xs: jnp.stack(xs), *gain_sets)
 
 
@@ -62,11 +83,13 @@ def damping_grid(
     A follower gain in a position scheme is divided by ``K_pp`` as in :meth:`Gains.from_damping`.
     """
     check_scheme(scheme)
-    axes = [
-        np.atleast_1d(np.asarray(a, dtype=float))
-        for a in (leader_omega, leader_zeta, follower_omega, follower_zeta)
-    ]
-    for name, a in zip(("leader_omega", "leader_zeta", "follower_omega", "follower_zeta"), axes):
+    names = ("leader_omega", "leader_zeta", "follower_omega", "follower_zeta")
+    axes = []
+    for name, a in zip(names, (leader_omega, leader_zeta, follower_omega, follower_zeta)):
+        if isinstance(a, bool) or np.asarray(a).dtype.kind not in "iuf":
+            raise ValueError(f"{name} must be real numbers, got {a!r}")
+        axes.append(np.atleast_1d(np.asarray(a, dtype=float)))
+    for name, a in zip(names, axes):
         if a.ndim != 1 or a.size == 0:
             raise ValueError(f"{name} must be a non-empty 1-D range, got {a!r}")
         if not np.all(np.isfinite(a)) or not np.all(a > 0):
@@ -91,6 +114,11 @@ def _evaluate_batch(system, gains, scenario, model, weights, scheme):
 
 
 def _check_batch(gains_batch: Gains) -> int:
+    if not isinstance(gains_batch, Gains):
+        raise ValueError(
+            f"gains_batch must be a batched Gains (from damping_grid, stack_gains or "
+            f"Gains.batch), got {type(gains_batch).__name__}"
+        )
     n = batch_size(gains_batch)
     Gains.batch(*(getattr(gains_batch, k) for k in ("K_pb", "K_db", "K_pf", "K_df")))
     return n
@@ -106,42 +134,70 @@ def sweep(
     chunk_size: int | None = None,
     model: DualArm | None = None,
     progress: bool = False,
+    on_chunk=None,
+    resume: SweepCheckpoint | None = None,
 ) -> SweepResult:
     """Evaluate every gain set of ``gains_batch`` (leaves (B, 3)) and return its cost terms.
 
     The batch runs in chunks of ``chunk_size`` gain sets (default 256, rounded up to a
     multiple of the device count), each one compiled call of a vmapped rollout; the last
     chunk is padded so that nothing recompiles. With several local devices each chunk is
-    sharded over all of them along the batch axis.
+    sharded over all of them along the batch axis. ``on_chunk(checkpoint)`` receives a
+    :class:`SweepCheckpoint` after every chunk; passing one back as ``resume`` (with the same
+    arguments) evaluates only the gain sets after it, and the result equals an uninterrupted
+    sweep's. Bad arguments raise ``ValueError``.
     """
     check_scheme(scheme)
     n = _check_batch(gains_batch)
-    weights = CostWeights() if weights is None else weights
-    check_start(system, scenario, model)
+    chunk_size = 256 if chunk_size is None else chunk_size
+    chunk = min(check_number("chunk_size", chunk_size, low=1, strict=False, integer=True), n)
+    weights = check_problem(system, scenario, scheme, model, weights)
     devices = jax.local_devices()
-    chunk = min(int(chunk_size or 256), n)
-    if chunk < 1:
-        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     chunk = -(-chunk // len(devices)) * len(devices)
     sharding = None
     if len(devices) > 1:
         mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
         sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     host = jax.tree.map(np.asarray, gains_batch)
-    results = []
+    key = fingerprint(system, scenario, model, weights, host, scheme)
+    results = []  # SweepResults, in order
+    if resume is not None:
+        if not isinstance(resume, SweepCheckpoint):
+            raise ValueError(
+                f"resume must be a SweepCheckpoint or None, got {type(resume).__name__}"
+            )
+        if resume.problem != key:
+            raise ValueError(
+                "resume: the checkpoint belongs to another sweep (system, scenario, model, "
+                "weights, gains or scheme differ)"
+            )
+        results.append(resume.result)
+    done = 0 if resume is None else resume.done
     with Progress(n, f"sweep {scheme}", enabled=progress) as bar:
-        for start in range(0, n, chunk):
+        bar.update(done)
+        for start in range(done, n, chunk):
             idx = np.minimum(np.arange(start, start + chunk), n - 1)  # pad with the last row
             part = jax.tree.map(lambda x: x[idx], host)
             if sharding is not None:
                 part = jax.device_put(part, sharding)
             out = jax.device_get(_evaluate_batch(system, part, scenario, model, weights, scheme))
-            results.append((out, min(chunk, n - start)))
-            bar.update(min(chunk, n - start))
-    take = lambda get: np.concatenate([get(o)[:k] for o, k in results])  # noqa: E731
+            k = min(chunk, n - start)
+            total, terms, diverged, diverged_step = out
+            terms = {name: terms[name][:k] for name in TERMS}
+            results.append(SweepResult(total[:k], terms, diverged[:k], diverged_step[:k]))
+            bar.update(k)
+            if on_chunk is not None:
+                on_chunk(SweepCheckpoint(start + k, _concatenate(results), key))
+    return _concatenate(results)
+
+
+def _concatenate(results) -> SweepResult:
+    def cat(get):
+        return np.concatenate([get(r) for r in results])
+
     return SweepResult(
-        cost=take(lambda o: o[0]),
-        terms={name: take(lambda o, name=name: o[1][name]) for name in TERMS},
-        diverged=take(lambda o: o[2]),
-        diverged_step=take(lambda o: o[3]),
+        cost=cat(lambda r: r.cost),
+        terms={name: cat(lambda r, name=name: r.terms[name]) for name in TERMS},
+        diverged=cat(lambda r: r.diverged),
+        diverged_step=cat(lambda r: r.diverged_step),
     )

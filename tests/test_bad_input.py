@@ -1,0 +1,503 @@
+"""Bad input, everywhere: every row of docs/bad_input.md is a case here.
+
+API cases are Python expressions, evaluated in ``NS``; each must raise the given exception
+with a message matching the pattern. CLI cases run ``dajax.cli.main`` in-process in a
+temporary folder (after an optional setup) and must print exactly one line on stderr and
+return 2. Cases marked ``xfail`` are known gaps in modules this file's author does not own;
+the pattern is the error they should give (the proposed fix is in docs/bad_input.md).
+
+Nearly all cases fail in validation, before anything is compiled. The table in
+docs/bad_input.md is generated from this file: ``python tests/test_bad_input.py``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import json
+import os
+import pickle
+import re
+import tempfile
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dajax
+from dajax.cli import main
+from dajax.cost import CostWeights
+from dajax.sweep import SweepCheckpoint, damping_grid, stack_gains, sweep
+from dajax.tune import TuneCheckpoint, tune
+
+ARM = dict(lengths=(1.0, 1.0, 0.5), masses=(2.0, 2.0, 1.0), inertias=(0.2, 0.2, 0.1), base=(0, 0))
+ONES = dict(K_pb=(1.0,) * 3, K_db=(1.0,) * 3, K_pf=(1.0,) * 3, K_df=(1.0,) * 3)
+NS = dict(
+    dajax=dajax,
+    np=np,
+    jnp=jnp,
+    Arm=dajax.Arm,
+    Payload=dajax.Payload,
+    Scenario=dajax.Scenario,
+    Gains=dajax.Gains,
+    CostWeights=CostWeights,
+    rollout=dajax.rollout,
+    replace=dataclasses.replace,
+    damping_grid=damping_grid,
+    stack_gains=stack_gains,
+    sweep=sweep,
+    tune=tune,
+    TuneCheckpoint=TuneCheckpoint,
+    SweepCheckpoint=SweepCheckpoint,
+    ARM=ARM,
+    ONES=ONES,
+    SYSTEM=dajax.paper_system(),
+    G=dajax.paper_gains("critical"),
+    SC=dajax.paper_scenario(horizon=0.05, motion_time=0.05),
+    BATCH=damping_grid([10.0], [1.0], [20.0, 30.0], [1.0])[0],
+    FP="force_position",
+)
+
+
+class gap(tuple):
+    """A case that still fails: a gap outside the modules this file's author owns (cli,
+    tune, sweep, runs). Its pattern is the error it should give; docs/bad_input.md has the
+    proposed fix. Strict xfail: once fixed, the marker must go."""
+
+    def __new__(cls, *case):
+        return super().__new__(cls, case)
+
+
+XFAIL = pytest.mark.xfail(strict=True, reason="known gap, fix proposed in docs/bad_input.md")
+
+
+# fmt: off
+# (what, expression, exception, pattern). Patterns name the bad value.
+API = [
+    # Arm, Payload, DualArm
+    ("Arm.lengths None", "Arm(**{**ARM, 'lengths': None})", ValueError, r"Arm.lengths must have shape \(3,\), got shape \(\): None"),
+    ("Arm.lengths 2-D", "Arm(**{**ARM, 'lengths': [[1.0, 1.0, 0.5]]})", ValueError, r"Arm.lengths must have shape \(3,\), got shape \(1, 3\)"),
+    ("Arm.lengths complex", "Arm(**{**ARM, 'lengths': (1 + 1j, 1, 1)})", ValueError, r"Arm.lengths must be real numbers"),
+    ("Arm.lengths a dict", "Arm(**{**ARM, 'lengths': {'a': 1}})", ValueError, r"Arm.lengths must be real numbers"),
+    gap("Arm.lengths booleans", "Arm(**{**ARM, 'lengths': (True, True, True)})", ValueError, r"Arm.lengths must be real numbers"),
+    gap("Arm.lengths numeric strings", "Arm(**{**ARM, 'lengths': ['1', '1', '0.5']})", ValueError, r"Arm.lengths must be real numbers"),
+    ("Arm.base inf", "Arm(**{**ARM, 'base': (np.inf, 0)})", ValueError, r"Arm.base must be finite, got array\(\[inf,"),
+    ("Arm field missing", "Arm(lengths=(1, 1, 1))", TypeError, r"missing 3 required positional arguments: 'masses', 'inertias', and 'base'"),
+    ("Payload.length shape (1,)", "Payload(length=(0.1,), mass=1, inertia=1)", ValueError, r"Payload.length must have shape \(\), got shape \(1,\)"),
+    ("Payload.length string", "Payload(length='x', mass=1, inertia=1)", ValueError, r"Payload.length must be real numbers of shape \(\), got 'x'"),
+    gap("Payload.length None", "Payload(length=None, mass=1, inertia=1)", ValueError, r"Payload.length must be real numbers of shape \(\), got None"),
+    ("Payload.mass NaN", "Payload(length=0.1, mass=np.nan, inertia=1)", ValueError, r"Payload.mass must be finite, got array\(nan\)"),
+    ("Payload.inertia 0", "Payload(length=0.1, mass=1, inertia=0)", ValueError, r"Payload.inertia must be > 0, got array\(0\.\)"),
+    ("DualArm.payload None", "replace(SYSTEM, payload=None)", ValueError, r"DualArm.payload must be a Payload, got None"),
+    ("DualArm.K_pp shape (2,)", "replace(SYSTEM, K_pp=(1, 1))", ValueError, r"DualArm.K_pp must have shape \(3,\), got shape \(2,\)"),
+    ("DualArm.K_pp None", "replace(SYSTEM, K_pp=None)", ValueError, r"DualArm.K_pp must have shape \(3,\), got shape \(\): None"),
+    ("DualArm.gravity NaN", "replace(SYSTEM, gravity=np.nan)", ValueError, r"DualArm.gravity must be finite, got array\(nan\)"),
+    ("DualArm.gravity string", "replace(SYSTEM, gravity='g')", ValueError, r"DualArm.gravity must be real numbers of shape \(\), got 'g'"),
+    ("DualArm.gravity a vector", "replace(SYSTEM, gravity=(0, 9.81))", ValueError, r"DualArm.gravity must have shape \(\), got shape \(2,\)"),
+    # Scenario
+    ("Scenario.dt NaN", "Scenario(dt=np.nan)", ValueError, r"Scenario.dt must be finite and > 0, got nan"),
+    ("Scenario.dt inf", "Scenario(dt=np.inf)", ValueError, r"Scenario.dt must be finite and > 0, got inf"),
+    ("Scenario.dt string", "Scenario(dt='0.001')", ValueError, r"Scenario.dt must be a Python float, got '0.001'"),
+    ("Scenario.dt None", "Scenario(dt=None)", ValueError, r"Scenario.dt must be a Python float, got None"),
+    ("Scenario.dt a bool", "Scenario(dt=True)", ValueError, r"Scenario.dt must be a Python float, got True"),
+    ("Scenario.dt a NumPy float32", "Scenario(dt=np.float32(1e-3))", ValueError, r"Scenario.dt must be a Python float, got np.float32\(0.001\)"),
+    ("Scenario.horizon 0", "Scenario(horizon=0.0)", ValueError, r"Scenario.horizon must be finite and > 0, got 0.0"),
+    ("Scenario.horizon inf", "Scenario(horizon=np.inf)", ValueError, r"Scenario.horizon must be finite and > 0, got inf"),
+    ("horizon shorter than one step", "Scenario(horizon=1e-4, motion_time=1e-4)", ValueError, r"Scenario.horizon=0.0001 is shorter than one step dt=0.001"),
+    ("Scenario.motion_time 0", "Scenario(motion_time=0.0)", ValueError, r"Scenario.motion_time must be > 0, got array\(0\.\)"),
+    ("Scenario.motion_time NaN", "Scenario(motion_time=np.nan)", ValueError, r"Scenario.motion_time must be finite, got array\(nan\)"),
+    ("Scenario.motion_time inf", "Scenario(motion_time=np.inf)", ValueError, r"Scenario.motion_time must be finite, got array\(inf\)"),
+    ("Scenario.max_joint_speed 0", "Scenario(max_joint_speed=0.0)", ValueError, r"Scenario.max_joint_speed must be finite and > 0, got 0.0"),
+    ("Scenario.max_wrench negative", "Scenario(max_wrench=-1.0)", ValueError, r"Scenario.max_wrench must be finite and > 0, got -1.0"),
+    ("Scenario.max_wrench inf", "Scenario(max_wrench=np.inf)", ValueError, r"Scenario.max_wrench must be finite and > 0, got inf"),
+    ("Scenario.x_start None", "Scenario(x_start=None)", ValueError, r"Scenario.x_start must have shape \(3,\), got shape \(\): None"),
+    ("Scenario.x_start inf", "Scenario(x_start=(np.inf, 0, 0))", ValueError, r"Scenario.x_start must be finite, got array\(\[inf,"),
+    ("Scenario.w_d NaN", "Scenario(w_d=(0, 0, np.nan))", ValueError, r"Scenario.w_d must be finite, got array\(\[ 0.,  0., nan\]\)"),
+    ("Scenario.w0 string", "Scenario(w0='abc')", ValueError, r"Scenario.w0 must be real numbers of shape \(3,\), got 'abc'"),
+    ("unknown Scenario field", "dajax.paper_scenario(foo=1)", TypeError, r"unexpected keyword argument 'foo'"),
+    ("start out of reach (rollout)", "rollout(SYSTEM, G, Scenario(x_start=(10.0, 0, 0), horizon=0.05, motion_time=0.05), FP)", ValueError, r"the leader's start pose \(plant\) \[9.933, 0.0, 0.0\] is out of reach"),
+    # Gains
+    ("Gains entry 0", "Gains(**{**ONES, 'K_pb': (0, 1, 1)})", ValueError, r"Gains.K_pb must be > 0, got array\(\[0., 1., 1.\]\)"),
+    ("Gains entry NaN", "Gains(**{**ONES, 'K_pf': (np.nan, 1, 1)})", ValueError, r"Gains.K_pf must be finite, got array\(\[nan,"),
+    ("Gains entry inf", "Gains(**{**ONES, 'K_db': (np.inf, 1, 1)})", ValueError, r"Gains.K_db must be finite, got array\(\[inf,"),
+    ("Gains string", "Gains(**{**ONES, 'K_db': 'a'})", ValueError, r"Gains.K_db must be real numbers of shape \(3,\), got 'a'"),
+    ("Gains None", "Gains(**{**ONES, 'K_db': None})", ValueError, r"Gains.K_db must have shape \(3,\), got shape \(\): None"),
+    ("Gains scalar", "Gains(**{**ONES, 'K_db': 1.0})", ValueError, r"Gains.K_db must have shape \(3,\), got shape \(\): 1.0"),
+    ("Gains shape (3, 3)", "Gains(**{**ONES, 'K_db': np.ones((3, 3))})", ValueError, r"Gains.K_db must have shape \(3,\), got shape \(3, 3\)"),
+    gap("Gains booleans", "Gains(**{**ONES, 'K_df': (True, True, True)})", ValueError, r"Gains.K_df must be real numbers"),
+    ("from_damping omega < 0", "Gains.from_damping((-10, 1), (50, 1))", ValueError, r"omega must be > 0, got array\(-10\.\)"),
+    ("from_damping zeta 0", "Gains.from_damping((10, 0), (50, 1))", ValueError, r"zeta must be > 0, got array\(0\.\)"),
+    ("from_damping omega NaN", "Gains.from_damping((10, 1), (np.nan, 1))", ValueError, r"omega must be finite, got array\(nan\)"),
+    ("from_damping string", "Gains.from_damping(('a', 1), (50, 1))", ValueError, r"omega must be real numbers of shape \(\), got 'a'"),
+    gap("from_damping None", "Gains.from_damping((None, 1), (50, 1))", ValueError, r"leader omega must be real numbers .*got None"),
+    gap("from_damping shape (2,)", "Gains.from_damping((10, 1), ((50, 50), 1))", ValueError, r"follower omega must have shape \(\) or \(3,\), got shape \(2,\)"),
+    gap("from_damping not a pair", "Gains.from_damping(10, (50, 1))", ValueError, r"leader must be a pair \(omega, zeta\), got 10"),
+    gap("from_damping a triple", "Gains.from_damping((10, 1, 1), (50, 1))", ValueError, r"leader must be a pair \(omega, zeta\), got \(10, 1, 1\)"),
+    ("from_damping unknown scheme", "Gains.from_damping((10, 1), (50, 1), scheme='x')", ValueError, r"unknown scheme 'x'; valid schemes are force_position"),
+    ("from_damping K_pp < 0", "Gains.from_damping((10, 1), (50, 1), scheme='position_position', K_pp=(-1, 1, 1))", ValueError, r"K_pp must be > 0, got array\(\[-1.,  1.,  1.\]\)"),
+    ("from_dict a list", "Gains.from_dict([1, 2])", ValueError, r"gains need exactly the keys \['K_db', 'K_df', 'K_pb', 'K_pf'\], got list"),
+    ("from_dict None", "Gains.from_dict(None)", ValueError, r"gains need exactly the keys .*, got NoneType"),
+    ("from_dict extra key", "Gains.from_dict({**ONES, 'x': 1})", ValueError, r"gains need exactly the keys .*, got \['K_db', 'K_df', 'K_pb', 'K_pf', 'x'\]"),
+    gap("from_dict mixed key types", "Gains.from_dict({**ONES, 1: 2})", ValueError, r"gains need exactly the keys"),
+    ("from_dict entry too short", "Gains.from_dict({**ONES, 'K_pb': [1, 1]})", ValueError, r"Gains.K_pb must have shape \(3,\), got shape \(2,\)"),
+    ("from_dict strings", "Gains.from_dict({**ONES, 'K_pb': ['a', 'b', 'c']})", ValueError, r"Gains.K_pb must be real numbers of shape \(3,\)"),
+    ("from_dict None entry", "Gains.from_dict({**ONES, 'K_pb': None})", ValueError, r"Gains.K_pb must have shape \(3,\), got shape \(\): None"),
+    ("paper_gains None", "dajax.paper_gains(None)", ValueError, r"unknown damping case None; valid cases are overdamped, critical, underdamped"),
+    # rollout
+    ("rollout scheme None", "rollout(SYSTEM, G, SC, None)", ValueError, r"unknown scheme None; valid schemes are"),
+    ("rollout system a string", "rollout('sys', G, SC, FP)", ValueError, r"system must be a DualArm, got str"),
+    ("rollout scenario a dict", "rollout(SYSTEM, G, {}, FP)", ValueError, r"scenario must be a Scenario, got dict"),
+    ("rollout model a string", "rollout(SYSTEM, G, SC, FP, model='m')", ValueError, r"model must be a DualArm, got str"),
+    ("rollout grad_checkpoint 0", "rollout(SYSTEM, G, SC, FP, grad_checkpoint=0)", ValueError, r"grad_checkpoint must be a positive int or None, got 0"),
+    ("rollout grad_checkpoint 1.5", "rollout(SYSTEM, G, SC, FP, grad_checkpoint=1.5)", ValueError, r"grad_checkpoint must be a positive int or None, got 1.5"),
+    ("rollout grad_checkpoint True", "rollout(SYSTEM, G, SC, FP, grad_checkpoint=True)", ValueError, r"grad_checkpoint must be a positive int or None, got True"),
+    gap("rollout of batched gains", "rollout(SYSTEM, BATCH, SC, FP)", ValueError, r"gains must be one gain set"),
+    # damping_grid, stack_gains
+    ("damping_grid strings", "damping_grid(['a'], [1.0], [20.0], [1.0])", ValueError, r"leader_omega must be real numbers, got \['a'\]"),
+    ("damping_grid None", "damping_grid([10.0], None, [20.0], [1.0])", ValueError, r"leader_zeta must be real numbers, got None"),
+    ("damping_grid 2-D", "damping_grid([[10.0, 20.0]], [1.0], [20.0], [1.0])", ValueError, r"leader_omega must be a non-empty 1-D range, got array\(\[\[10., 20.\]\]\)"),
+    ("damping_grid inf", "damping_grid([10.0], [np.inf], [20.0], [1.0])", ValueError, r"leader_zeta must be finite and > 0, got array\(\[inf\]\)"),
+    ("damping_grid unknown scheme", "damping_grid([10.0], [1.0], [20.0], [1.0], scheme='x')", ValueError, r"unknown scheme 'x'"),
+    ("damping_grid K_pp 0", "damping_grid([10.0], [1.0], [20.0], [1.0], scheme='position_position', K_pp=(0, 1, 1))", ValueError, r"K_pp must be > 0, got array\(\[0., 1., 1.\]\)"),
+    ("stack_gains of numbers", "stack_gains([1, 2])", ValueError, r"stack_gains: item 0 is a int, not a Gains"),
+    ("stack_gains of a batch", "stack_gains([G, BATCH])", ValueError, r"stack_gains: item 1 must be one gain set \(leaves of shape \(3,\)\), got shapes \[\(2, 3\)\]"),
+    # sweep
+    ("sweep of one gain set", "sweep(SYSTEM, SC, G, FP)", ValueError, r"batched gains need leaves of one shape \(B, 3\), got shapes \[\(3,\)\]"),
+    ("sweep of a dict", "sweep(SYSTEM, SC, {'K_pb': np.ones((2, 3))}, FP)", ValueError, r"gains_batch must be a batched Gains .*, got dict"),
+    ("sweep chunk_size 0", "sweep(SYSTEM, SC, BATCH, FP, chunk_size=0)", ValueError, r"chunk_size must be an integer >= 1, got 0"),
+    ("sweep chunk_size -1", "sweep(SYSTEM, SC, BATCH, FP, chunk_size=-1)", ValueError, r"chunk_size must be an integer >= 1, got -1"),
+    ("sweep chunk_size 1.5", "sweep(SYSTEM, SC, BATCH, FP, chunk_size=1.5)", ValueError, r"chunk_size must be an integer >= 1, got 1.5"),
+    ("sweep chunk_size a string", "sweep(SYSTEM, SC, BATCH, FP, chunk_size='a')", ValueError, r"chunk_size must be an integer >= 1, got 'a'"),
+    ("sweep unknown scheme", "sweep(SYSTEM, SC, BATCH, 'hybrid')", ValueError, r"unknown scheme 'hybrid'"),
+    ("sweep system a string", "sweep('s', SC, BATCH, FP)", ValueError, r"system must be a DualArm, got str"),
+    ("sweep scenario None", "sweep(SYSTEM, None, BATCH, FP)", ValueError, r"scenario must be a Scenario, got NoneType"),
+    ("sweep model a string", "sweep(SYSTEM, SC, BATCH, FP, model='m')", ValueError, r"model must be a DualArm or None, got str"),
+    ("sweep weights a dict", "sweep(SYSTEM, SC, BATCH, FP, weights={'tracking': 1})", ValueError, r"weights must be a CostWeights, got dict"),
+    ("sweep weight NaN", "sweep(SYSTEM, SC, BATCH, FP, weights=CostWeights(tracking=np.nan))", ValueError, r"CostWeights.tracking must be a finite number >= 0, got nan"),
+    ("sweep scale 0", "sweep(SYSTEM, SC, BATCH, FP, weights=CostWeights(position_scale=0.0))", ValueError, r"CostWeights.position_scale must be a finite number > 0, got 0.0"),
+    ("sweep end out of reach", "sweep(SYSTEM, Scenario(x_end=(5.0, 0, 0), horizon=0.05, motion_time=0.05), BATCH, FP)", ValueError, r"the leader's end pose \(model\) \[4.933, 0.0, 0.0\] is out of reach"),
+    ("sweep of a noisy scenario", "sweep(SYSTEM, Scenario(sigma_q=1e-3, horizon=0.05, motion_time=0.05), BATCH, FP)", ValueError, r"Scenario.sigma_q=\[0.001, 0.001, 0.001\] asks for measurement noise, which needs a PRNG key.*; tune takes key=, sweep draws no noise \(robust.evaluate_on_plants takes keys\)"),
+    ("sweep resume a dict", "sweep(SYSTEM, SC, BATCH, FP, resume={'done': 1})", ValueError, r"resume must be a SweepCheckpoint or None, got dict"),
+    ("sweep resume of another sweep", "sweep(SYSTEM, SC, BATCH, FP, resume=SweepCheckpoint(1, None, 'another'))", ValueError, r"resume: the checkpoint belongs to another sweep"),
+    # CostWeights
+    gap("CostWeights weight a string", "CostWeights(tracking='a')", ValueError, r"CostWeights.tracking must be a finite number"),
+    gap("CostWeights weight < 0", "CostWeights(force=-1.0)", ValueError, r"CostWeights.force must be a finite number >= 0"),
+    # tune
+    ("tune start a dict", "tune(SYSTEM, SC, {'K_pb': 1}, FP)", ValueError, r"init_gains must be a Gains, got dict"),
+    ("tune start a batch", "tune(SYSTEM, SC, BATCH, FP)", ValueError, r"init_gains must be one gain set \(leaves of shape \(3,\)\), got shapes \[\(2, 3\)\]"),
+    ("tune steps -1", "tune(SYSTEM, SC, G, FP, steps=-1)", ValueError, r"steps must be an integer >= 0, got -1"),
+    ("tune steps 1.5", "tune(SYSTEM, SC, G, FP, steps=1.5)", ValueError, r"steps must be an integer >= 0, got 1.5"),
+    ("tune steps a string", "tune(SYSTEM, SC, G, FP, steps='2')", ValueError, r"steps must be an integer >= 0, got '2'"),
+    ("tune steps None", "tune(SYSTEM, SC, G, FP, steps=None)", ValueError, r"steps must be an integer >= 0, got None"),
+    ("tune unknown optimizer", "tune(SYSTEM, SC, G, FP, optimizer='sgd')", ValueError, r"unknown optimizer 'sgd'; valid: lbfgs, adam or an optax.GradientTransformation"),
+    ("tune optimizer a list", "tune(SYSTEM, SC, G, FP, optimizer=['adam'])", ValueError, r"unknown optimizer \['adam'\]"),
+    ("tune learning_rate < 0", "tune(SYSTEM, SC, G, FP, optimizer='adam', learning_rate=-1.0)", ValueError, r"learning_rate must be a finite number > 0, got -1.0"),
+    ("tune learning_rate NaN", "tune(SYSTEM, SC, G, FP, learning_rate=np.nan)", ValueError, r"learning_rate must be a finite number > 0, got nan"),
+    ("tune max_step 0", "tune(SYSTEM, SC, G, FP, max_step=0.0)", ValueError, r"max_step must be a finite number > 0, got 0.0"),
+    ("tune rtol NaN", "tune(SYSTEM, SC, G, FP, rtol=np.nan)", ValueError, r"rtol must be a finite number >= 0, got nan"),
+    ("tune patience 0", "tune(SYSTEM, SC, G, FP, patience=0)", ValueError, r"patience must be an integer >= 1, got 0"),
+    ("tune grad_checkpoint 0", "tune(SYSTEM, SC, G, FP, grad_checkpoint=0)", ValueError, r"grad_checkpoint must be a positive int or None, got 0"),
+    ("tune unknown scheme", "tune(SYSTEM, SC, G, 'hybrid')", ValueError, r"unknown scheme 'hybrid'"),
+    ("tune system a string", "tune('s', SC, G, FP)", ValueError, r"system must be a DualArm, got str"),
+    ("tune scenario None", "tune(SYSTEM, None, G, FP)", ValueError, r"scenario must be a Scenario, got NoneType"),
+    ("tune weight < 0", "tune(SYSTEM, SC, G, FP, weights=CostWeights(effort=-1.0))", ValueError, r"CostWeights.effort must be a finite number >= 0, got -1.0"),
+    ("tune weight a string", "tune(SYSTEM, SC, G, FP, weights=CostWeights(tracking='a'))", ValueError, r"CostWeights.tracking must be a finite number >= 0, got 'a'"),
+    ("tune scale inf", "tune(SYSTEM, SC, G, FP, weights=CostWeights(force_scale=np.inf))", ValueError, r"CostWeights.force_scale must be a finite number > 0, got inf"),
+    ("tune of a noisy scenario", "tune(SYSTEM, Scenario(sigma_w=0.1, horizon=0.05, motion_time=0.05), G, FP)", ValueError, r"Scenario.sigma_w=\[0.1, 0.1, 0.1\] asks for measurement noise.*; tune takes key=, sweep draws no noise \(robust.evaluate_on_plants takes keys\)"),
+    ("tune resume a dict", "tune(SYSTEM, SC, G, FP, resume={'step': 1})", ValueError, r"resume must be a TuneCheckpoint or None, got dict"),
+    ("tune resume of another problem", "tune(SYSTEM, SC, G, FP, resume=TuneCheckpoint(1, None, None, {}, None, 1.0, 0, 0, 'another'))", ValueError, r"resume: the checkpoint belongs to another problem"),
+    ("tune resume of another optimiser", "tune(SYSTEM, SC, G, FP, resume=TuneCheckpoint(1, None, None, {}, None, 1.0, 0, 0))", ValueError, r"resume: the checkpoint was written by another optimiser"),
+]
+# fmt: on
+
+# fmt: off
+# Cases that other test files already run: in the table, not repeated here.
+API_ELSEWHERE = [
+    ("Arm.lengths shape (2,)", "Arm(**{**ARM, 'lengths': (1.0, 1.0)})", "test_validation.py::test_bad_arm"),
+    ("Arm.masses < 0", "Arm(**{**ARM, 'masses': (2.0, -2.0, 1.0)})", "test_validation.py::test_bad_arm"),
+    ("Arm.inertias 0", "Arm(**{**ARM, 'inertias': (0.2, 0.0, 0.1)})", "test_validation.py::test_bad_arm"),
+    ("Arm.lengths NaN", "Arm(**{**ARM, 'lengths': (1.0, np.nan, 0.5)})", "test_validation.py::test_bad_arm"),
+    ("Arm.masses inf", "Arm(**{**ARM, 'masses': (2.0, np.inf, 1.0)})", "test_validation.py::test_bad_arm"),
+    ("Arm.lengths a string", "Arm(**{**ARM, 'lengths': 'abc'})", "test_validation.py::test_bad_arm"),
+    ("Arm.base shape (3,)", "Arm(**{**ARM, 'base': (0.0, 0.0, 0.0)})", "test_validation.py::test_bad_base_payload_and_system"),
+    ("Arm.base NaN", "Arm(**{**ARM, 'base': (np.nan, 0.0)})", "test_validation.py::test_bad_base_payload_and_system"),
+    ("Payload.mass < 0", "Payload(length=0.1, mass=-1.0, inertia=0.01)", "test_validation.py::test_bad_base_payload_and_system"),
+    ("DualArm.K_pp 0", "replace(SYSTEM, K_pp=(1000.0, 0.0, 100.0))", "test_validation.py::test_bad_base_payload_and_system"),
+    ("DualArm.K_pp inf", "replace(SYSTEM, K_pp=(1000.0, np.inf, 100.0))", "test_validation.py::test_bad_base_payload_and_system"),
+    ("DualArm.gravity < 0", "replace(SYSTEM, gravity=-9.81)", "test_validation.py::test_bad_base_payload_and_system"),
+    ("DualArm.leader not an Arm", "replace(SYSTEM, leader='arm')", "test_validation.py::test_bad_base_payload_and_system"),
+    ("Scenario.dt 0", "dajax.paper_scenario(dt=0.0)", "test_validation.py::test_bad_scenario"),
+    ("Scenario.dt < 0", "dajax.paper_scenario(dt=-1e-3)", "test_validation.py::test_bad_scenario"),
+    ("Scenario.horizon NaN", "dajax.paper_scenario(horizon=float('nan'))", "test_validation.py::test_bad_scenario"),
+    ("horizon shorter than the motion", "dajax.paper_scenario(horizon=1.0)", "test_validation.py::test_bad_scenario"),
+    ("Scenario.w0 NaN", "dajax.paper_scenario(w0=(1.0, np.nan, 0.0))", "test_validation.py::test_bad_scenario"),
+    ("Scenario.x_end shape (2,)", "dajax.paper_scenario(x_end=(1.8, 0.0))", "test_validation.py::test_bad_scenario"),
+    ("Scenario.motion_time < 0", "dajax.paper_scenario(motion_time=-2.0)", "test_validation.py::test_bad_scenario"),
+    ("end out of reach", "rollout(SYSTEM, G, dajax.paper_scenario(x_end=(3.6, 0.0, 0.0)), FP)", "test_validation.py::test_unreachable_end_pose_raises_before_tracing"),
+    ("start out of reach", "dajax.simulation.check_start(SYSTEM, dajax.paper_scenario(x_start=(-4.0, 0.0, 0.0)))", "test_validation.py::test_unreachable_start_raises"),
+    ("Gains shape (2,)", "Gains(**{**ONES, 'K_pb': (1.0, 1.0)})", "test_validation.py::test_bad_gains"),
+    ("Gains entry < 0", "Gains(**{**ONES, 'K_df': (1.0, -1.0, 1.0)})", "test_validation.py::test_bad_gains"),
+    ("unknown damping case", "dajax.paper_gains('soft')", "test_validation.py::test_bad_gains"),
+    ("from_dict missing keys", "Gains.from_dict({'K_pb': [1, 1, 1]})", "test_validation.py::test_bad_gains"),
+    ("unknown scheme", "rollout(SYSTEM, G, SC, 'hybrid')", "test_validation.py::test_unknown_scheme_lists_the_valid_ones"),
+    ("paper_system unknown scheme", "dajax.paper_system('hybrid')", "test_validation.py::test_unknown_scheme_lists_the_valid_ones"),
+    ("rollout gains a dict", "rollout(SYSTEM, {'K_pb': 1}, SC, FP)", "test_validation.py::test_wrong_argument_types"),
+    ("damping_grid empty range", "damping_grid([10.0], [1.0], [20.0], [])", "test_tuning.py::test_damping_grid_and_bad_batches"),
+    ("damping_grid omega < 0", "damping_grid([10.0], [1.0], [-20.0], [1.0])", "test_tuning.py::test_damping_grid_and_bad_batches"),
+    ("stack_gains of nothing", "stack_gains([])", "test_tuning.py::test_damping_grid_and_bad_batches"),
+    ("sweep batch entry < 0", "sweep(SYSTEM, SC, Gains.batch(np.array([[1.0, 1, 1], [1, -1, 1]]), *[np.ones((2, 3))] * 3), FP)", "test_tuning.py::test_damping_grid_and_bad_batches"),
+]
+# fmt: on
+
+
+def _tune_config(**changes):
+    config = dict(
+        command="tune",
+        schemes=["force_position"],
+        presets=["critical"],
+        steps=2,
+        optimizer="adam",
+        grad_checkpoint=None,
+        horizon=0.1,
+        dt=0.001,
+        float32=False,
+    )
+    return json.dumps({**config, **changes})
+
+
+def _sweep_config(**changes):
+    config = dict(
+        command="sweep",
+        scheme="force_position",
+        omega=[20.0, 40.0],
+        zeta=[1.0],
+        horizon=0.1,
+        dt=0.001,
+        chunk_size=2,
+        float32=False,
+    )
+    return json.dumps({**config, **changes})
+
+
+_FOREIGN_TUNE = TuneCheckpoint(1, None, None, {}, None, 1.0, 0, 0, "another")
+# Files a case starts from, relative to its (temporary) working folder.
+SETUPS = {
+    "none": {},
+    "gains.json: no K_df": {
+        "gains.json": '{"K_pb": [1, 1, 1], "K_db": [1, 1, 1], "K_pf": [1, 1, 1]}'
+    },
+    "gains.json: a list": {"gains.json": "[1, 2]"},
+    "gains.json: not text": {"gains.json": b"\x80\x81"},
+    "gains.json: NaN": {
+        "gains.json": '{"K_pb": [NaN, 1, 1], "K_db": [1, 1, 1], "K_pf": [1, 1, 1], "K_df": [1, 1, 1]}'
+    },
+    "gains.json: 2 entries": {
+        "gains.json": '{"K_pb": [1, 1], "K_db": [1, 1, 1], "K_pf": [1, 1, 1], "K_df": [1, 1, 1]}'
+    },
+    "gains.json: a folder": {"gains.json/x": ""},
+    "a file named out": {"out": ""},
+    "a run in out": {"out/config.json": _tune_config()},
+    "run: a file": {"run": ""},
+    "run: a sweep": {"run/config.json": _sweep_config()},
+    "run: steps 'abc'": {"run/config.json": _tune_config(steps="abc")},
+    "run: scheme 'hybrid'": {"run/config.json": _tune_config(schemes=["hybrid"])},
+    "run: horizon null": {"run/config.json": _tune_config(horizon=None)},
+    "run: no optimizer": {"run/config.json": _tune_config(optimizer=None)},
+    "run: float32": {"run/config.json": _tune_config(float32=True)},
+    "run: truncated checkpoint": {
+        "run/config.json": _tune_config(),
+        "run/checkpoint_force_position-critical.pkl": pickle.dumps(_FOREIGN_TUNE)[:20],
+    },
+    "run: checkpoint of a dict": {
+        "run/config.json": _tune_config(),
+        "run/checkpoint_force_position-critical.pkl": pickle.dumps({"step": 1}),
+    },
+    "run: checkpoint of another problem": {
+        "run/config.json": _tune_config(),
+        "run/checkpoint_force_position-critical.pkl": pickle.dumps(_FOREIGN_TUNE),
+    },
+    "run: truncated result": {
+        "run/config.json": _tune_config(),
+        "run/result_force_position-critical.json": '{"run": "force_posi',
+    },
+    "run: result without costs": {
+        "run/config.json": _tune_config(),
+        "run/result_force_position-critical.json": '{"run": "force_position-critical"}',
+    },
+    "sweep run: a tune": {"run/config.json": _tune_config()},
+    "sweep run: no chunk_size": {
+        "run/config.json": json.dumps(
+            {k: v for k, v in json.loads(_sweep_config()).items() if k != "chunk_size"}
+        )
+    },
+    "sweep run: omega []": {"run/config.json": _sweep_config(omega=[])},
+    "sweep run: checkpoint of a tune": {
+        "run/config.json": _sweep_config(),
+        "run/checkpoint.pkl": pickle.dumps(_FOREIGN_TUNE),
+    },
+    "sweep run: checkpoint of another sweep": {
+        "run/config.json": _sweep_config(),
+        "run/checkpoint.pkl": pickle.dumps(SweepCheckpoint(1, None, "another")),
+    },
+}
+
+# fmt: off
+# (what, setup, argv, pattern of the one stderr line)
+CLI = [
+    ("simulate --horizon 0", "none", "simulate --horizon 0", r"dajax simulate: error: Scenario.horizon must be finite and > 0, got 0.0"),
+    ("simulate --horizon nan", "none", "simulate --horizon nan", r"dajax simulate: error: Scenario.horizon must be finite and > 0, got nan"),
+    ("simulate --dt above --horizon", "none", "simulate --dt 1 --horizon 0.5", r"dajax simulate: error: Scenario.horizon=0.5 is shorter than one step dt=1.0"),
+    ("simulate --horizon not a number", "none", "simulate --horizon abc", r"dajax simulate: error: argument --horizon: invalid float value: 'abc'"),
+    ("tune --horizon inf", "none", "tune --horizon inf", r"dajax tune: error: argument --horizon: must be finite, got inf"),
+    ("sweep --dt not a number", "none", "sweep --dt abc", r"dajax sweep: error: argument --dt: must be a number > 0, got 'abc'"),
+    ("tune --steps not an integer", "none", "tune --steps 2.5", r"dajax tune: error: argument --steps: must be an integer > 0, got '2.5'"),
+    ("tune --grad-checkpoint 0", "none", "tune --grad-checkpoint 0", r"dajax tune: error: argument --grad-checkpoint: must be > 0, got 0"),
+    ("tune --optimizer sgd", "none", "tune --optimizer sgd", r"dajax tune: error: argument --optimizer: invalid choice: 'sgd'"),
+    ("an abbreviated option", "none", "tune --hor 0.1", r"dajax: error: unrecognized arguments: --hor 0.1"),
+    ("sweep --zeta-max inf", "none", "sweep --zeta-max inf", r"dajax sweep: error: argument --zeta-max: must be finite, got inf"),
+    ("sweep range upside down", "none", "sweep --omega-min 300 --omega-max 10", r"dajax sweep: error: --omega-min 300 is above --omega-max 10"),
+    ("--gains: no such file", "none", "simulate --gains gains.json", r"dajax simulate: error: --gains gains.json: no such file"),
+    ("--gains: a folder", "gains.json: a folder", "simulate --gains gains.json", r"dajax simulate: error: --gains gains.json: cannot read it \(Is a directory\)"),
+    ("--gains: not text", "gains.json: not text", "simulate --gains gains.json", r"dajax simulate: error: --gains gains.json: not JSON \('utf-8' codec can't decode"),
+    ("--gains: a JSON list", "gains.json: a list", "simulate --gains gains.json", r"dajax simulate: error: --gains gains.json: gains need exactly the keys \['K_db', 'K_df', 'K_pb', 'K_pf'\], got list"),
+    ("--gains: a NaN entry", "gains.json: NaN", "simulate --gains gains.json", r"dajax simulate: error: --gains gains.json: Gains.K_pb must be finite, got array\(\[nan,  1.,  1.\]\)"),
+    ("--gains: a short entry", "gains.json: 2 entries", "simulate --gains gains.json", r"dajax simulate: error: --gains gains.json: Gains.K_pb must have shape \(3,\), got shape \(2,\)"),
+    ("--out: a file", "a file named out", "tune --out out", r"dajax tune: error: --out: out is a file, not a folder"),
+    ("--out: holds a run", "a run in out", "tune --out out", r"dajax tune: error: --out: out already holds a run; resume it with --resume out or choose another folder"),
+    ("simulate --out: holds a run", "a run in out", "simulate --out out", r"dajax simulate: error: --out: out already holds a run; choose another folder"),
+    ("tune --resume: a file", "run: a file", "tune --resume run", r"dajax tune: error: --resume run: cannot read config.json \(\[Errno 20\] Not a directory: 'run/config.json'\)"),
+    ("tune --resume: a sweep run", "run: a sweep", "tune --resume run", r"dajax tune: error: --resume run: not a tune run \(its config.json's command is 'sweep'\)"),
+    ("tune --resume: steps 'abc'", "run: steps 'abc'", "tune --resume run", r"dajax tune: error: --resume run: config.json's steps must be an integer > 0, got 'abc'"),
+    ("tune --resume: unknown scheme", "run: scheme 'hybrid'", "tune --resume run", r"dajax tune: error: --resume run: config.json's schemes must be a list of force_position, .*, got \['hybrid'\]"),
+    ("tune --resume: horizon null", "run: horizon null", "tune --resume run", r"dajax tune: error: --resume run: config.json's horizon must be a number > 0, got None"),
+    ("tune --resume: optimizer null", "run: no optimizer", "tune --resume run", r"dajax tune: error: --resume run: config.json's optimizer must be lbfgs or adam, got None"),
+    ("tune --resume with a setting", "none", "tune --resume run --steps 5 --horizon 1", r"dajax tune: error: --resume run takes the run's settings from its config.json; drop --horizon --steps"),
+    ("tune --resume: other precision", "run: float32", "tune --resume run", r"dajax tune: error: --resume run: the run was made in float32; resume it with: dajax --float32 tune --resume run"),
+    ("tune --resume: truncated checkpoint", "run: truncated checkpoint", "tune --resume run --quiet", r"dajax tune: error: corrupt checkpoint run/checkpoint_force_position-critical.pkl: .*; delete it to restart force_position-critical from its preset"),
+    ("tune --resume: checkpoint of a dict", "run: checkpoint of a dict", "tune --resume run --quiet", r"dajax tune: error: corrupt checkpoint run/checkpoint_force_position-critical.pkl: holds a dict, not a TuneCheckpoint; delete it to restart"),
+    ("tune --resume: checkpoint of another problem", "run: checkpoint of another problem", "tune --resume run --quiet", r"dajax tune: error: run/checkpoint_force_position-critical.pkl: resume: the checkpoint belongs to another problem .*; delete it to restart force_position-critical from its preset"),
+    ("tune --resume: truncated result", "run: truncated result", "tune --resume run --quiet", r"dajax tune: error: corrupt run/result_force_position-critical.json \(Unterminated string .*\); delete it to redo force_position-critical"),
+    ("tune --resume: result without costs", "run: result without costs", "tune --resume run --quiet", r"dajax tune: error: corrupt run/result_force_position-critical.json \(not an object with run, initial_cost, final_cost, before, after\); delete it to redo"),
+    ("sweep --resume: no run", "none", "sweep --resume run", r"dajax sweep: error: --resume run: not a sweep run folder \(no config.json\)"),
+    ("sweep --resume: a tune run", "sweep run: a tune", "sweep --resume run", r"dajax sweep: error: --resume run: not a sweep run \(its config.json's command is 'tune'\)"),
+    ("sweep --resume: an old sweep", "sweep run: no chunk_size", "sweep --resume run", r"dajax sweep: error: --resume run: config.json has no 'chunk_size'"),
+    ("sweep --resume: empty omega", "sweep run: omega []", "sweep --resume run", r"dajax sweep: error: --resume run: config.json's omega must be a non-empty list of numbers > 0, got \[\]"),
+    ("sweep --resume: checkpoint of a tune", "sweep run: checkpoint of a tune", "sweep --resume run --quiet", r"dajax sweep: error: corrupt checkpoint run/checkpoint.pkl: holds a TuneCheckpoint, not a SweepCheckpoint; delete it to restart the sweep"),
+    ("sweep --resume: checkpoint of another sweep", "sweep run: checkpoint of another sweep", "sweep --resume run --quiet", r"dajax sweep: error: run/checkpoint.pkl: resume: the checkpoint belongs to another sweep .*; delete it to restart the sweep"),
+]
+# fmt: on
+
+# fmt: off
+CLI_ELSEWHERE = [
+    ("simulate --scheme hybrid", "none", "simulate --scheme hybrid", "test_cli.py::test_bad_arguments_exit_nonzero_without_traceback"),
+    ("simulate --case soft", "none", "simulate --case soft", "test_cli.py::test_bad_arguments_exit_nonzero_without_traceback"),
+    ("simulate --dt < 0", "none", "simulate --dt -1", "test_cli.py::test_bad_arguments_exit_nonzero_without_traceback"),
+    ("sweep --n-omega 0", "none", "sweep --n-omega 0", "test_cli.py::test_bad_arguments_exit_nonzero_without_traceback"),
+    ("sweep --omega-min < 0", "none", "sweep --omega-min -5", "test_cli.py::test_bad_arguments_exit_nonzero_without_traceback"),
+    ("tune --steps < 0", "none", "tune --steps -3", "test_cli.py::test_bad_arguments_exit_nonzero_without_traceback"),
+    ("tune --resume: no run", "none", "tune --resume run", "test_cli.py::test_resume_of_a_missing_or_corrupt_run_is_a_clear_error"),
+    ("--gains: no K_df", "gains.json: no K_df", "simulate --gains gains.json", "test_cli.py::test_bad_gains_file_is_a_clear_error"),
+]
+# fmt: on
+
+
+def _params(cases):
+    return [pytest.param(*c[1:], id=c[0], marks=XFAIL if isinstance(c, gap) else ()) for c in cases]
+
+
+def _api_error(expression):
+    try:
+        eval(expression, dict(NS))
+    except Exception as err:  # the error is what is recorded
+        return err
+    return None
+
+
+@pytest.mark.parametrize("expression, kind, pattern", _params(API))
+def test_api(expression, kind, pattern):
+    err = _api_error(expression)
+    assert err is not None, f"{expression} raised nothing"
+    assert isinstance(err, kind), f"{type(err).__name__}: {err}"
+    assert re.search(pattern, str(err)), str(err)
+
+
+def _cli_error(folder, setup: str, argv: str) -> tuple[int, str]:
+    """Run ``dajax argv`` (working folder ``folder``) after writing the setup's files there;
+    returns (exit status, stderr)."""
+    for name, content in SETUPS[setup].items():
+        path = folder / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        (path.write_bytes if isinstance(content, bytes) else path.write_text)(content)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            status = main(argv.split())
+        except SystemExit as stop:  # argparse
+            status = stop.code
+    return status, err.getvalue()
+
+
+@pytest.mark.parametrize("setup, argv, pattern", _params(CLI))
+def test_cli(setup, argv, pattern, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    status, err = _cli_error(tmp_path, setup, argv)
+    assert status == 2, err
+    assert err.count("\n") == 1 and err.endswith("\n"), err
+    assert re.fullmatch(pattern + r".*\n", err), err
+
+
+DOC = Path(__file__).parents[1] / "docs" / "bad_input.md"
+BEGIN, END = "<!-- table: python tests/test_bad_input.py -->", "<!-- end of table -->"
+
+
+def test_every_case_is_in_the_table():
+    table = DOC.read_text().split(BEGIN)[1].split(END)[0]
+    cases = [c[0] for c in API + API_ELSEWHERE + CLI + CLI_ELSEWHERE]
+    assert len(set(cases)) == len(cases)
+    missing = [what for what in cases if f"| {_cell(what)} |" not in table]
+    assert not missing
+
+
+def _cell(text) -> str:
+    return " ".join(str(text).split()).replace("|", "\\|")
+
+
+def _table() -> list[str]:
+    """The rows of docs/bad_input.md's table, from running every case (those of other test
+    files too)."""
+    lines = ["| # | bad input | call | error | test |", "|---|---|---|---|---|"]
+
+    def row(what, call, shown, test):
+        lines.append(f"| {len(lines) - 1} | {_cell(what)} | {call} | {_cell(shown)} | {test} |")
+
+    api = [(c, "test_bad_input.py::test_api") for c in API]
+    api += [((what, expr), test) for what, expr, test in API_ELSEWHERE]
+    for case, test in api:
+        err = _api_error(case[1])
+        shown = f"{type(err).__name__}: {err}" if err is not None else "(no error)"
+        if isinstance(case, gap):
+            shown += f" **gap: should match `{case[3]}`**"
+        row(case[0], f"`{_cell(case[1])}`", shown, f"tests/{test}")
+    cli = [(c, "test_bad_input.py::test_cli") for c in CLI]
+    cli += [((what, setup, argv), test) for what, setup, argv, test in CLI_ELSEWHERE]
+    here = os.getcwd()
+    for (what, setup, argv, *_), test in cli:
+        with tempfile.TemporaryDirectory() as tmp:
+            os.chdir(tmp)
+            try:
+                status, err = _cli_error(Path(tmp), setup, argv)
+            finally:
+                os.chdir(here)
+        call = f"`dajax {argv}`" + ("" if setup == "none" else f" ({_cell(setup)})")
+        row(what, call, f"exit {status}: {err.strip()}", f"tests/{test}")
+    return lines
+
+
+if __name__ == "__main__":  # rewrite the table in docs/bad_input.md
+    jax.config.update("jax_enable_x64", True)
+    before, rest = DOC.read_text().split(BEGIN)
+    after = rest.split(END)[1]
+    DOC.write_text(before + BEGIN + "\n" + "\n".join(_table()) + "\n" + END + after)

@@ -1,0 +1,119 @@
+"""SIGINT / SIGTERM during ``dajax tune`` and ``dajax sweep``, in real subprocesses.
+
+Each test signals a run once it has written its first checkpoint, checks that it exits
+cleanly (status, one line saying how to resume, nothing half-written), then resumes it while
+an uninterrupted twin runs alongside, and compares every result file with the twin's, byte
+for byte. The processes share a persistent compilation cache (in the test's temporary
+folder), so the second and third compile less; it changes no result.
+"""
+
+import json
+import os
+import pickle
+import shlex
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from dajax.runs import load_checkpoint
+from dajax.sweep import SweepCheckpoint
+from dajax.tune import TuneCheckpoint
+
+# Enough steps (chunks) after the first checkpoint that the signal lands well before the end.
+TUNE = "tune --horizon 0.1 --steps 300 --preset critical --schemes force_position --optimizer adam"
+SWEEP = "sweep --horizon 0.2 --n-omega 20 --n-zeta 20 --chunk-size 2"
+
+
+def _start(args: str, *extra, cache):
+    env = dict(
+        os.environ,
+        JAX_COMPILATION_CACHE_DIR=str(cache),
+        JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
+        JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
+    )
+    return subprocess.Popen(
+        [sys.executable, "-m", "dajax.cli", *args.split(), *map(str, extra)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+
+
+def _finish(proc, timeout=600):
+    out, err = proc.communicate(timeout=timeout)
+    assert proc.returncode == 0, err
+    return out
+
+
+def _stop_after_first_checkpoint(proc, checkpoint, signum, timeout=300):
+    deadline = time.monotonic() + timeout
+    while not checkpoint.exists():
+        if proc.poll() is not None:
+            pytest.fail(f"exited before its first checkpoint: {proc.communicate()}")
+        assert time.monotonic() < deadline, "no checkpoint"
+        time.sleep(0.005)
+    proc.send_signal(signum)
+    _, err = proc.communicate(timeout=timeout)
+    return proc.returncode, err
+
+
+def _assert_nothing_half_written(folder):
+    names = sorted(p.name for p in folder.iterdir())
+    assert not [n for n in names if n.endswith(".tmp")], names
+    for path in folder.glob("*.json"):
+        json.loads(path.read_text())
+    for path in folder.glob("*.pkl"):
+        pickle.loads(path.read_bytes())
+
+
+def _assert_same_files(a, b, pattern):
+    names = sorted(p.name for p in a.glob(pattern))
+    assert names == sorted(p.name for p in b.glob(pattern)) and names
+    for name in names:
+        assert (a / name).read_bytes() == (b / name).read_bytes(), name
+
+
+def _resume_hint(command, folder, signame):
+    return (
+        f"dajax {command}: stopped by {signame}; {folder} keeps every finished step; "
+        f"continue with: dajax {command} --resume {shlex.quote(str(folder))}\n"
+    )
+
+
+def test_tune_stopped_by_sigint_resumes_to_the_uninterrupted_result(tmp_path):
+    stopped, whole, cache = tmp_path / "stopped", tmp_path / "whole", tmp_path / "cache"
+    proc = _start(TUNE, "--quiet", "--out", stopped, cache=cache)
+    checkpoint = stopped / "checkpoint_force_position-critical.pkl"
+    status, err = _stop_after_first_checkpoint(proc, checkpoint, signal.SIGINT)
+    assert status == 130 and err == _resume_hint("tune", stopped, "SIGINT")
+    _assert_nothing_half_written(stopped)
+    assert not list(stopped.glob("result_*.json")) and not list(stopped.glob("gains_*.json"))
+    assert 1 <= load_checkpoint(checkpoint, TuneCheckpoint).step < 300
+
+    resumed = _start("tune --quiet --resume", stopped, cache=cache)
+    twin = _start(TUNE, "--quiet", "--out", whole, cache=cache)
+    assert _finish(resumed) == _finish(twin).replace(str(whole), str(stopped))
+    for pattern in ("gains_*.json", "history_*.csv", "result_*.json", "summary.json"):
+        _assert_same_files(stopped, whole, pattern)
+
+
+def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path):
+    stopped, whole, cache = tmp_path / "stopped", tmp_path / "whole", tmp_path / "cache"
+    proc = _start(SWEEP, "--quiet", "--out", stopped, cache=cache)
+    checkpoint = stopped / "checkpoint.pkl"
+    status, err = _stop_after_first_checkpoint(proc, checkpoint, signal.SIGTERM)
+    assert status == 143 and err == _resume_hint("sweep", stopped, "SIGTERM")
+    _assert_nothing_half_written(stopped)
+    assert not (stopped / "sweep.json").exists()
+    done = load_checkpoint(checkpoint, SweepCheckpoint).done
+    assert 2 <= done < 400 and done % 2 == 0
+
+    resumed = _start("sweep --quiet --resume", stopped, cache=cache)
+    twin = _start(SWEEP, "--quiet", "--out", whole, cache=cache)
+    assert _finish(resumed) == _finish(twin).replace(str(whole), str(stopped))
+    _assert_same_files(stopped, whole, "sweep.json")
+    assert load_checkpoint(checkpoint, SweepCheckpoint).done == 400
