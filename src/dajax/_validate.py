@@ -17,7 +17,10 @@ def is_concrete(x) -> bool:
 
 
 def as_float_array(name: str, value, shape: tuple[int, ...]) -> jax.Array:
-    """Convert ``value`` to a float JAX array of exactly ``shape``, or raise."""
+    """Convert ``value`` to a float JAX array of exactly ``shape``, or raise.
+
+    JAX arrays (tracers included) of an integer or float dtype pass; anything else must
+    be integers or floats (Python or NumPy): booleans, strings and None are refused."""
     if isinstance(value, jax.Array):
         arr = value
     else:
@@ -31,6 +34,10 @@ def as_float_array(name: str, value, shape: tuple[int, ...]) -> jax.Array:
         raise ValueError(
             f"{name} must have shape {shape}, got shape {tuple(np.shape(arr))}: {value!r}"
         )
+    if not isinstance(value, jax.Array) and np.asarray(value).dtype.kind not in "iuf":
+        # The conversion above also takes booleans, numeric strings and None (as NaN).
+        # (Checked after the shape, so that None where a vector belongs reports its shape.)
+        raise ValueError(f"{name} must be real numbers of shape {shape}, got {value!r}")
     if not jnp.issubdtype(arr.dtype, jnp.floating):
         if jnp.issubdtype(arr.dtype, jnp.complexfloating) or arr.dtype == bool:
             raise ValueError(f"{name} must be real numbers, got dtype {arr.dtype}")

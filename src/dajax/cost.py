@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._pytree import pytree_dataclass
+from ._validate import is_concrete
 
 TERMS = ("tracking", "force", "moment", "effort", "torque_rate", "divergence")
 
@@ -20,7 +22,10 @@ TERMS = ("tracking", "force", "moment", "effort", "torque_rate", "divergence")
 @pytree_dataclass
 class CostWeights:
     """Weights (dimensionless) and scales (SI units) of :func:`cost`. All leaves, so new
-    values do not recompile a tuner."""
+    values do not recompile a tuner.
+
+    Checked when built: every weight a finite number >= 0, every scale (``*_scale``) one
+    > 0, else ``ValueError``; values under a JAX transform (tracers) are not checked."""
 
     tracking: float = 1.0
     force: float = 1.0
@@ -34,6 +39,21 @@ class CostWeights:
     moment_scale: float = 0.1  # N m
     torque_scale: float = 10.0  # N m
     torque_rate_scale: float = 300.0  # N m / s
+
+    def __post_init__(self):
+        # (Unflattening a pytree bypasses __init__: this runs only when a user builds one.)
+        for name, value in vars(self).items():
+            if not is_concrete(value):
+                continue
+            scale = name.endswith("_scale")
+            arr = None if isinstance(value, bool) else np.asarray(value)
+            ok = arr is not None and arr.shape == () and arr.dtype.kind in "iuf"
+            ok = ok and bool(np.isfinite(arr)) and bool(arr > 0 if scale else arr >= 0)
+            if not ok:
+                raise ValueError(
+                    f"CostWeights.{name} must be a finite number {'>' if scale else '>='} 0, "
+                    f"got {value!r}"
+                )
 
 
 def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict[str, jax.Array]:

@@ -42,12 +42,22 @@ class Gains:
         Each loop ``s^2 + k_d s + k_p`` gets ``k_p = omega^2`` and ``k_d = 2 zeta omega``.
         In the position schemes the follower loop is ``K_fp K_pp`` and ``K_fd K_pp``, so
         ``K_pp`` (shape (3,)) is needed; it defaults to :func:`paper_system` for ``scheme``.
+        Raises ``ValueError`` naming the loop ("leader", "follower") for a bad pair.
         """
-        (wb, zb), (wf, zf) = leader, follower
-        checked = [
-            positive_array(n, v, np.shape(v))
-            for n, v in (("omega", wb), ("zeta", zb), ("omega", wf), ("zeta", zf))
-        ]
+        checked = []
+        for loop, pair in (("leader", leader), ("follower", follower)):
+            is_pair = (isinstance(pair, tuple | list) and len(pair) == 2) or (
+                isinstance(pair, np.ndarray | jax.Array) and pair.shape[:1] == (2,)
+            )
+            if not is_pair:
+                raise ValueError(f"{loop} must be a pair (omega, zeta), got {pair!r}")
+            for n, v in zip(("omega", "zeta"), pair):
+                arr = positive_array(f"{loop} {n}", v, np.shape(v))
+                if arr.shape not in ((), (3,)):
+                    raise ValueError(
+                        f"{loop} {n} must have shape () or (3,), got shape {arr.shape}: {v!r}"
+                    )
+                checked.append(arr)
         return cls(**damping_fields(*checked, scheme=scheme, K_pp=K_pp))
 
     @classmethod
@@ -84,7 +94,7 @@ class Gains:
         """Inverse of :meth:`to_dict`; raises ``ValueError`` on missing or extra keys."""
         keys = {"K_pb", "K_db", "K_pf", "K_df"}
         if not isinstance(data, dict) or set(data) != keys:
-            got = sorted(data) if isinstance(data, dict) else type(data).__name__
+            got = sorted(data, key=str) if isinstance(data, dict) else type(data).__name__
             raise ValueError(f"gains need exactly the keys {sorted(keys)}, got {got}")
         return cls(**data)
 

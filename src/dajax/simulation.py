@@ -524,8 +524,9 @@ def rollout(
 
     ``model`` is the system the controllers believe in (default: the plant). Pure, jitted
     and differentiable in ``system``, ``gains``, ``scenario`` leaves and ``model``. Inputs
-    are checked first (unknown scheme, wrong types, unreachable or singular start): those
-    raise ``ValueError``. See the module docstring for how divergence is reported.
+    are checked first (unknown scheme, wrong types, a batch of gains, unreachable or
+    singular start): those raise ``ValueError``. See the module docstring for how
+    divergence is reported.
 
     ``grad_checkpoint``: None (default) or a number of steps ``c``; then reverse-mode
     gradients recompute each chunk of ``c`` steps instead of storing it (``jax.checkpoint``),
@@ -547,6 +548,13 @@ def rollout(
     ):
         if not isinstance(value, cls) and not (name == "model" and value is None):
             raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    # (Under jax.vmap the leaves seen here are tracers of shape (3,): batching that way works.)
+    shapes = sorted({tuple(np.shape(g)) for g in jax.tree_util.tree_leaves(gains)})
+    if shapes != [(3,)]:
+        raise ValueError(
+            f"gains must be one gain set (leaves of shape (3,)), got shapes {shapes}; "
+            "for a batch use jax.vmap over rollout or dajax.sweep.sweep"
+        )
     grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
     key = noise_key(scenario, check_key(key))
     check_start(system, scenario, model)

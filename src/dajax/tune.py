@@ -12,7 +12,6 @@ import numpy as np
 import optax
 
 from ._progress import Progress
-from ._validate import is_concrete
 from .cost import TERMS, CostWeights, cost_terms
 from .gains import Gains
 from .runs import fingerprint
@@ -135,16 +134,12 @@ def check_number(name: str, value, *, low: float, strict: bool, integer: bool = 
 
 
 def check_weights(weights) -> CostWeights:
-    """Default :class:`CostWeights` for None; else check that every weight is a finite number
-    >= 0 and every scale (``*_scale``) one > 0 (values under a JAX transform are not checked)."""
+    """Default :class:`CostWeights` for None; else check that it is one (a CostWeights checks
+    its values when built)."""
     if weights is None:
         return CostWeights()
     if not isinstance(weights, CostWeights):
         raise ValueError(f"weights must be a CostWeights, got {type(weights).__name__}")
-    for name, value in vars(weights).items():
-        if is_concrete(value):
-            scale = name.endswith("_scale")
-            check_number(f"CostWeights.{name}", value, low=0, strict=scale)
     return weights
 
 
