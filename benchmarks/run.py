@@ -113,7 +113,7 @@ def bench_reference(scenario, repeats: int) -> dict:
 
 
 _MEMORY_CHILD = """
-import resource, sys, time, jax
+import sys, time, jax
 jax.config.update("jax_enable_x64", True)
 import dajax
 from dajax.cost import cost
@@ -122,19 +122,24 @@ ck = None if sys.argv[1] == "none" else int(sys.argv[1])
 system, gains = dajax.paper_system(), dajax.paper_gains("critical")
 scenario = dajax.paper_scenario(horizon=float(sys.argv[2]))
 vg = jax.jit(jax.value_and_grad(lambda g: cost(_rollout(system, g, scenario, None, "force_position", ck))))
+def high_water_bytes():  # VmHWM: peak RSS of this process image (ru_maxrss would include the
+    # parent's RSS at fork, which exec does not reset)
+    for line in open("/proc/self/status"):
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) * 1024
 compiled = vg.lower(gains).compile()
-rss_compiled = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+rss_compiled = high_water_bytes()
 t0 = time.perf_counter()
 value, grad = jax.block_until_ready(compiled(gains))
 wall = time.perf_counter() - t0
-rss_peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-print(rss_compiled * 1024, rss_peak * 1024, compiled.memory_analysis().temp_size_in_bytes, wall, float(value))
+rss_peak = high_water_bytes()
+print(rss_compiled, rss_peak, compiled.memory_analysis().temp_size_in_bytes, wall, float(value))
 """
 
 
 def bench_memory(horizon: float, chunks) -> dict:
-    """Peak RSS of value_and_grad over ``horizon`` s, per ``grad_checkpoint`` setting, each in
-    a fresh process (ru_maxrss is a high-water mark)."""
+    """Peak RSS (VmHWM, Linux) of value_and_grad over ``horizon`` s, per ``grad_checkpoint``
+    setting, each in a fresh process."""
     out = {}
     for ck in chunks:
         res = subprocess.run(
