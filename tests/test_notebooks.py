@@ -11,8 +11,12 @@ NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.i
 
 
 def test_there_are_notebooks():
-    assert [p.name[:3] for p in NOTEBOOKS] == ["01_", "02_", "03_"][: len(NOTEBOOKS)]
-    assert len(NOTEBOOKS) >= 3
+    assert [p.stem for p in NOTEBOOKS] == [
+        "01_paper_reproduction",
+        "02_gradient_tuning",
+        "03_sweeps_and_stability",
+        "04_robustness",
+    ]
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)

@@ -1,0 +1,77 @@
+"""dajax.robust: sampled plants, risk measures, evaluation on plants and robust tuning."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dajax
+from dajax.cost import cost
+from dajax.robust import evaluate_on_plants, risk_measure, robust_tune, sample_systems
+from dajax.tune import tune
+
+SPREAD = {"links": 0.1, "payload": 0.5, "K_pp": 0.3}
+
+
+def test_sample_systems_perturbs_only_masses_inertias_and_stiffness():
+    nominal = dajax.paper_system()
+    plants = sample_systems(nominal, jax.random.key(0), 64, SPREAD)
+    again = sample_systems(nominal, jax.random.key(0), 64, SPREAD)
+    for a, b in zip(jax.tree.leaves(plants), jax.tree.leaves(again)):
+        np.testing.assert_array_equal(a, b)  # reproducible for a key
+    for arm in ("leader", "follower"):
+        for field, s in (("masses", 0.1), ("inertias", 0.1), ("lengths", 0.0), ("base", 0.0)):
+            ratio = np.asarray(getattr(getattr(plants, arm), field)) / np.asarray(
+                getattr(getattr(nominal, arm), field)
+            )
+            assert ratio.shape[0] == 64
+            assert np.all(np.abs(ratio - 1) <= s + 1e-12)
+            assert (np.ptp(ratio) > s) if s else np.all(ratio == 1)  # the spread is used
+    mass = np.asarray(plants.payload.mass) / float(nominal.payload.mass)
+    assert mass.min() < 0.7 and mass.max() > 1.3 and np.all(np.abs(mass - 1) <= 0.5)
+    np.testing.assert_array_equal(np.asarray(plants.gravity), float(nominal.gravity))
+
+
+@pytest.mark.parametrize(
+    "n, spread, match",
+    [
+        (0, 0.1, "n must be"),
+        (2.5, 0.1, "n must be"),
+        (4, 1.0, r"\[0, 1\)"),
+        (4, {"mass": 0.1}, "unknown"),
+    ],
+)
+def test_sample_systems_bad_arguments(n, spread, match):
+    with pytest.raises(ValueError, match=match):
+        sample_systems(dajax.paper_system(), jax.random.key(0), n, spread)
+
+
+def test_risk_measures():
+    costs = jnp.array([4.0, 1.0, 3.0, 10.0, 2.0])
+    assert float(risk_measure(costs)) == 4.0
+    assert float(risk_measure(costs, "worst")) == 10.0
+    assert float(risk_measure(costs, "cvar", 0.6)) == 7.0  # the mean of the worst 2 of 5
+    with pytest.raises(ValueError, match="unknown risk"):
+        risk_measure(costs, "median")
+    with pytest.raises(ValueError, match="alpha"):
+        risk_measure(costs, "cvar", 1.0)
+
+
+def test_robust_tuning_lowers_the_mean_cost_over_the_plants_it_evaluates_consistently():
+    nominal = dajax.paper_system()
+    scenario = dajax.paper_scenario(horizon=0.1, motion_time=0.1)
+    plants = sample_systems(nominal, jax.random.key(3), 4, SPREAD)
+    start = dajax.paper_gains("critical")
+    before = evaluate_on_plants(plants, nominal, start, scenario, "force_position")
+    # Each plant's cost equals a plain rollout of that plant with the nominal model.
+    for i in range(4):
+        plant = jax.tree.map(lambda x, i=i: x[i], plants)
+        tr = dajax.rollout(plant, start, scenario, "force_position", model=nominal)
+        np.testing.assert_allclose(before.cost[i], float(cost(tr, w_d=scenario.w_d)), rtol=1e-10)
+    result = robust_tune(nominal, plants, scenario, start, "force_position", steps=3)
+    np.testing.assert_allclose(result.initial_cost, before.mean, rtol=1e-10)
+    after = evaluate_on_plants(plants, nominal, result.gains, scenario, "force_position")
+    assert after.mean < 0.8 * before.mean
+    np.testing.assert_allclose(result.final_cost, after.mean, rtol=1e-10)
+    with pytest.raises(ValueError, match="model="):
+        tune(plants, scenario, start, "force_position", risk=("mean", 0.9))
