@@ -30,3 +30,9 @@ def random_system():
         K_pp=(800.0, 1200.0, 80.0),
         gravity=9.0,
     )
+
+
+def pytest_collection_modifyitems(items):
+    """Start the slowest tests (the notebooks, several minutes each) first, so that with
+    pytest-xdist they do not leave one worker busy at the end while the others idle."""
+    items.sort(key=lambda item: "test_notebook_runs" not in item.nodeid)
