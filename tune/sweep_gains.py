@@ -17,15 +17,10 @@ import _setup  # noqa: F401  (must come before JAX)
 import numpy as np
 
 import dajax
+from dajax.figures import mean_follower_damping
 from dajax.plot import save_figure, sweep_heatmap
 from dajax.runs import versions, write_json
 from dajax.sweep import damping_grid, sweep
-
-
-def implied_damping(gains: dajax.Gains, scheme: str):
-    """Geometric-mean (omega, zeta) over the axes of the follower loop that ``gains`` imply."""
-    d = dajax.implied_damping(gains, scheme)
-    return tuple(float(np.exp(np.mean(np.log(d[k])))) for k in ("follower_omega", "follower_zeta"))
 
 
 def main(argv=None):
@@ -93,7 +88,7 @@ def main(argv=None):
     marker = None
     if args.tuned:
         tuned = dajax.Gains.from_dict(json.loads(Path(args.tuned).read_text()))
-        w, z = implied_damping(tuned, args.scheme)
+        w, z = mean_follower_damping(tuned, args.scheme)
         marker = (w, z, "gradient-tuned (mean implied)")
     sl = cost[best[0], best[1]]
     div = diverged[best[0], best[1]]

@@ -94,7 +94,9 @@ def tune_from_preset(
     return result, before, after
 
 
-def _mean_follower_damping(gains: Gains, scheme: str) -> tuple[float, float]:
+def mean_follower_damping(gains: Gains, scheme: str) -> tuple[float, float]:
+    """Geometric means over the axes of the follower's implied (omega [rad/s], zeta): where
+    anisotropic gains sit on an isotropic (omega, zeta) sweep."""
     d = implied_damping(gains, scheme)
     return tuple(float(np.exp(np.mean(np.log(d[k])))) for k in ("follower_omega", "follower_zeta"))
 
@@ -150,7 +152,7 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
             f"history_{scheme}.png",
         )
         sw = follower_sweep(scheme, progress=progress)
-        w, z = _mean_follower_damping(result.gains, scheme)
+        w, z = mean_follower_damping(result.gains, scheme)
         boundary = None
         title = f"{scheme}: follower sweep, leader omega = {SWEEP_LEADER[0]:g} rad/s, zeta = {SWEEP_LEADER[1]:g}"
         if scheme == "force_position":

@@ -21,7 +21,7 @@ from .scenario import Scenario
 from .simulation import _rollout, check_start, noise_key
 from .system import DualArm, check_scheme
 
-#: Relative spreads used by :func:`sample_systems` when ``spread`` is a number: it scales these.
+#: The parameter groups :func:`sample_systems` perturbs, each with its own relative spread.
 SPREAD_GROUPS = ("links", "payload", "K_pp")
 #: Risk measures of the cost over plants: the mean, the CVaR (mean of the worst ``1 - alpha``
 #: fraction) and the worst case.
