@@ -19,7 +19,6 @@ import numpy as np  # noqa: E402
 
 import dajax  # noqa: E402
 from dajax import reference  # noqa: E402
-from dajax.dynamics import total_energy  # noqa: E402
 from dajax.simulation import passive_rollout  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -45,7 +44,7 @@ def main():
         [tr.q_a[0], jnp.array([0.5, -1.0, 0.3]), tr.q_b[0], jnp.array([-0.4, 0.8, 1.0])]
     )
     xs = passive_rollout(system, x0, 1e-3, 3000)
-    energy = jax.vmap(lambda x: total_energy(system, x[0:3], x[3:6], x[6:9], x[9:12]))(xs)
+    energy = jax.vmap(lambda x: dajax.total_energy(system, x[0:3], x[3:6], x[6:9], x[9:12]))(xs)
     drift = float(jnp.max(jnp.abs(energy - energy[0])) / jnp.abs(energy[0]))
     print(f"passive energy drift, 3 s at dt = 1 ms (relative): {drift:.2e}")
 

@@ -43,10 +43,7 @@ import numpy as np  # noqa: E402
 
 import dajax  # noqa: E402
 from dajax import reference  # noqa: E402
-from dajax.cost import cost  # noqa: E402
 from dajax.runs import versions, write_json  # noqa: E402
-from dajax.simulation import _rollout, _start, _vector_field  # noqa: E402
-from dajax.sweep import damping_grid, sweep  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mujoco_bench  # noqa: E402
@@ -60,11 +57,14 @@ def bench_rollouts(scenario, repeats: int) -> dict:
     out = {}
     for scheme in dajax.SCHEMES:
         system, gains = dajax.paper_system(scheme), dajax.paper_gains("critical", scheme)
+        # rollout checks the start while tracing (compiled once): do it before timing, so
+        # that a first call times the rollout's compile only.
+        dajax.initial_state(system, scenario)
         # Fresh jits per scheme, so that the first call really compiles.
-        forward = jax.jit(lambda g, s=system, sc=scheme: _rollout(s, g, scenario, None, sc))
+        forward = jax.jit(lambda g, s=system, sc=scheme: dajax.rollout(s, g, scenario, sc))
         vg = jax.jit(
             jax.value_and_grad(
-                lambda g, s=system, sc=scheme: cost(_rollout(s, g, scenario, None, sc))
+                lambda g, s=system, sc=scheme: dajax.cost(dajax.rollout(s, g, scenario, sc))
             )
         )
         r = {"compile_forward_s": first_call(lambda: forward(gains))}
@@ -91,9 +91,9 @@ def bench_batched(batches, horizon: float, repeats: int) -> dict:
             scenario = dajax.paper_scenario(horizon=horizon, motion_time=min(2.0, horizon))
             for b in batches:
                 # b gain sets spread over a range of leader stiffness, critical damping.
-                gains, _ = damping_grid(np.linspace(20.0, 60.0, b), [1.0], [50.0], [1.0])
+                gains, _ = dajax.damping_grid(np.linspace(20.0, 60.0, b), [1.0], [50.0], [1.0])
                 t = median_time(
-                    lambda: sweep(system, scenario, gains, SCHEME_FOR_BATCH).cost, repeats
+                    lambda: dajax.sweep(system, gains, scenario, SCHEME_FOR_BATCH).cost, repeats
                 )
                 rate = b * scenario.n_steps / t
                 out[f"{label}/{b}"] = {
@@ -116,12 +116,10 @@ _MEMORY_CHILD = """
 import sys, time, jax
 jax.config.update("jax_enable_x64", True)
 import dajax
-from dajax.cost import cost
-from dajax.simulation import _rollout
 ck = None if sys.argv[1] == "none" else int(sys.argv[1])
 system, gains = dajax.paper_system(), dajax.paper_gains("critical")
 scenario = dajax.paper_scenario(horizon=float(sys.argv[2]))
-vg = jax.jit(jax.value_and_grad(lambda g: cost(_rollout(system, g, scenario, None, "force_position", ck))))
+vg = jax.jit(jax.value_and_grad(lambda g: dajax.cost(dajax.rollout(system, g, scenario, "force_position", grad_checkpoint=ck))))
 def high_water_bytes():  # VmHWM: peak RSS of this process image (ru_maxrss would include the
     # parent's RSS at fork, which exec does not reset)
     for line in open("/proc/self/status"):
@@ -169,9 +167,9 @@ def flops_per_step() -> float:
     (cost analysis counts a loop body once, so the field is analysed on its own)."""
     system, scenario = dajax.paper_system(), dajax.paper_scenario()
     gains = dajax.paper_gains("critical")
-    start = _start(system, system, scenario)
-    field = _vector_field(system, system, gains, scenario, SCHEME_FOR_BATCH, start.qr0, start.qrf)
-    analysis = jax.jit(lambda x: field(0.5, x)[0]).lower(start.x0).compile().cost_analysis()
+    start = dajax.initial_state(system, scenario)
+    field = dajax.closed_loop_field(system, gains, scenario, SCHEME_FOR_BATCH)
+    analysis = jax.jit(lambda x: field(0.5, x)).lower(start.x).compile().cost_analysis()
     analysis = analysis[0] if isinstance(analysis, list) else analysis
     return 4 * float(analysis["flops"]) + 4 * 2 * 12
 

@@ -1,9 +1,28 @@
-"""The tests run in float64: JAX x64 is enabled before any test module builds arrays."""
+"""The tests run in float64: JAX x64 is enabled before any test module builds arrays.
+
+The workers share a persistent compilation cache (``.jax_cache/`` at the top of the checkout,
+ignored by git; ``DAJAX_TEST_JAX_CACHE`` moves it, ``none`` turns it off), so a rollout one
+worker compiled is loaded by the other and by the subprocesses tests start, and a second run
+of the suite compiles little. It changes no result: a cached executable is the one XLA would
+compile.
+"""
+
+import os
+from pathlib import Path
 
 import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+_CACHE = os.environ.get(
+    "DAJAX_TEST_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".jax_cache")
+)
+if _CACHE != "none":
+    jax.config.update("jax_compilation_cache_dir", _CACHE)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.2)
+    # (and the subprocesses some tests start, which read these at import)
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
 
 
 @pytest.fixture(scope="session")

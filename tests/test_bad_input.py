@@ -1,7 +1,7 @@
 """Bad input, everywhere: every row of docs/bad_input.md is a case here.
 
-API cases are Python expressions, evaluated in ``NS``; each must raise the given exception
-with a message matching the pattern. CLI cases run ``dajax.cli.main`` in-process in a
+API cases are Python expressions, evaluated in ``NS`` in a temporary working folder holding
+``FILES``; each must raise the given exception with a message matching the pattern. CLI cases run ``dajax.cli.main`` in-process in a
 temporary folder (after an optional setup) and must print exactly one line on stderr and
 return 2. Cases marked ``xfail`` are known gaps in modules this file's author does not own;
 the pattern is the error they should give (the proposed fix is in docs/bad_input.md).
@@ -17,7 +17,6 @@ import dataclasses
 import io
 import json
 import os
-import pickle
 import re
 import tempfile
 from pathlib import Path
@@ -29,42 +28,77 @@ import pytest
 
 import dajax
 from dajax.cli import main
-from dajax.cost import CostWeights
-from dajax.sweep import SweepCheckpoint, damping_grid, stack_gains, sweep
-from dajax.tune import TuneCheckpoint, tune
 
 ARM = dict(lengths=(1.0, 1.0, 0.5), masses=(2.0, 2.0, 1.0), inertias=(0.2, 0.2, 0.1), base=(0, 0))
 ONES = dict(K_pb=(1.0,) * 3, K_db=(1.0,) * 3, K_pf=(1.0,) * 3, K_df=(1.0,) * 3)
+SYSTEM = dajax.paper_system()
+G = dajax.paper_gains("critical")
+SC = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
 NS = dict(
     dajax=dajax,
+    jax=jax,
     np=np,
     jnp=jnp,
     Arm=dajax.Arm,
     Payload=dajax.Payload,
     Scenario=dajax.Scenario,
     Gains=dajax.Gains,
-    CostWeights=CostWeights,
+    CostWeights=dajax.CostWeights,
     rollout=dajax.rollout,
     replace=dataclasses.replace,
-    damping_grid=damping_grid,
-    stack_gains=stack_gains,
-    sweep=sweep,
-    tune=tune,
-    TuneCheckpoint=TuneCheckpoint,
-    SweepCheckpoint=SweepCheckpoint,
+    damping_grid=dajax.damping_grid,
+    stack_gains=dajax.stack_gains,
+    sweep=dajax.sweep,
+    objective=dajax.objective,
+    tune=dajax.tune,
+    TuneCheckpoint=dajax.TuneCheckpoint,
+    SweepCheckpoint=dajax.SweepCheckpoint,
     ARM=ARM,
     ONES=ONES,
-    SYSTEM=dajax.paper_system(),
-    G=dajax.paper_gains("critical"),
-    SC=dajax.paper_scenario(horizon=0.05, motion_time=0.05),
-    BATCH=damping_grid([10.0], [1.0], [20.0, 30.0], [1.0])[0],
+    SYSTEM=SYSTEM,
+    G=G,
+    SC=SC,
+    BATCH=dajax.damping_grid([10.0], [1.0], [20.0, 30.0], [1.0])[0],
     FP="force_position",
+    OBJ=dajax.objective(SYSTEM, SC, "force_position"),
+    PLANTS=dajax.sample_systems(SYSTEM, jax.random.key(0), 2),
 )
+
+
+def _saved(checkpoint) -> bytes:
+    """The bytes of ``checkpoint`` as ``dajax.save_checkpoint`` writes it."""
+    with tempfile.TemporaryDirectory() as tmp:
+        return dajax.save_checkpoint(Path(tmp) / "checkpoint.npz", checkpoint).read_bytes()
+
+
+def _npz(meta, **arrays) -> bytes:
+    """A valid ``.npz`` holding ``arrays`` and, unless ``meta`` is None, ``meta`` as the JSON
+    document a checkpoint keeps (but not written by ``save_checkpoint``)."""
+    if meta is not None:
+        arrays["__meta__.json"] = np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8)
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
+    return buffer.getvalue()
+
+
+# Checkpoints of another problem: real ones, whose fingerprint is "another".
+_FOREIGN_TUNE = _saved(dajax.TuneCheckpoint(1, G, (), {}, G, 1.0, 0, 0, "another"))
+_FOREIGN_SWEEP = _saved(
+    dajax.SweepCheckpoint(
+        1, dajax.SweepResult(np.zeros(1), {}, np.zeros(1, bool), np.zeros(1, int)), "another"
+    )
+)
+# Files in the working folder of every API case.
+FILES = {
+    "truncated.npz": _FOREIGN_TUNE[:20],
+    "text.npz": b'{"step": 1}',
+    "sweep.npz": _FOREIGN_SWEEP,
+}
 
 
 class gap(tuple):
     """A case that still fails: a gap outside the modules this file's author owns (cli,
-    tune, sweep, runs). Its pattern is the error it should give; docs/bad_input.md has the
+    tuning, sweeping, runs). Its pattern is the error it should give; docs/bad_input.md has the
     proposed fix. Strict xfail: once fixed, the marker must go."""
 
     def __new__(cls, *case):
@@ -155,6 +189,8 @@ API = [
     ("rollout grad_checkpoint 1.5", "rollout(SYSTEM, G, SC, FP, grad_checkpoint=1.5)", ValueError, r"grad_checkpoint must be a positive int or None, got 1.5"),
     ("rollout grad_checkpoint True", "rollout(SYSTEM, G, SC, FP, grad_checkpoint=True)", ValueError, r"grad_checkpoint must be a positive int or None, got True"),
     ("rollout of batched gains", "rollout(SYSTEM, BATCH, SC, FP)", ValueError, r"gains must be one gain set"),
+    ("rollout scheme a number", "rollout(SYSTEM, G, SC, 3)", ValueError, r"unknown scheme 3; valid schemes are force_position, .*, or a follower law: a callable law\(model, gains, w_d, v, measurement\)"),
+    ("initial_state system a string", "dajax.initial_state('s', SC)", ValueError, r"system must be a DualArm, got str"),
     # damping_grid, stack_gains
     ("damping_grid strings", "damping_grid(['a'], [1.0], [20.0], [1.0])", ValueError, r"leader_omega must be real numbers, got \['a'\]"),
     ("damping_grid None", "damping_grid([10.0], None, [20.0], [1.0])", ValueError, r"leader_zeta must be real numbers, got None"),
@@ -162,54 +198,73 @@ API = [
     ("damping_grid inf", "damping_grid([10.0], [np.inf], [20.0], [1.0])", ValueError, r"leader_zeta must be finite and > 0, got array\(\[inf\]\)"),
     ("damping_grid unknown scheme", "damping_grid([10.0], [1.0], [20.0], [1.0], scheme='x')", ValueError, r"unknown scheme 'x'"),
     ("damping_grid K_pp 0", "damping_grid([10.0], [1.0], [20.0], [1.0], scheme='position_position', K_pp=(0, 1, 1))", ValueError, r"K_pp must be > 0, got array\(\[0., 1., 1.\]\)"),
-    ("stack_gains of numbers", "stack_gains([1, 2])", ValueError, r"stack_gains: item 0 is a int, not a Gains"),
+    ("stack_gains of numbers", "stack_gains([1, 2])", ValueError, r"stack_gains: item 0 must be a Gains, got int"),
     ("stack_gains of a batch", "stack_gains([G, BATCH])", ValueError, r"stack_gains: item 1 must be one gain set \(leaves of shape \(3,\)\), got shapes \[\(2, 3\)\]"),
     # sweep
-    ("sweep of one gain set", "sweep(SYSTEM, SC, G, FP)", ValueError, r"batched gains need leaves of one shape \(B, 3\), got shapes \[\(3,\)\]"),
-    ("sweep of a dict", "sweep(SYSTEM, SC, {'K_pb': np.ones((2, 3))}, FP)", ValueError, r"gains_batch must be a batched Gains .*, got dict"),
-    ("sweep chunk_size 0", "sweep(SYSTEM, SC, BATCH, FP, chunk_size=0)", ValueError, r"chunk_size must be an integer >= 1, got 0"),
-    ("sweep chunk_size -1", "sweep(SYSTEM, SC, BATCH, FP, chunk_size=-1)", ValueError, r"chunk_size must be an integer >= 1, got -1"),
-    ("sweep chunk_size 1.5", "sweep(SYSTEM, SC, BATCH, FP, chunk_size=1.5)", ValueError, r"chunk_size must be an integer >= 1, got 1.5"),
-    ("sweep chunk_size a string", "sweep(SYSTEM, SC, BATCH, FP, chunk_size='a')", ValueError, r"chunk_size must be an integer >= 1, got 'a'"),
-    ("sweep unknown scheme", "sweep(SYSTEM, SC, BATCH, 'hybrid')", ValueError, r"unknown scheme 'hybrid'"),
-    ("sweep system a string", "sweep('s', SC, BATCH, FP)", ValueError, r"system must be a DualArm, got str"),
-    ("sweep scenario None", "sweep(SYSTEM, None, BATCH, FP)", ValueError, r"scenario must be a Scenario, got NoneType"),
-    ("sweep model a string", "sweep(SYSTEM, SC, BATCH, FP, model='m')", ValueError, r"model must be a DualArm or None, got str"),
-    ("sweep weights a dict", "sweep(SYSTEM, SC, BATCH, FP, weights={'tracking': 1})", ValueError, r"weights must be a CostWeights, got dict"),
-    ("sweep weight NaN", "sweep(SYSTEM, SC, BATCH, FP, weights=CostWeights(tracking=np.nan))", ValueError, r"CostWeights.tracking must be a finite number >= 0, got nan"),
-    ("sweep scale 0", "sweep(SYSTEM, SC, BATCH, FP, weights=CostWeights(position_scale=0.0))", ValueError, r"CostWeights.position_scale must be a finite number > 0, got 0.0"),
-    ("sweep end out of reach", "sweep(SYSTEM, Scenario(x_end=(5.0, 0, 0), horizon=0.05, motion_time=0.05), BATCH, FP)", ValueError, r"the leader's end pose \(model\) \[4.933, 0.0, 0.0\] is out of reach"),
-    ("sweep of a noisy scenario", "sweep(SYSTEM, Scenario(sigma_q=1e-3, horizon=0.05, motion_time=0.05), BATCH, FP)", ValueError, r"Scenario.sigma_q=\[0.001, 0.001, 0.001\] asks for measurement noise, which needs a PRNG key.*; tune takes key=, sweep draws no noise \(robust.evaluate_on_plants takes keys\)"),
-    ("sweep resume a dict", "sweep(SYSTEM, SC, BATCH, FP, resume={'done': 1})", ValueError, r"resume must be a SweepCheckpoint or None, got dict"),
-    ("sweep resume of another sweep", "sweep(SYSTEM, SC, BATCH, FP, resume=SweepCheckpoint(1, None, 'another'))", ValueError, r"resume: the checkpoint belongs to another sweep"),
+    ("sweep of one gain set", "sweep(SYSTEM, G, SC, FP)", ValueError, r"batched gains need leaves of one shape \(B, 3\), got shapes \[\(3,\)\]"),
+    ("sweep of a dict", "sweep(SYSTEM, {'K_pb': np.ones((2, 3))}, SC, FP)", ValueError, r"gains_batch must be a batched Gains .*, got dict"),
+    ("sweep chunk_size 0", "sweep(SYSTEM, BATCH, SC, FP, chunk_size=0)", ValueError, r"chunk_size must be an integer >= 1, got 0"),
+    ("sweep chunk_size -1", "sweep(SYSTEM, BATCH, SC, FP, chunk_size=-1)", ValueError, r"chunk_size must be an integer >= 1, got -1"),
+    ("sweep chunk_size 1.5", "sweep(SYSTEM, BATCH, SC, FP, chunk_size=1.5)", ValueError, r"chunk_size must be an integer >= 1, got 1.5"),
+    ("sweep chunk_size a string", "sweep(SYSTEM, BATCH, SC, FP, chunk_size='a')", ValueError, r"chunk_size must be an integer >= 1, got 'a'"),
+    ("sweep unknown scheme", "sweep(SYSTEM, BATCH, SC, 'hybrid')", ValueError, r"unknown scheme 'hybrid'"),
+    ("sweep system a string", "sweep('s', BATCH, SC, FP)", ValueError, r"system must be a DualArm, got str"),
+    ("sweep scenario None", "sweep(SYSTEM, BATCH, None, FP)", ValueError, r"scenario must be a Scenario, got NoneType"),
+    ("sweep model a string", "sweep(SYSTEM, BATCH, SC, FP, model='m')", ValueError, r"model must be a DualArm or None, got str"),
+    ("sweep weights a dict", "sweep(SYSTEM, BATCH, SC, FP, weights={'tracking': 1})", ValueError, r"weights must be a CostWeights, got dict"),
+    ("sweep weight NaN", "sweep(SYSTEM, BATCH, SC, FP, weights=CostWeights(tracking=np.nan))", ValueError, r"CostWeights.tracking must be a finite number >= 0, got nan"),
+    ("sweep scale 0", "sweep(SYSTEM, BATCH, SC, FP, weights=CostWeights(position_scale=0.0))", ValueError, r"CostWeights.position_scale must be a finite number > 0, got 0.0"),
+    ("sweep end out of reach", "sweep(SYSTEM, BATCH, Scenario(x_end=(5.0, 0, 0), horizon=0.05, motion_time=0.05), FP)", ValueError, r"the leader's end pose \(model\) \[4.933, 0.0, 0.0\] is out of reach"),
+    ("sweep of a noisy scenario", "sweep(SYSTEM, BATCH, Scenario(sigma_q=1e-3, horizon=0.05, motion_time=0.05), FP)", ValueError, r"Scenario.sigma_q=\[0.001, 0.001, 0.001\] asks for measurement noise, which needs a PRNG key: key=jax.random.key\(seed\) \(rollout, objective, sweep\), or keys= with one key per plant"),
+    ("sweep cost not callable", "sweep(SYSTEM, BATCH, SC, FP, cost=3)", ValueError, r"cost must be a callable cost\(trajectory\) or None, got 3"),
+    ("sweep resume a dict", "sweep(SYSTEM, BATCH, SC, FP, resume={'done': 1})", ValueError, r"resume must be a SweepCheckpoint or None, got dict"),
+    ("sweep resume of another sweep", "sweep(SYSTEM, BATCH, SC, FP, resume=SweepCheckpoint(1, None, 'another'))", ValueError, r"resume: the checkpoint belongs to another sweep"),
     # CostWeights
     ("CostWeights weight a string", "CostWeights(tracking='a')", ValueError, r"CostWeights.tracking must be a finite number"),
     ("CostWeights weight < 0", "CostWeights(force=-1.0)", ValueError, r"CostWeights.force must be a finite number >= 0"),
+    # objective (what tune minimises)
+    ("objective unknown scheme", "objective(SYSTEM, SC, 'hybrid')", ValueError, r"unknown scheme 'hybrid'; valid schemes are force_position, .*, or a follower law"),
+    ("objective system a string", "objective('s', SC, FP)", ValueError, r"system must be a DualArm, got str"),
+    ("objective scenario None", "objective(SYSTEM, None, FP)", ValueError, r"scenario must be a Scenario, got NoneType"),
+    ("objective model a string", "objective(SYSTEM, SC, FP, model='m')", ValueError, r"model must be a DualArm or None, got str"),
+    ("objective weight < 0", "objective(SYSTEM, SC, FP, weights=CostWeights(effort=-1.0))", ValueError, r"CostWeights.effort must be a finite number >= 0, got -1.0"),
+    ("objective weight a string", "objective(SYSTEM, SC, FP, weights=CostWeights(tracking='a'))", ValueError, r"CostWeights.tracking must be a finite number >= 0, got 'a'"),
+    ("objective scale inf", "objective(SYSTEM, SC, FP, weights=CostWeights(force_scale=np.inf))", ValueError, r"CostWeights.force_scale must be a finite number > 0, got inf"),
+    ("objective of a noisy scenario", "objective(SYSTEM, Scenario(sigma_w=0.1, horizon=0.05, motion_time=0.05), FP)", ValueError, r"Scenario.sigma_w=\[0.1, 0.1, 0.1\] asks for measurement noise, which needs a PRNG key: key=jax.random.key\(seed\) \(rollout, objective, sweep\), or keys= with one key per plant"),
+    ("objective start out of reach", "objective(SYSTEM, Scenario(x_start=(10.0, 0, 0), horizon=0.05, motion_time=0.05), FP)", ValueError, r"the leader's start pose \(plant\) \[9.933, 0.0, 0.0\] is out of reach"),
+    ("objective grad_checkpoint 0", "objective(SYSTEM, SC, FP, grad_checkpoint=0)", ValueError, r"grad_checkpoint must be a positive int or None, got 0"),
+    ("objective cost not callable", "objective(SYSTEM, SC, FP, cost=3)", ValueError, r"cost must be a callable cost\(trajectory\) or None, got 3"),
     # tune
-    ("tune start a dict", "tune(SYSTEM, SC, {'K_pb': 1}, FP)", ValueError, r"init_gains must be a Gains, got dict"),
-    ("tune start a batch", "tune(SYSTEM, SC, BATCH, FP)", ValueError, r"init_gains must be one gain set \(leaves of shape \(3,\)\), got shapes \[\(2, 3\)\]"),
-    ("tune steps -1", "tune(SYSTEM, SC, G, FP, steps=-1)", ValueError, r"steps must be an integer >= 0, got -1"),
-    ("tune steps 1.5", "tune(SYSTEM, SC, G, FP, steps=1.5)", ValueError, r"steps must be an integer >= 0, got 1.5"),
-    ("tune steps a string", "tune(SYSTEM, SC, G, FP, steps='2')", ValueError, r"steps must be an integer >= 0, got '2'"),
-    ("tune steps None", "tune(SYSTEM, SC, G, FP, steps=None)", ValueError, r"steps must be an integer >= 0, got None"),
-    ("tune unknown optimizer", "tune(SYSTEM, SC, G, FP, optimizer='sgd')", ValueError, r"unknown optimizer 'sgd'; valid: lbfgs, adam or an optax.GradientTransformation"),
-    ("tune optimizer a list", "tune(SYSTEM, SC, G, FP, optimizer=['adam'])", ValueError, r"unknown optimizer \['adam'\]"),
-    ("tune learning_rate < 0", "tune(SYSTEM, SC, G, FP, optimizer='adam', learning_rate=-1.0)", ValueError, r"learning_rate must be a finite number > 0, got -1.0"),
-    ("tune learning_rate NaN", "tune(SYSTEM, SC, G, FP, learning_rate=np.nan)", ValueError, r"learning_rate must be a finite number > 0, got nan"),
-    ("tune max_step 0", "tune(SYSTEM, SC, G, FP, max_step=0.0)", ValueError, r"max_step must be a finite number > 0, got 0.0"),
-    ("tune rtol NaN", "tune(SYSTEM, SC, G, FP, rtol=np.nan)", ValueError, r"rtol must be a finite number >= 0, got nan"),
-    ("tune patience 0", "tune(SYSTEM, SC, G, FP, patience=0)", ValueError, r"patience must be an integer >= 1, got 0"),
-    ("tune grad_checkpoint 0", "tune(SYSTEM, SC, G, FP, grad_checkpoint=0)", ValueError, r"grad_checkpoint must be a positive int or None, got 0"),
-    ("tune unknown scheme", "tune(SYSTEM, SC, G, 'hybrid')", ValueError, r"unknown scheme 'hybrid'"),
-    ("tune system a string", "tune('s', SC, G, FP)", ValueError, r"system must be a DualArm, got str"),
-    ("tune scenario None", "tune(SYSTEM, None, G, FP)", ValueError, r"scenario must be a Scenario, got NoneType"),
-    ("tune weight < 0", "tune(SYSTEM, SC, G, FP, weights=CostWeights(effort=-1.0))", ValueError, r"CostWeights.effort must be a finite number >= 0, got -1.0"),
-    ("tune weight a string", "tune(SYSTEM, SC, G, FP, weights=CostWeights(tracking='a'))", ValueError, r"CostWeights.tracking must be a finite number >= 0, got 'a'"),
-    ("tune scale inf", "tune(SYSTEM, SC, G, FP, weights=CostWeights(force_scale=np.inf))", ValueError, r"CostWeights.force_scale must be a finite number > 0, got inf"),
-    ("tune of a noisy scenario", "tune(SYSTEM, Scenario(sigma_w=0.1, horizon=0.05, motion_time=0.05), G, FP)", ValueError, r"Scenario.sigma_w=\[0.1, 0.1, 0.1\] asks for measurement noise.*; tune takes key=, sweep draws no noise \(robust.evaluate_on_plants takes keys\)"),
-    ("tune resume a dict", "tune(SYSTEM, SC, G, FP, resume={'step': 1})", ValueError, r"resume must be a TuneCheckpoint or None, got dict"),
-    ("tune resume of another problem", "tune(SYSTEM, SC, G, FP, resume=TuneCheckpoint(1, None, None, {}, None, 1.0, 0, 0, 'another'))", ValueError, r"resume: the checkpoint belongs to another problem"),
-    ("tune resume of another optimiser", "tune(SYSTEM, SC, G, FP, resume=TuneCheckpoint(1, None, None, {}, None, 1.0, 0, 0))", ValueError, r"resume: the checkpoint was written by another optimiser"),
+    ("tune objective not callable", "tune(3, G)", ValueError, r"objective must be a callable objective\(gains\), got 3"),
+    ("tune start a dict", "tune(OBJ, {'K_pb': 1})", ValueError, r"init_gains must be a Gains, got dict"),
+    ("tune start a batch", "tune(OBJ, BATCH)", ValueError, r"init_gains must be one gain set \(leaves of shape \(3,\)\), got shapes \[\(2, 3\)\]"),
+    ("tune steps -1", "tune(OBJ, G, steps=-1)", ValueError, r"steps must be an integer >= 0, got -1"),
+    ("tune steps 1.5", "tune(OBJ, G, steps=1.5)", ValueError, r"steps must be an integer >= 0, got 1.5"),
+    ("tune steps a string", "tune(OBJ, G, steps='2')", ValueError, r"steps must be an integer >= 0, got '2'"),
+    ("tune steps None", "tune(OBJ, G, steps=None)", ValueError, r"steps must be an integer >= 0, got None"),
+    ("tune unknown optimizer", "tune(OBJ, G, optimizer='sgd')", ValueError, r"unknown optimizer 'sgd'; valid: lbfgs, adam or an optax.GradientTransformation"),
+    ("tune optimizer a list", "tune(OBJ, G, optimizer=['adam'])", ValueError, r"unknown optimizer \['adam'\]"),
+    ("tune learning_rate < 0", "tune(OBJ, G, optimizer='adam', learning_rate=-1.0)", ValueError, r"learning_rate must be a finite number > 0, got -1.0"),
+    ("tune learning_rate NaN", "tune(OBJ, G, learning_rate=np.nan)", ValueError, r"learning_rate must be a finite number > 0, got nan"),
+    ("tune max_step 0", "tune(OBJ, G, max_step=0.0)", ValueError, r"max_step must be a finite number > 0, got 0.0"),
+    ("tune rtol NaN", "tune(OBJ, G, rtol=np.nan)", ValueError, r"rtol must be a finite number >= 0, got nan"),
+    ("tune patience 0", "tune(OBJ, G, patience=0)", ValueError, r"patience must be an integer >= 1, got 0"),
+    ("tune resume a dict", "tune(OBJ, G, resume={'step': 1})", ValueError, r"resume must be a TuneCheckpoint or None, got dict"),
+    ("tune resume of another problem", "tune(OBJ, G, resume=TuneCheckpoint(1, None, None, {}, None, 1.0, 0, 0, 'another'))", ValueError, r"resume: the checkpoint belongs to another problem"),
+    ("tune resume of another optimiser", "tune(OBJ, G, resume=TuneCheckpoint(1, None, None, {}, None, 1.0, 0, 0))", ValueError, r"resume: the checkpoint was written by another optimiser"),
+    # robust: a batch of plants
+    ("robust_objective of one system", "dajax.robust_objective(SYSTEM, SC, FP)", ValueError, r"plants must be a batched DualArm \(every leaf with one leading axis n, e.g. from sample_systems\), got leading sizes"),
+    ("robust_objective keys for 3 of 2 plants", "dajax.robust_objective(PLANTS, SC, FP, keys=jax.random.split(jax.random.key(0), 3))", ValueError, r"keys must hold one key per plant \(2\), got shape \(3,\)"),
+    ("robust_objective unknown risk", "dajax.robust_objective(PLANTS, SC, FP, risk='median')", ValueError, r"unknown risk measure 'median'; valid: mean, cvar, worst"),
+    ("evaluate_on_plants of one system", "dajax.evaluate_on_plants(SYSTEM, G, SC, FP)", ValueError, r"plants must be a batched DualArm .*, got leading sizes"),
+    ("evaluate_on_plants keys for 1 of 2 plants", "dajax.evaluate_on_plants(PLANTS, G, SC, FP, keys=jax.random.split(jax.random.key(0), 1))", ValueError, r"keys must hold one key per plant \(2\), got shape \(1,\)"),
+    ("robust_tune of one system", "dajax.robust_tune(SYSTEM, G, SC, FP)", ValueError, r"plants must be a batched DualArm .*, got leading sizes"),
+    ("robust_tune unknown risk", "dajax.robust_tune(PLANTS, G, SC, FP, risk='max')", ValueError, r"unknown risk measure 'max'; valid: mean, cvar, worst"),
+    # checkpoint files (FILES)
+    ("load_checkpoint: no such file", "dajax.load_checkpoint('missing.npz', TuneCheckpoint)", ValueError, r"no checkpoint at missing.npz"),
+    ("load_checkpoint: truncated", "dajax.load_checkpoint('truncated.npz', TuneCheckpoint)", ValueError, r"corrupt checkpoint truncated.npz: truncated or damaged \(File is not a zip file\)"),
+    ("load_checkpoint: not a zip file", "dajax.load_checkpoint('text.npz', TuneCheckpoint)", ValueError, r"corrupt checkpoint text.npz: not an .npz file"),
+    ("load_checkpoint: a sweep's as a tune's", "dajax.load_checkpoint('sweep.npz', TuneCheckpoint)", ValueError, r"corrupt checkpoint sweep.npz: holds a 'SweepCheckpoint', not a TuneCheckpoint"),
 ]
 # fmt: on
 
@@ -248,7 +303,7 @@ API_ELSEWHERE = [
     ("damping_grid empty range", "damping_grid([10.0], [1.0], [20.0], [])", "test_tuning.py::test_damping_grid_and_bad_batches"),
     ("damping_grid omega < 0", "damping_grid([10.0], [1.0], [-20.0], [1.0])", "test_tuning.py::test_damping_grid_and_bad_batches"),
     ("stack_gains of nothing", "stack_gains([])", "test_tuning.py::test_damping_grid_and_bad_batches"),
-    ("sweep batch entry < 0", "sweep(SYSTEM, SC, Gains.batch(np.array([[1.0, 1, 1], [1, -1, 1]]), *[np.ones((2, 3))] * 3), FP)", "test_tuning.py::test_damping_grid_and_bad_batches"),
+    ("sweep batch entry < 0", "sweep(SYSTEM, Gains.batch(np.array([[1.0, 1, 1], [1, -1, 1]]), *[np.ones((2, 3))] * 3), SC, FP)", "test_tuning.py::test_damping_grid_and_bad_batches"),
 ]
 # fmt: on
 
@@ -282,7 +337,6 @@ def _sweep_config(**changes):
     return json.dumps({**config, **changes})
 
 
-_FOREIGN_TUNE = TuneCheckpoint(1, None, None, {}, None, 1.0, 0, 0, "another")
 # Files a case starts from, relative to its (temporary) working folder.
 SETUPS = {
     "none": {},
@@ -309,15 +363,23 @@ SETUPS = {
     "run: float32": {"run/config.json": _tune_config(float32=True)},
     "run: truncated checkpoint": {
         "run/config.json": _tune_config(),
-        "run/checkpoint_force_position-critical.pkl": pickle.dumps(_FOREIGN_TUNE)[:20],
+        "run/checkpoint_force_position-critical.npz": _FOREIGN_TUNE[:20],
     },
     "run: checkpoint of a dict": {
         "run/config.json": _tune_config(),
-        "run/checkpoint_force_position-critical.pkl": pickle.dumps({"step": 1}),
+        "run/checkpoint_force_position-critical.npz": _npz({"step": 1}),
+    },
+    "run: checkpoint without its entries": {
+        "run/config.json": _tune_config(),
+        "run/checkpoint_force_position-critical.npz": _npz({"kind": "TuneCheckpoint"}),
+    },
+    "run: checkpoint without meta": {
+        "run/config.json": _tune_config(),
+        "run/checkpoint_force_position-critical.npz": _npz(None, step=np.array(1)),
     },
     "run: checkpoint of another problem": {
         "run/config.json": _tune_config(),
-        "run/checkpoint_force_position-critical.pkl": pickle.dumps(_FOREIGN_TUNE),
+        "run/checkpoint_force_position-critical.npz": _FOREIGN_TUNE,
     },
     "run: truncated result": {
         "run/config.json": _tune_config(),
@@ -336,11 +398,11 @@ SETUPS = {
     "sweep run: omega []": {"run/config.json": _sweep_config(omega=[])},
     "sweep run: checkpoint of a tune": {
         "run/config.json": _sweep_config(),
-        "run/checkpoint.pkl": pickle.dumps(_FOREIGN_TUNE),
+        "run/checkpoint.npz": _FOREIGN_TUNE,
     },
     "sweep run: checkpoint of another sweep": {
         "run/config.json": _sweep_config(),
-        "run/checkpoint.pkl": pickle.dumps(SweepCheckpoint(1, None, "another")),
+        "run/checkpoint.npz": _FOREIGN_SWEEP,
     },
 }
 
@@ -376,17 +438,19 @@ CLI = [
     ("tune --resume: optimizer null", "run: no optimizer", "tune --resume run", r"dajax tune: error: --resume run: config.json's optimizer must be lbfgs or adam, got None"),
     ("tune --resume with a setting", "none", "tune --resume run --steps 5 --horizon 1", r"dajax tune: error: --resume run takes the run's settings from its config.json; drop --horizon --steps"),
     ("tune --resume: other precision", "run: float32", "tune --resume run", r"dajax tune: error: --resume run: the run was made in float32; resume it with: dajax --float32 tune --resume run"),
-    ("tune --resume: truncated checkpoint", "run: truncated checkpoint", "tune --resume run --quiet", r"dajax tune: error: corrupt checkpoint run/checkpoint_force_position-critical.pkl: .*; delete it to restart force_position-critical from its preset"),
-    ("tune --resume: checkpoint of a dict", "run: checkpoint of a dict", "tune --resume run --quiet", r"dajax tune: error: corrupt checkpoint run/checkpoint_force_position-critical.pkl: holds a dict, not a TuneCheckpoint; delete it to restart"),
-    ("tune --resume: checkpoint of another problem", "run: checkpoint of another problem", "tune --resume run --quiet", r"dajax tune: error: run/checkpoint_force_position-critical.pkl: resume: the checkpoint belongs to another problem .*; delete it to restart force_position-critical from its preset"),
+    ("tune --resume: truncated checkpoint", "run: truncated checkpoint", "tune --resume run --quiet", r"dajax tune: error: corrupt checkpoint run/checkpoint_force_position-critical.npz: .*; delete it to restart force_position-critical from its preset"),
+    ("tune --resume: checkpoint of a dict", "run: checkpoint of a dict", "tune --resume run --quiet", r"dajax tune: error: corrupt checkpoint run/checkpoint_force_position-critical.npz: holds no checkpoint kind, not a TuneCheckpoint; delete it to restart"),
+    ("tune --resume: checkpoint without its entries", "run: checkpoint without its entries", "tune --resume run --quiet", r"dajax tune: error: corrupt checkpoint run/checkpoint_force_position-critical.npz: missing entry 'history_order'; delete it to restart"),
+    ("tune --resume: checkpoint without meta", "run: checkpoint without meta", "tune --resume run --quiet", r"dajax tune: error: corrupt checkpoint run/checkpoint_force_position-critical.npz: no readable __meta__.json .*; delete it to restart"),
+    ("tune --resume: checkpoint of another problem", "run: checkpoint of another problem", "tune --resume run --quiet", r"dajax tune: error: run/checkpoint_force_position-critical.npz: resume: the checkpoint belongs to another problem: the objective's fingerprint differs \(for dajax.objective: the system, scenario, model, weights, cost, scheme or noise key\) or the optimiser does; delete it to restart force_position-critical from its preset"),
     ("tune --resume: truncated result", "run: truncated result", "tune --resume run --quiet", r"dajax tune: error: corrupt run/result_force_position-critical.json \(Unterminated string .*\); delete it to redo force_position-critical"),
     ("tune --resume: result without costs", "run: result without costs", "tune --resume run --quiet", r"dajax tune: error: corrupt run/result_force_position-critical.json \(not an object with run, initial_cost, final_cost, before, after\); delete it to redo"),
     ("sweep --resume: no run", "none", "sweep --resume run", r"dajax sweep: error: --resume run: not a sweep run folder \(no config.json\)"),
     ("sweep --resume: a tune run", "sweep run: a tune", "sweep --resume run", r"dajax sweep: error: --resume run: not a sweep run \(its config.json's command is 'tune'\)"),
     ("sweep --resume: an old sweep", "sweep run: no chunk_size", "sweep --resume run", r"dajax sweep: error: --resume run: config.json has no 'chunk_size'"),
     ("sweep --resume: empty omega", "sweep run: omega []", "sweep --resume run", r"dajax sweep: error: --resume run: config.json's omega must be a non-empty list of numbers > 0, got \[\]"),
-    ("sweep --resume: checkpoint of a tune", "sweep run: checkpoint of a tune", "sweep --resume run --quiet", r"dajax sweep: error: corrupt checkpoint run/checkpoint.pkl: holds a TuneCheckpoint, not a SweepCheckpoint; delete it to restart the sweep"),
-    ("sweep --resume: checkpoint of another sweep", "sweep run: checkpoint of another sweep", "sweep --resume run --quiet", r"dajax sweep: error: run/checkpoint.pkl: resume: the checkpoint belongs to another sweep .*; delete it to restart the sweep"),
+    ("sweep --resume: checkpoint of a tune", "sweep run: checkpoint of a tune", "sweep --resume run --quiet", r"dajax sweep: error: corrupt checkpoint run/checkpoint.npz: holds a 'TuneCheckpoint', not a SweepCheckpoint; delete it to restart the sweep"),
+    ("sweep --resume: checkpoint of another sweep", "sweep run: checkpoint of another sweep", "sweep --resume run --quiet", r"dajax sweep: error: run/checkpoint.npz: resume: the checkpoint belongs to another sweep .*; delete it to restart the sweep"),
 ]
 # fmt: on
 
@@ -409,10 +473,19 @@ def _params(cases):
 
 
 def _api_error(expression):
-    try:
-        eval(expression, dict(NS))
-    except Exception as err:  # the error is what is recorded
-        return err
+    """What ``expression`` raises (None if nothing), evaluated in ``NS`` with a temporary
+    working folder that holds ``FILES``."""
+    here = os.getcwd()
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, content in FILES.items():
+            (Path(tmp) / name).write_bytes(content)
+        os.chdir(tmp)
+        try:
+            eval(expression, dict(NS))
+        except Exception as err:  # the error is what is recorded
+            return err
+        finally:
+            os.chdir(here)
     return None
 
 

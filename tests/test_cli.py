@@ -1,19 +1,34 @@
-"""The dajax command line, end to end on short horizons, in subprocesses."""
+"""The dajax command line, end to end on short horizons, in-process (main(argv) with the
+output captured); tests/test_interruption.py runs it in real subprocesses, for signals."""
 
 import json
-import subprocess
-import sys
+from typing import NamedTuple
 
 import pytest
 
-
-def run_cli(*args, timeout=600):
-    return subprocess.run(
-        [sys.executable, "-m", "dajax.cli", *args], capture_output=True, text=True, timeout=timeout
-    )
+from dajax.cli import main
 
 
-def test_simulate_prints_metrics_and_writes_plots(tmp_path):
+class Completed(NamedTuple):
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def run_cli(capsys):
+    def run(*args):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as stop:  # argparse's own errors
+            code = stop.code
+        out = capsys.readouterr()
+        return Completed(code, out.out, out.err)
+
+    return run
+
+
+def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
     proc = run_cli("simulate", "--case", "critical", "--horizon", "0.3", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     assert "[critical]" in proc.stdout and "tracking_rms" in proc.stdout
@@ -21,10 +36,22 @@ def test_simulate_prints_metrics_and_writes_plots(tmp_path):
     assert json.loads((tmp_path / "metrics.json").read_text())["critical"]["diverged"] is False
 
 
-def test_sweep_writes_a_run_folder(tmp_path):
+def test_sweep_writes_a_run_folder(tmp_path, run_cli):
     out = tmp_path / "sweep"
     proc = run_cli(
-        "sweep", "--horizon", "0.2", "--n-omega", "3", "--n-zeta", "2", "--out", str(out), "--quiet"
+        # (the settings of tests/test_interruption.py's sweep: its compiled chunk is reused)
+        "sweep",
+        "--horizon",
+        "0.2",
+        "--n-omega",
+        "3",
+        "--n-zeta",
+        "2",
+        "--chunk-size",
+        "2",
+        "--out",
+        str(out),
+        "--quiet",
     )
     assert proc.returncode == 0, proc.stderr
     data = json.loads((out / "sweep.json").read_text())
@@ -45,21 +72,24 @@ def test_sweep_writes_a_run_folder(tmp_path):
         (("tune", "--steps", "-3"), "must be > 0"),
     ],
 )
-def test_bad_arguments_exit_nonzero_without_traceback(args, message):
+def test_bad_arguments_exit_nonzero_without_traceback(args, message, run_cli):
     proc = run_cli(*args)
     assert proc.returncode == 2
     assert message in proc.stderr
     assert "Traceback" not in proc.stderr
 
 
-def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path):
+def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
     import dajax
 
     out = tmp_path / "tune"
+    # (the settings of tests/test_interruption.py's tune: its compiled step is reused)
     args = (
         "tune",
         "--horizon",
-        "0.2",
+        "0.1",
+        "--optimizer",
+        "adam",
         "--steps",
         "2",
         "--preset",
@@ -89,7 +119,7 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path):
 
 
 @pytest.mark.parametrize("content", [None, "{not json", '{"schemes": []}'])
-def test_resume_of_a_missing_or_corrupt_run_is_a_clear_error(tmp_path, content):
+def test_resume_of_a_missing_or_corrupt_run_is_a_clear_error(tmp_path, content, run_cli):
     if content is not None:
         (tmp_path / "config.json").write_text(content)
     proc = run_cli("tune", "--resume", str(tmp_path))
@@ -112,7 +142,7 @@ def test_resume_of_a_missing_or_corrupt_run_is_a_clear_error(tmp_path, content):
         ("not json", "not JSON"),
     ],
 )
-def test_bad_gains_file_is_a_clear_error(tmp_path, gains, message):
+def test_bad_gains_file_is_a_clear_error(tmp_path, gains, message, run_cli):
     path = tmp_path / "gains.json"
     path.write_text(gains if isinstance(gains, str) else json.dumps(gains))
     proc = run_cli("simulate", "--gains", str(path), "--horizon", "0.1")

@@ -47,17 +47,10 @@ def _energy_drift(system, x0, dt=1e-3, n_steps=3000):
 @pytest.mark.parametrize("params", ["paper", "random"])
 def test_passive_energy_is_conserved(params, random_system):
     system = dajax.paper_system() if params == "paper" else random_system
-    trajectory = dajax.rollout(
-        system, dajax.paper_gains("critical"), dajax.paper_scenario(), "force_position"
-    )
+    start = dajax.initial_state(system, dajax.paper_scenario()).x
     # Start from the paper's preloaded pose with both arms moving; no torques, 3 s at 1 ms.
     x0 = jnp.concatenate(
-        [
-            trajectory.q_a[0],
-            jnp.array([0.5, -1.0, 0.3]),
-            trajectory.q_b[0],
-            jnp.array([-0.4, 0.8, 1.0]),
-        ]
+        [start[0:3], jnp.array([0.5, -1.0, 0.3]), start[6:9], jnp.array([-0.4, 0.8, 1.0])]
     )
     assert _energy_drift(system, x0) <= 1e-6
 
@@ -67,14 +60,10 @@ def test_energy_check_detects_a_wrong_sign(monkeypatch):
     import dajax.simulation as ro
 
     system = dajax.paper_system()
-    trajectory = dajax.rollout(
-        system, dajax.paper_gains("critical"), dajax.paper_scenario(), "force_position"
-    )
-    x0 = jnp.concatenate([trajectory.q_a[0], jnp.zeros(3), trajectory.q_b[0], jnp.zeros(3)])
+    x0 = dajax.initial_state(system, dajax.paper_scenario()).x
     good = _energy_drift(system, x0)
     real = ro.contact_jacobian
     monkeypatch.setattr(ro, "contact_jacobian", lambda s, q: -real(s, q))
-    jax.clear_caches()
-    bad = _energy_drift(system, x0)
-    jax.clear_caches()
+    # A step count no other test uses (a static argument): traced afresh with the flipped sign.
+    bad = _energy_drift(system, x0, n_steps=2999)
     assert good <= 1e-6 < bad

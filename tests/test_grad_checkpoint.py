@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.cost import cost
+from dajax import cost
 
 
 def test_checkpointed_rollout_and_gradient_equal_plain_ones():

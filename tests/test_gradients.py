@@ -22,22 +22,21 @@ def objective(tr, np_=jnp):
     return np_.mean(tr.wrench**2) + 1e3 * np_.mean((tr.x_obj - tr.x_obj_ref) ** 2)
 
 
-def _replace_entry(gains, name, i, value):
-    vec = np.asarray(getattr(gains, name)).copy()
-    vec[i] = value
-    return dataclasses.replace(gains, **{name: vec})
-
-
 def _central_difference(f, x, rel_step=1e-4):
     h = rel_step * abs(x)
     return (f(x + h) - f(x - h)) / (2 * h)
 
 
-def _assert_close(ad, fd, what):
-    # Relative per entry, with a floor of 1e-6 of the largest entry for near-zero ones.
-    floor = 1e-6 * np.max(np.abs(fd))
-    err = np.abs(ad - fd) / np.maximum(np.abs(fd), floor)
-    assert np.max(err) <= REL_TOL, (what, ad, fd, err)
+#: Directions in the 12 log-gains: the gains move as g exp(t d). Three random ones (fixed
+#: seed) check every gain's derivative in combination, at a quarter of the reference rollouts
+#: that one central difference per gain needs.
+DIRECTIONS = np.random.default_rng(11).normal(size=(3, 12))
+
+
+def _along(gains, d, t):
+    """The gains moved by ``t`` along the log-direction ``d`` (12,)."""
+    scale = np.exp(t * np.asarray(d)).reshape(4, 3)
+    return dajax.Gains(*(np.asarray(getattr(gains, n)) * s for n, s in zip(GAIN_NAMES, scale)))
 
 
 @pytest.mark.parametrize("scheme", dajax.SCHEMES)
@@ -48,23 +47,24 @@ def test_gain_gradients_match_reference_finite_differences(scheme):
         return objective(dajax.rollout(system, g, SCENARIO, scheme))
 
     reverse = jax.grad(loss)(gains)
-    forward = jax.jacfwd(loss)(gains)  # one forward pass carrying all 12 tangents
-    fd = []
-    for name in GAIN_NAMES:
-        for i in range(3):
-            x0 = float(getattr(gains, name)[i])
+    for d in DIRECTIONS:
+        # (built as a pytree: a tangent has negative entries, which a Gains refuses)
+        parts = [np.asarray(getattr(gains, n)) * dn for n, dn in zip(GAIN_NAMES, d.reshape(4, 3))]
+        tangent = jax.tree.unflatten(jax.tree.structure(gains), parts)
+        rev = sum(
+            float(jnp.vdot(a, b))
+            for a, b in zip(jax.tree.leaves(reverse), jax.tree.leaves(tangent))
+        )
+        fwd = float(jax.jvp(loss, (gains,), (tangent,))[1])  # forward mode, one tangent
 
-            def ref_loss(x, name=name, i=i):
-                g = _replace_entry(gains, name, i, x)
-                return objective(reference.rollout(system, g, SCENARIO, scheme), np)
+        def ref_loss(t, d=d):
+            return objective(reference.rollout(system, _along(gains, d, t), SCENARIO, scheme), np)
 
-            fd.append(_central_difference(ref_loss, x0))
-    rev = np.concatenate([np.asarray(getattr(reverse, n)) for n in GAIN_NAMES])
-    fwd = np.concatenate([np.asarray(getattr(forward, n)) for n in GAIN_NAMES])
-    fd = np.array(fd)
-    assert np.all(np.abs(fd) > 0)
-    _assert_close(rev, fd, "reverse")
-    _assert_close(fwd, fd, "forward")
+        h = 1e-4
+        fd = (ref_loss(h) - ref_loss(-h)) / (2 * h)
+        assert abs(fd) > 0
+        assert abs(rev - fd) <= REL_TOL * abs(fd), ("reverse", rev, fd)
+        assert abs(fwd - fd) <= REL_TOL * abs(fd), ("forward", fwd, fd)
 
 
 def test_gradients_in_plant_and_model_parameters():

@@ -13,10 +13,11 @@ import optax
 import pytest
 
 import dajax
-from dajax.tune import tune
+from dajax import tune
 
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
 SCHEME = "force_position"
+OBJECTIVE = dajax.objective(dajax.paper_system(), SHORT, SCHEME)
 NAMES = ("K_pb", "K_db", "K_pf", "K_df")
 
 
@@ -43,11 +44,15 @@ def _check_gains(gains):
 )
 def test_hostile_start_gives_finite_gains_and_says_what_happened(start, start_diverges):
     system = dajax.paper_system()
-    result = tune(system, SHORT, start, SCHEME, steps=3)
+    result = tune(OBJECTIVE, start, steps=3)
     _check_gains(result.gains)
     assert np.all(np.isfinite(result.history["cost"]))
-    assert np.isfinite(result.final_cost) and result.final_cost <= result.initial_cost
     assert result.skipped == 0
+    # The result is what it says: its cost is the cost of the gains it returns, and it is
+    # the best of every cost met (no better gains were seen and dropped).
+    tr = dajax.rollout(system, result.gains, SHORT, SCHEME)
+    assert result.final_cost == pytest.approx(float(dajax.cost(tr, w_d=SHORT.w_d)), rel=1e-12)
+    assert result.final_cost <= np.min(result.history["cost"])
     assert result.start_diverged is start_diverges
     diverged = bool(dajax.rollout(system, result.gains, SHORT, SCHEME).diverged)
     assert result.diverged is diverged
@@ -64,7 +69,7 @@ def test_start_with_an_overflowing_cost_stops_and_returns_the_start():
     """Gains of 1e200: the effort term overflows to inf at the start, so there is no gradient
     to follow. The tuner stops at the first step instead of repeating it."""
     start = _uniform(1e200)
-    result = tune(dajax.paper_system(), SHORT, start, SCHEME, steps=5)
+    result = tune(OBJECTIVE, start, steps=5)
     _check_gains(result.gains)
     for name in NAMES:
         np.testing.assert_allclose(getattr(result.gains, name), getattr(start, name), rtol=1e-12)
@@ -88,10 +93,19 @@ def test_a_step_out_of_the_finite_gains_is_refused(value):
     """The step is refused, the run stops (the step would only repeat) and the start gains
     come back."""
     start = _uniform(value)
-    result = tune(dajax.paper_system(), SHORT, start, SCHEME, steps=4, optimizer=THROW)
+    result = tune(OBJECTIVE, start, steps=4, optimizer=THROW)
     _check_gains(result.gains)
     for name in NAMES:
         np.testing.assert_allclose(getattr(result.gains, name), getattr(start, name), rtol=1e-12)
     assert result.skipped == 1 and len(result.history["cost"]) == 1
     assert np.isfinite(result.final_cost) and result.final_cost == result.initial_cost
     assert "stopped at step 1" in result.message
+
+
+def test_from_a_diverging_start_the_tuner_escapes_the_divergence():
+    """From the coupled force loop's unstable side (omega_f = 20 rad/s), three L-BFGS steps
+    reach gains that run clean, at a small fraction of the start's cost."""
+    start = dajax.Gains.from_damping(dajax.LEADER_PRESET, (20.0, 1.0))
+    result = tune(OBJECTIVE, start, steps=3)
+    assert result.start_diverged and not result.diverged
+    assert result.final_cost < 0.05 * result.initial_cost

@@ -9,7 +9,6 @@ folder), so the second and third compile less; it changes no result.
 
 import json
 import os
-import pickle
 import shlex
 import signal
 import subprocess
@@ -18,9 +17,7 @@ import time
 
 import pytest
 
-from dajax.runs import load_checkpoint
-from dajax.sweep import SweepCheckpoint
-from dajax.tune import TuneCheckpoint
+from dajax import SweepCheckpoint, TuneCheckpoint, load_checkpoint
 
 # Enough steps (chunks) after the first checkpoint that the signal lands well before the end.
 TUNE = "tune --horizon 0.1 --steps 300 --preset critical --schemes force_position --optimizer adam"
@@ -66,8 +63,8 @@ def _assert_nothing_half_written(folder):
     assert not [n for n in names if n.endswith(".tmp")], names
     for path in folder.glob("*.json"):
         json.loads(path.read_text())
-    for path in folder.glob("*.pkl"):
-        pickle.loads(path.read_bytes())
+    for path in folder.glob("checkpoint*.npz"):
+        load_checkpoint(path, SweepCheckpoint if path.name == "checkpoint.npz" else TuneCheckpoint)
 
 
 def _assert_same_files(a, b, pattern):
@@ -87,7 +84,7 @@ def _resume_hint(command, folder, signame):
 def test_tune_stopped_by_sigint_resumes_to_the_uninterrupted_result(tmp_path):
     stopped, whole, cache = tmp_path / "stopped", tmp_path / "whole", tmp_path / "cache"
     proc = _start(TUNE, "--quiet", "--out", stopped, cache=cache)
-    checkpoint = stopped / "checkpoint_force_position-critical.pkl"
+    checkpoint = stopped / "checkpoint_force_position-critical.npz"
     status, err = _stop_after_first_checkpoint(proc, checkpoint, signal.SIGINT)
     assert status == 130 and err == _resume_hint("tune", stopped, "SIGINT")
     _assert_nothing_half_written(stopped)
@@ -104,7 +101,7 @@ def test_tune_stopped_by_sigint_resumes_to_the_uninterrupted_result(tmp_path):
 def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path):
     stopped, whole, cache = tmp_path / "stopped", tmp_path / "whole", tmp_path / "cache"
     proc = _start(SWEEP, "--quiet", "--out", stopped, cache=cache)
-    checkpoint = stopped / "checkpoint.pkl"
+    checkpoint = stopped / "checkpoint.npz"
     status, err = _stop_after_first_checkpoint(proc, checkpoint, signal.SIGTERM)
     assert status == 143 and err == _resume_hint("sweep", stopped, "SIGTERM")
     _assert_nothing_half_written(stopped)

@@ -28,25 +28,23 @@ def test_jit_matches_no_jit():
             )
 
 
-def test_no_retrace_when_only_gain_values_change():
-    system, scenario = dajax.paper_system(), dajax.paper_scenario(horizon=0.2, motion_time=0.2)
+def test_no_retrace_when_only_gain_values_change(monkeypatch):
+    # A max_wrench no other test uses (a static field): the first call here must trace afresh.
+    scenario = dajax.paper_scenario(horizon=0.2, motion_time=0.2, max_wrench=1.2345e4)
+    system = dajax.paper_system()
     traces = []
-    original = simulation._vector_field
+    original = simulation.continuous_stepper
 
     def counting(*args):
         traces.append(1)
         return original(*args)
 
-    simulation._vector_field = counting
-    try:
-        jax.clear_caches()
-        user_jit = jax.jit(lambda g: dajax.rollout(system, g, scenario, "force_position").wrench)
-        for call in (lambda g: dajax.rollout(system, g, scenario, "force_position").q_a, user_jit):
-            call(dajax.Gains.from_damping((10.0, 1.0), (50.0, 1.0))).block_until_ready()
-            after_first_call = len(traces)
-            for omega in (30.0, 45.0, 60.0, 80.0):
-                call(dajax.Gains.from_damping((12.0, 0.9), (omega, 0.7))).block_until_ready()
-            assert len(traces) == after_first_call
-    finally:
-        simulation._vector_field = original
-    assert len(traces) >= 1
+    monkeypatch.setattr(simulation, "continuous_stepper", counting)
+    user_jit = jax.jit(lambda g: dajax.rollout(system, g, scenario, "force_position").wrench)
+    for call in (lambda g: dajax.rollout(system, g, scenario, "force_position").q_a, user_jit):
+        call(dajax.Gains.from_damping(dajax.LEADER_PRESET, (50.0, 1.0))).block_until_ready()
+        assert len(traces) == 1  # traced once, on the very first call (then cached, also
+        after_first_call = len(traces)  # as a trace inside the user's jit)
+        for omega in (30.0, 45.0, 60.0, 80.0):
+            call(dajax.Gains.from_damping((12.0, 0.9), (omega, 0.7))).block_until_ready()
+        assert len(traces) == after_first_call

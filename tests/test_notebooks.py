@@ -1,5 +1,10 @@
 """Every notebook in notebooks/ runs top to bottom without an error, and is committed without
-outputs (so that what is committed is what the code produces when run)."""
+outputs (so that what is committed is what the code produces when run).
+
+The notebooks run here in their quick mode (``DAJAX_NOTEBOOK_QUICK=1``, read in each notebook's
+first cell): fewer tuning steps, smaller grids and batches, shorter moves. That checks that every
+cell runs and draws; the numbers quoted in the notebooks' text are from a full run (run them
+without the variable set, e.g. ``jupyter execute notebooks/02_gradient_tuning.ipynb``)."""
 
 from pathlib import Path
 
@@ -30,7 +35,11 @@ def test_notebook_is_committed_without_outputs(path):
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
-def test_notebook_runs(path):
+def test_notebook_runs(path, monkeypatch):
+    """The notebook runs in quick mode without an error and draws at least one figure. The
+    kernel is started by the client and inherits this process's environment, so setting
+    DAJAX_NOTEBOOK_QUICK=1 here turns the notebook's quick mode on."""
+    monkeypatch.setenv("DAJAX_NOTEBOOK_QUICK", "1")
     nb = nbformat.read(path, as_version=4)
     client = NotebookClient(
         nb, timeout=900, kernel_name="python3", resources={"metadata": {"path": str(path.parent)}}

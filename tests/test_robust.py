@@ -6,9 +6,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.cost import cost
-from dajax.robust import evaluate_on_plants, risk_measure, robust_tune, sample_systems
-from dajax.tune import tune
+from dajax import cost, evaluate_on_plants, risk_measure, robust_tune, sample_systems
 
 SPREAD = {"links": 0.1, "payload": 0.5, "K_pp": 0.3}
 
@@ -65,16 +63,44 @@ def test_robust_tuning_lowers_the_mean_cost_over_the_plants_it_evaluates_consist
     scenario = dajax.paper_scenario(horizon=0.1, motion_time=0.1)
     plants = sample_systems(nominal, jax.random.key(3), 4, SPREAD)
     start = dajax.paper_gains("critical")
-    before = evaluate_on_plants(plants, nominal, start, scenario, "force_position")
+    before = evaluate_on_plants(plants, start, scenario, "force_position", model=nominal)
     # Each plant's cost equals a plain rollout of that plant with the nominal model.
     for i in range(4):
         plant = jax.tree.map(lambda x, i=i: x[i], plants)
         tr = dajax.rollout(plant, start, scenario, "force_position", model=nominal)
         np.testing.assert_allclose(before.cost[i], float(cost(tr, w_d=scenario.w_d)), rtol=1e-10)
-    result = robust_tune(nominal, plants, scenario, start, "force_position", steps=3)
+    result = robust_tune(plants, start, scenario, "force_position", model=nominal, steps=6)
     np.testing.assert_allclose(result.initial_cost, before.mean, rtol=1e-10)
-    after = evaluate_on_plants(plants, nominal, result.gains, scenario, "force_position")
-    assert after.mean < 0.9 * before.mean  # 3 L-BFGS steps on a 0.1 s move: about 0.86
+    after = evaluate_on_plants(plants, result.gains, scenario, "force_position", model=nominal)
+    assert after.mean < 0.8 * before.mean  # 6 L-BFGS steps on a 0.1 s move: measured 0.753
     np.testing.assert_allclose(result.final_cost, after.mean, rtol=1e-10)
-    with pytest.raises(ValueError, match="model="):
-        tune(plants, scenario, start, "force_position", risk=("mean", 0.9))
+
+
+@pytest.mark.parametrize("risk", ["mean", "worst"])
+def test_robust_objective_gradient_is_that_of_the_risk_over_per_plant_objectives(risk):
+    """The batched objective is exactly the risk measure of the single-plant objectives, in
+    value and gradient: what the tuner follows is the robust problem's own gradient."""
+    nominal = dajax.paper_system()
+    scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
+    plants = sample_systems(nominal, jax.random.key(5), 3, SPREAD)
+    gains = dajax.paper_gains("underdamped")
+    robust = dajax.robust_objective(plants, scenario, "force_position", model=nominal, risk=risk)
+    singles = [
+        dajax.objective(
+            jax.tree.map(lambda x, i=i: x[i], plants), scenario, "force_position", model=nominal
+        )
+        for i in range(3)
+    ]
+
+    def combined(g):
+        return risk_measure(jnp.stack([o(g)[0] for o in singles]), risk)
+
+    value, grad = jax.value_and_grad(lambda g: robust(g)[0])(gains)
+    value_ref, grad_ref = jax.value_and_grad(combined)(gains)
+    np.testing.assert_allclose(value, value_ref, rtol=1e-12)
+    for a, b in zip(jax.tree.leaves(grad), jax.tree.leaves(grad_ref)):
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=0)
+    with pytest.raises(ValueError, match="one key per plant"):
+        dajax.robust_objective(
+            plants, scenario, "force_position", keys=jax.random.split(jax.random.key(0), 2)
+        )

@@ -3,13 +3,12 @@
 import numpy as np
 
 import dajax
+from dajax import damping_grid, sweep
 from dajax.stability import force_coupling_eigenvalues, force_position_threshold
-from dajax.sweep import damping_grid, sweep
 
 
 def _start_q_b(system):
-    short = dajax.paper_scenario(horizon=0.002, motion_time=0.002)
-    return dajax.rollout(system, dajax.paper_gains("critical"), short, "force_position").q_b[0]
+    return dajax.initial_state(system, dajax.paper_scenario()).x[6:9]
 
 
 def test_coupling_eigenvalues_are_real_positive_and_scale_with_stiffness():
@@ -33,7 +32,7 @@ def test_threshold_separates_diverging_from_clean_rollouts():
     gains, _ = damping_grid(
         [10.0], [1.0], [0.85 * omega_c, 1.15 * omega_c], [0.3, 2.0], scheme="force_position"
     )
-    result = sweep(system, scenario, gains, "force_position")
+    result = sweep(system, gains, scenario, "force_position")
     np.testing.assert_array_equal(result.diverged, [True, True, False, False])
 
 

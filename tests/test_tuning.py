@@ -1,19 +1,19 @@
 """Cost, sweep and tuner."""
 
+import io
 import json
 import os
 import subprocess
 import sys
 import textwrap
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import dajax
-from dajax.cost import CostWeights, cost, cost_terms
-from dajax.sweep import damping_grid, stack_gains, sweep
-from dajax.tune import tune
+from dajax import CostWeights, cost, cost_terms, damping_grid, stack_gains, sweep, tune
 
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
 
@@ -73,11 +73,31 @@ def test_cost_terms_on_a_hand_computable_trajectory():
 def test_sweep_equals_a_loop_of_single_rollouts():
     scheme, system = "force_position", dajax.paper_system()
     sets = [dajax.Gains.from_damping((10.0, 1.0), (w, z)) for w, z in [(20, 1), (50, 0.3), (80, 2)]]
-    result = sweep(system, SHORT, stack_gains(sets), scheme, chunk_size=2)
+    result = sweep(system, stack_gains(sets), SHORT, scheme, chunk_size=2)
     for i, g in enumerate(sets):
         tr = dajax.rollout(system, g, SHORT, scheme)
         assert result.cost[i] == pytest.approx(float(cost(tr, w_d=SHORT.w_d)), rel=1e-12)
         assert bool(result.diverged[i]) == bool(tr.diverged)
+    assert bool(result.diverged[0]) and not bool(result.diverged[1])  # both kinds are covered
+
+
+def peak_wrench(tr):
+    """A custom cost of a trajectory: the peak |fx| [N], with the moment's mean as a term."""
+    return jnp.max(jnp.abs(tr.wrench[:, 0])), {"moment": jnp.mean(tr.wrench[:, 2])}
+
+
+def test_sweep_of_a_custom_cost_equals_the_cost_of_each_rollout():
+    scheme, system = "position_position", dajax.paper_system("position_position")
+    sets = [dajax.paper_gains(case, scheme) for case in dajax.DAMPING_CASES]
+    result = sweep(system, stack_gains(sets), SHORT, scheme, cost=peak_wrench)
+    assert set(result.terms) == {"moment", "divergence"}
+    for i, g in enumerate(sets):
+        tr = dajax.rollout(system, g, SHORT, scheme)
+        value, terms = peak_wrench(tr)
+        # (vmapped and single rollouts may round a mean differently)
+        assert result.cost[i] == pytest.approx(float(value), rel=1e-12)
+        assert result.terms["moment"][i] == pytest.approx(float(terms["moment"]), rel=1e-12)
+        assert result.terms["divergence"][i] == 0.0
 
 
 def test_damping_grid_and_bad_batches():
@@ -96,7 +116,7 @@ def test_damping_grid_and_bad_batches():
     for name in ("K_db", "K_pf", "K_df"):
         object.__setattr__(bad, name, jnp.ones((2, 3)))
     with pytest.raises(ValueError, match="Gains.K_pb must be finite and > 0; gain set 1"):
-        sweep(dajax.paper_system(), SHORT, bad, "force_position")
+        sweep(dajax.paper_system(), bad, SHORT, "force_position")
 
 
 SHARDED = textwrap.dedent(
@@ -104,10 +124,9 @@ SHARDED = textwrap.dedent(
     import json, os, jax
     jax.config.update("jax_enable_x64", True)
     import numpy as np, dajax
-    from dajax.sweep import damping_grid, sweep
     sc = dajax.paper_scenario(horizon=0.2, motion_time=0.2)
-    g, _ = damping_grid([10.0], [1.0], [20.0, 40.0, 60.0], [0.3, 1.0, 3.0])
-    r = sweep(dajax.paper_system(), sc, g, "force_position", chunk_size=4)
+    g, _ = dajax.damping_grid([10.0], [1.0], [20.0, 40.0, 60.0], [0.3, 1.0, 3.0])
+    r = dajax.sweep(dajax.paper_system(), g, sc, "force_position", chunk_size=4)
     print(json.dumps({"devices": jax.local_device_count(), "cost": r.cost.tolist(),
                       "diverged": r.diverged.tolist()}))
     """
@@ -130,13 +149,17 @@ def test_sharded_sweep_equals_unsharded():
     assert sharded["diverged"] == single["diverged"]
 
 
+def _objective(scheme="force_position", **options):
+    return dajax.objective(dajax.paper_system(scheme), SHORT, scheme, **options)
+
+
 def test_lbfgs_tuner_lowers_the_cost_from_a_diverging_start():
     """force_position at omega_f = 20 rad/s diverges (at 0.35 s); the tuner must stay finite
     and find gains that do not."""
     system = dajax.paper_system()
     start = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))
     assert bool(dajax.rollout(system, start, SHORT, "force_position").diverged)
-    result = tune(system, SHORT, start, "force_position", steps=8)
+    result = tune(_objective(), start, steps=8)
     leaves = [
         np.asarray(x)
         for x in (result.gains.K_pb, result.gains.K_db, result.gains.K_pf, result.gains.K_df)
@@ -144,51 +167,100 @@ def test_lbfgs_tuner_lowers_the_cost_from_a_diverging_start():
     assert all(np.all(np.isfinite(x)) and np.all(x > 0) for x in leaves)
     assert np.all(np.isfinite(result.history["cost"]))
     assert result.final_cost < 0.5 * result.initial_cost
+    assert result.start_diverged is True and result.diverged is False
     assert not bool(dajax.rollout(system, result.gains, SHORT, "force_position").diverged)
+    # The reported cost is the cost of the returned gains.
+    tr = dajax.rollout(system, result.gains, SHORT, "force_position")
+    assert result.final_cost == pytest.approx(float(cost(tr, w_d=SHORT.w_d)), rel=1e-12)
 
 
-def test_adam_tuner_lowers_the_cost():
+def test_adam_tuner_lowers_the_cost_at_every_step():
     scenario = dajax.paper_scenario(horizon=0.2, motion_time=0.2)
-    system = dajax.paper_system("position_position")
+    scheme = "position_position"
     result = tune(
-        system,
-        scenario,
-        dajax.paper_gains("overdamped", "position_position"),
-        "position_position",
+        dajax.objective(dajax.paper_system(scheme), scenario, scheme),
+        dajax.paper_gains("overdamped", scheme),
         steps=5,
         optimizer="adam",
         learning_rate=0.1,
     )
-    assert result.final_cost < result.initial_cost
-    assert len(result.history["cost"]) >= 1
+    history = result.history["cost"]
+    assert len(history) == 5 and np.all(np.diff(history) < 0), history
+    assert result.final_cost < 0.8 * result.initial_cost  # measured: about 0.55
+    assert list(result.history["evaluations"]) == [1, 2, 3, 4, 5]
+
+
+def test_tune_minimises_a_plain_function_of_the_gains():
+    """Any differentiable function works; here the distance to known gains in log space."""
+    target = dajax.Gains.from_damping((7.0, 0.8), (33.0, 0.4))
+
+    def distance(g):
+        return sum(
+            jnp.sum((jnp.log(a) - jnp.log(b)) ** 2)
+            for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(target))
+        )
+
+    result = tune(distance, dajax.paper_gains("critical"), steps=30)
+    assert result.final_cost < 1e-10 and result.converged
+    for a, b in zip(jax.tree.leaves(result.gains), jax.tree.leaves(target)):
+        np.testing.assert_allclose(a, b, rtol=1e-5)
+    assert list(result.history) == ["cost", "grad_norm", "evaluations"]
+    assert result.start_diverged is None and result.diverged is None
 
 
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
-    from dajax.runs import load_checkpoint, save_checkpoint
-
     # Same problem as the L-BFGS test above, so the compiled step is reused.
-    scenario, system = SHORT, dajax.paper_system()
-    start = dajax.paper_gains("overdamped")
+    objective, start = _objective(), dajax.paper_gains("overdamped")
     common = dict(optimizer="lbfgs", rtol=0.0)
-    full = tune(system, scenario, start, "force_position", steps=4, **common)
-    path = tmp_path / "checkpoint.pkl"
-    tune(
-        system,
-        scenario,
-        start,
-        "force_position",
-        steps=2,
-        **common,
-        on_step=lambda ck: save_checkpoint(path, ck),
-    )
-    resumed = tune(
-        system, scenario, start, "force_position", steps=4, **common, resume=load_checkpoint(path)
-    )
+    full = tune(objective, start, steps=4, **common)
+    path = tmp_path / "checkpoint.npz"
+    tune(objective, start, steps=2, **common, on_step=lambda ck: dajax.save_checkpoint(path, ck))
+    loaded = dajax.load_checkpoint(path, dajax.TuneCheckpoint)
+    assert loaded.step == 2
+    resumed = tune(objective, start, steps=4, **common, resume=loaded)
     for name in ("K_pb", "K_db", "K_pf", "K_df"):
         np.testing.assert_array_equal(getattr(full.gains, name), getattr(resumed.gains, name))
     for key, values in full.history.items():
         np.testing.assert_array_equal(values, resumed.history[key], err_msg=key)
     assert len(full.history["cost"]) == 4
+    # Another problem (other weights), or another optimiser, is refused.
+    other = _objective(weights=CostWeights(force=2.0))
+    with pytest.raises(ValueError, match="belongs to another problem"):
+        tune(other, start, steps=4, **common, resume=loaded)
+    with pytest.raises(ValueError, match="another problem"):
+        tune(objective, start, steps=4, optimizer="adam", resume=loaded)
+
+
+def test_a_tampered_or_truncated_checkpoint_is_refused_and_nothing_else_is_lost(tmp_path):
+    objective, start = _objective(), dajax.paper_gains("overdamped")
+    path = tmp_path / "checkpoint.npz"
+    tune(objective, start, steps=1, on_step=lambda ck: dajax.save_checkpoint(path, ck))
+    (tmp_path / "gains.json").write_text("{}")
+    good = path.read_bytes()
+    arrays, meta = dajax.runs.read_arrays(path)
+    folder_before = sorted(p.name for p in tmp_path.iterdir())
+
+    path.write_bytes(good[: len(good) // 2])  # truncated
+    with pytest.raises(ValueError, match="corrupt checkpoint"):
+        dajax.load_checkpoint(path, dajax.TuneCheckpoint)
     path.write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="corrupt checkpoint"):
-        load_checkpoint(path)
+        dajax.load_checkpoint(path, dajax.TuneCheckpoint)
+    # Tampered: a pickled object array in place of an entry must not be unpickled.
+    arrays["params/K_pb"] = np.array([object()], dtype=object)
+    buffer = io.BytesIO()
+    np.savez(
+        buffer, **arrays, **{"__meta__.json": np.frombuffer(json.dumps(meta).encode(), np.uint8)}
+    )
+    path.write_bytes(buffer.getvalue())
+    with pytest.raises(ValueError, match="corrupt checkpoint"):
+        dajax.load_checkpoint(path, dajax.TuneCheckpoint)
+    # Tampered metadata: a history of the wrong shape, or a sweep read as a tuning run.
+    meta_bad = dict(meta, history={**meta["history"], "cost": []})
+    dajax.runs.write_arrays(path, {**arrays, "params/K_pb": np.ones(3)}, meta_bad)
+    with pytest.raises(ValueError, match="history columns differ"):
+        dajax.load_checkpoint(path, dajax.TuneCheckpoint)
+    with pytest.raises(ValueError, match="not a SweepCheckpoint"):
+        dajax.load_checkpoint(path, dajax.SweepCheckpoint)
+    assert sorted(p.name for p in tmp_path.iterdir()) == folder_before
+    assert (tmp_path / "gains.json").read_text() == "{}"

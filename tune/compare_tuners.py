@@ -21,13 +21,9 @@ import jax
 import numpy as np
 
 import dajax
-import dajax.metrics
 from dajax._progress import Progress
-from dajax.cost import cost
 from dajax.plot import budget_figure, save_figure
 from dajax.runs import versions, write_json
-from dajax.sweep import sweep
-from dajax.tune import tune
 
 NAMES = ("K_pb", "K_db", "K_pf", "K_df")
 
@@ -56,7 +52,7 @@ def from_gains(g):
 
 def grad_to_forward_ratio(system, scenario, scheme):
     def loss(g):
-        return cost(dajax.rollout(system, g, scenario, scheme), w_d=scenario.w_d)
+        return dajax.cost(dajax.rollout(system, g, scenario, scheme), w_d=scenario.w_d)
 
     g = dajax.paper_gains("critical", scheme)
     fwd, vg = jax.jit(loss), jax.jit(jax.value_and_grad(loss))
@@ -87,7 +83,7 @@ def black_box(method, system, scenario, scheme, x0, bounds, budget, seed):
             else:
                 xs = rng.uniform(bounds[0], bounds[1], size=(64, 12))
             xs = xs[: max(1, budget - spent)]
-            values = sweep(system, scenario, to_gains(xs), scheme, chunk_size=64).cost
+            values = dajax.sweep(system, to_gains(xs), scenario, scheme, chunk_size=64).cost
             if method == "cma-es" and len(xs) == es.popsize:
                 es.tell(list(xs), list(values))
             spent += len(xs)
@@ -135,25 +131,23 @@ def main(argv=None):
                     "sweep_best": sweep_best,
                 },
             )
-            for opt in ("lbfgs", "adam"):
+            for opt in dajax.OPTIMIZERS:
                 t0 = time.perf_counter()
-                r = tune(
-                    system,
-                    scenario,
+                r = dajax.tune(
+                    dajax.objective(system, scenario, scheme),
                     start,
-                    scheme,
                     steps=args.steps,
                     optimizer=opt,
                     learning_rate=0.1,
-                    progress=True,
+                    progress=f"tune {scheme}",
                 )
                 rollouts = r.history["evaluations"] * ratio
                 best = np.minimum.accumulate(r.history["cost"])
                 curves[opt] = (rollouts, best)
                 tuned = dajax.rollout(system, r.gains, scenario, scheme)
                 preset = dajax.rollout(system, start, scenario, scheme)
-                m1 = dajax.metrics.trajectory_metrics(tuned, scenario.w_d)
-                m0 = dajax.metrics.trajectory_metrics(preset, scenario.w_d)
+                m1 = dajax.trajectory_metrics(tuned, scenario.w_d)
+                m0 = dajax.trajectory_metrics(preset, scenario.w_d)
                 entry[opt] = {
                     "initial_cost": r.initial_cost,
                     "final_cost": r.final_cost,

@@ -6,6 +6,8 @@ python tune/report.py
 import json
 from pathlib import Path
 
+import dajax
+
 
 def fmt(x, digits=4):
     return "–" if x is None else f"{x:.{digits}g}"
@@ -39,7 +41,7 @@ def main():
             f"{fmt(e['adam']['final_cost'])} ({e['adam']['rollout_equivalents']:.0f}) | "
             f"{fmt(e['cma-es']['best_at_gradient_budget'])} | "
             f"{fmt(e['random']['best_at_gradient_budget'])} | {fmt(e['best_known'])} | "
-            f"{' / '.join(fmt(b[m], 3) for m in ('lbfgs', 'adam', 'cma-es', 'random'))} |"
+            f"{' / '.join(fmt(b[m], 3) for m in (*dajax.OPTIMIZERS, 'cma-es', 'random'))} |"
         )
     print()
     print(

@@ -3,7 +3,7 @@
     python tune/sweep_gains.py --scheme force_position --per-axis 10 --out runs/sweep-fp
 
 Evaluates per_axis**4 gain sets (leader omega, zeta x follower omega, zeta, log-spaced over
-the box in tune/_setup.py) with dajax.sweep.sweep, writes sweep.json, and draws the
+the box in tune/_setup.py) with dajax.sweep, writes sweep.json, and draws the
 (omega_f, zeta_f) heatmap at the best leader setting with the stability boundary (diverged
 cells) and, if --tuned points at a gains JSON, the gradient-tuned point.
 """
@@ -20,7 +20,6 @@ import dajax
 from dajax.figures import mean_follower_damping
 from dajax.plot import save_figure, sweep_heatmap
 from dajax.runs import versions, write_json
-from dajax.sweep import damping_grid, sweep
 
 
 def main(argv=None):
@@ -38,7 +37,7 @@ def main(argv=None):
     (wb, zb), (wf, zf) = _setup.BOXES["leader"], _setup.BOXES[family]
     n = args.per_axis
     axes = [np.geomspace(*r, n) for r in (wb, zb, wf, zf)]
-    gains, shape = damping_grid(*axes, scheme=args.scheme)
+    gains, shape = dajax.damping_grid(*axes, scheme=args.scheme)
     scenario = dajax.paper_scenario(horizon=args.horizon, motion_time=min(2.0, args.horizon))
     system = dajax.paper_system(args.scheme)
     out = Path(args.out or f"runs/sweep-{args.scheme}")
@@ -49,8 +48,8 @@ def main(argv=None):
         best_point = json.loads((out / "sweep.json").read_text())["best"]
     else:
         t0 = time.perf_counter()
-        result = sweep(
-            system, scenario, gains, args.scheme, chunk_size=args.chunk_size, progress=True
+        result = dajax.sweep(
+            system, gains, scenario, args.scheme, chunk_size=args.chunk_size, progress=True
         )
         seconds = time.perf_counter() - t0
 

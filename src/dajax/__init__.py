@@ -1,29 +1,120 @@
-"""dajax: a differentiable JAX simulator for tuning the gains of two cooperating planar arms."""
+"""dajax: a differentiable JAX simulator for tuning the gains of two cooperating planar arms.
 
-from .dynamics import contact_wrench, follower_dynamics, leader_dynamics, total_energy
-from .gains import DAMPING_CASES, Gains, implied_damping, paper_gains
+Every public name is here, flat (``dajax.rollout``, ``dajax.tune``, ``dajax.sweep``, ...);
+the modules hold the implementation and are named for what they hold.
+"""
+
+from ._version import __version__
+from .controllers import FOLLOWER_LAWS, Measurement, follower_law
+from .costs import TERMS, CostWeights, cost, cost_terms, weighted_sum
+from .dynamics import (
+    contact_jacobian,
+    contact_offset,
+    contact_wrench,
+    follower_dynamics,
+    leader_dynamics,
+    total_energy,
+)
+from .gains import (
+    DAMPING_CASES,
+    LEADER_PRESET,
+    Gains,
+    damping_fields,
+    implied_damping,
+    paper_gains,
+)
+from .kinematics import pose_jacobian, pose_jdot_qdot
+from .metrics import trajectory_metrics
+from .objectives import Evaluation, Objective, objective
+from .robust import (
+    RISKS,
+    SPREAD_GROUPS,
+    PlantReport,
+    RobustObjective,
+    evaluate_on_plants,
+    risk_measure,
+    robust_objective,
+    robust_tune,
+    sample_systems,
+)
+from .runs import load_checkpoint, save_checkpoint
 from .scenario import Scenario, paper_scenario
-from .simulation import Trajectory, rollout
-from .system import SCHEMES, Arm, DualArm, Payload, paper_system
-
-__version__ = "0.1.0"
+from .simulation import (
+    InitialState,
+    Trajectory,
+    closed_loop_field,
+    initial_state,
+    noise_draws,
+    rollout,
+    saturate,
+)
+from .stability import force_position_threshold
+from .sweeping import SweepCheckpoint, SweepResult, damping_grid, stack_gains, sweep
+from .system import FORCE_SCHEMES, SCHEMES, Arm, DualArm, Payload, paper_system
+from .tuning import OPTIMIZERS, TuneCheckpoint, TuneResult, tune
 
 __all__ = [
-    "SCHEMES",
-    "Arm",
-    "DualArm",
-    "Gains",
-    "Payload",
-    "Scenario",
-    "Trajectory",
-    "contact_wrench",
-    "follower_dynamics",
-    "leader_dynamics",
-    "paper_gains",
     "DAMPING_CASES",
+    "FOLLOWER_LAWS",
+    "FORCE_SCHEMES",
+    "LEADER_PRESET",
+    "OPTIMIZERS",
+    "RISKS",
+    "SCHEMES",
+    "SPREAD_GROUPS",
+    "TERMS",
+    "Arm",
+    "CostWeights",
+    "DualArm",
+    "Evaluation",
+    "Gains",
+    "InitialState",
+    "Measurement",
+    "Objective",
+    "Payload",
+    "PlantReport",
+    "RobustObjective",
+    "Scenario",
+    "SweepCheckpoint",
+    "SweepResult",
+    "Trajectory",
+    "TuneCheckpoint",
+    "TuneResult",
+    "__version__",
+    "closed_loop_field",
+    "contact_jacobian",
+    "contact_offset",
+    "contact_wrench",
+    "cost",
+    "cost_terms",
+    "damping_fields",
+    "damping_grid",
+    "evaluate_on_plants",
+    "follower_dynamics",
+    "follower_law",
+    "force_position_threshold",
     "implied_damping",
+    "initial_state",
+    "leader_dynamics",
+    "load_checkpoint",
+    "noise_draws",
+    "objective",
+    "paper_gains",
     "paper_scenario",
     "paper_system",
+    "pose_jacobian",
+    "pose_jdot_qdot",
+    "risk_measure",
+    "robust_objective",
+    "robust_tune",
     "rollout",
+    "sample_systems",
+    "save_checkpoint",
+    "saturate",
+    "stack_gains",
+    "sweep",
     "total_energy",
+    "trajectory_metrics",
+    "tune",
+    "weighted_sum",
 ]

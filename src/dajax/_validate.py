@@ -66,3 +66,23 @@ def finite_array(name: str, value, shape: tuple[int, ...]) -> jax.Array:
     arr = as_float_array(name, value, shape)
     check_finite(name, arr)
     return arr
+
+
+def check_number(name: str, value, *, low: float, strict: bool, integer: bool = False):
+    """``value`` as a Python int or float if it is a finite real scalar above ``low`` (``>``
+    when ``strict``, else ``>=``); otherwise raise ``ValueError`` naming it."""
+    arr = None if isinstance(value, bool) else np.asarray(value)
+    ok = arr is not None and arr.shape == () and arr.dtype.kind in ("iu" if integer else "iuf")
+    ok = ok and bool(np.isfinite(arr)) and bool(arr > low if strict else arr >= low)
+    if not ok:
+        kind = "an integer" if integer else "a finite number"
+        raise ValueError(f"{name} must be {kind} {'>' if strict else '>='} {low}, got {value!r}")
+    return arr.item()
+
+
+def check_type(name: str, value, cls, optional: bool = False):
+    """Return ``value`` if it is a ``cls`` (or None when ``optional``), else raise."""
+    if isinstance(value, cls) or (optional and value is None):
+        return value
+    what = f"a {cls.__name__} or None" if optional else f"a {cls.__name__}"
+    raise ValueError(f"{name} must be {what}, got {type(value).__name__}")

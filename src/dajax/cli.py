@@ -19,6 +19,7 @@ from pathlib import Path
 
 from .gains import DAMPING_CASES
 from .system import SCHEMES
+from .tuning import OPTIMIZERS
 
 _UNITS = {
     "tracking_rms": "m",
@@ -244,11 +245,11 @@ def _tune_config(args) -> tuple:
             "schemes": (_list_of(_one_of(SCHEMES)), f"a list of {', '.join(SCHEMES)}"),
             "presets": (_list_of(_one_of(DAMPING_CASES)), f"a list of {', '.join(DAMPING_CASES)}"),
             "steps": (_positive_int, "an integer > 0"),
-            "optimizer": (_one_of(("lbfgs", "adam")), "lbfgs or adam"),
+            "optimizer": (_one_of(OPTIMIZERS), " or ".join(OPTIMIZERS)),
             "grad_checkpoint": (lambda v: v is None or _positive_int(v), "null or an integer > 0"),
         }
         return _resumed_config(args, "tune", spec)
-    from .cost import CostWeights
+    from .costs import CostWeights
     from .system import paper_system
 
     folder = _new_run_folder(args, "tune")
@@ -301,14 +302,15 @@ def _load_run_checkpoint(path: Path, kind, what: str):
 
 
 def _tune(args) -> int:
-    from .cost import TERMS, CostWeights
+    from .costs import TERMS, CostWeights
     from .gains import Gains, paper_gains
     from .metrics import trajectory_metrics
+    from .objectives import objective
     from .plot import before_after_figure, save_figure, tuning_history_figure
     from .runs import save_checkpoint, write_history_csv, write_json
     from .simulation import rollout
     from .system import paper_system
-    from .tune import TuneCheckpoint, tune
+    from .tuning import TuneCheckpoint, tune
 
     folder, config = _tune_config(args)
     scenario = _paper_scenario(float(config["horizon"]), float(config["dt"]))
@@ -323,21 +325,24 @@ def _tune(args) -> int:
             if done.exists():  # finished before an interruption
                 rows.append(_read_json(done, redo, RESULT_KEYS))
                 continue
-            checkpoint = folder / f"checkpoint_{label}.pkl"
+            checkpoint = folder / f"checkpoint_{label}.npz"
             restart = f"delete it to restart {label} from its preset"
             resume = _load_run_checkpoint(checkpoint, TuneCheckpoint, restart)
             start = paper_gains(case, scheme)
-            result = _resuming(checkpoint, restart, tune)(
+            problem = objective(
                 system,
                 scenario,
-                start,
                 scheme,
                 weights=weights,
+                grad_checkpoint=config.get("grad_checkpoint"),
+            )
+            result = _resuming(checkpoint, restart, tune)(
+                problem,
+                start,
                 steps=int(config["steps"]),
                 optimizer=config["optimizer"],
-                progress=not args.quiet,
+                progress=False if args.quiet else f"tune {scheme}",
                 resume=resume,
-                grad_checkpoint=config.get("grad_checkpoint"),
                 on_step=lambda ck, path=checkpoint: save_checkpoint(path, ck),
             )
             write_json(folder / f"gains_{label}.json", result.gains.to_dict())
@@ -400,7 +405,7 @@ def _sweep_config(args) -> tuple:
     """(folder, config) of a new sweep, or of the one named by ``--resume``."""
     import numpy as np
 
-    from .cost import CostWeights
+    from .costs import CostWeights
     from .runs import versions, write_json
     from .system import paper_system
 
@@ -442,22 +447,23 @@ def _sweep_config(args) -> tuple:
 def _sweep(args) -> int:
     import numpy as np
 
+    from .gains import LEADER_PRESET
     from .plot import save_figure, sweep_heatmap
     from .runs import save_checkpoint, write_json
-    from .sweep import SweepCheckpoint, damping_grid, sweep
+    from .sweeping import SweepCheckpoint, damping_grid, sweep
     from .system import paper_system
 
     folder, config = _sweep_config(args)
     scheme = config["scheme"]
     scenario = _paper_scenario(float(config["horizon"]), float(config["dt"]))
     omega, zeta = (np.asarray(config[k], dtype=float) for k in ("omega", "zeta"))
-    gains, _ = damping_grid([10.0], [1.0], omega, zeta, scheme=scheme)
-    checkpoint = folder / "checkpoint.pkl"
+    gains, _ = damping_grid(*([v] for v in LEADER_PRESET), omega, zeta, scheme=scheme)
+    checkpoint = folder / "checkpoint.npz"
     restart = "delete it to restart the sweep"
     result = _resuming(checkpoint, restart, sweep)(
         paper_system(scheme),
-        scenario,
         gains,
+        scenario,
         scheme,
         chunk_size=config["chunk_size"],
         progress=not args.quiet,
@@ -553,7 +559,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune_p.add_argument("--preset", choices=[*DAMPING_CASES, "all"], default="all")
     tune_p.add_argument("--steps", type=_positive(int), default=30)
-    tune_p.add_argument("--optimizer", choices=["lbfgs", "adam"], default="lbfgs")
+    tune_p.add_argument("--optimizer", choices=OPTIMIZERS, default="lbfgs")
     tune_p.add_argument(
         "--grad-checkpoint",
         type=_positive(int),

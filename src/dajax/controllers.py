@@ -71,40 +71,93 @@ def leader_torque(model: DualArm, v: jax.Array, ref: Reference, q_b, qd_b):
     return mv(H, v) + bias, mv(H, v - ref.qdd)
 
 
-def follower_torque(
-    scheme: str, model: DualArm, gains: Gains, w_d: jax.Array, v: jax.Array, m: Measurement
-) -> jax.Array:
-    """The follower's torque ``tau_a`` [N m], (3,), for one of the four schemes (static),
-    and its feedback part: the gains' term (force PD or ``P*``) mapped to joint torque."""
+def _follower_model(model: DualArm, m: Measurement):
+    """The follower's model terms at the measurement: ``H_a``, ``b_a``, ``J_a``,
+    ``J_a' q_a'`` and the contact Jacobian ``J_c`` of the leader."""
     H_a, b_a = follower_dynamics(model, m.q_a, m.qd_a)
     J_a = pose_jacobian(model.follower.lengths, m.q_a)
     Jd_a = pose_jdot_qdot(model.follower.lengths, m.q_a, m.qd_a)
-    J_c = contact_jacobian(model, m.q_b)
+    return H_a, b_a, J_a, Jd_a, contact_jacobian(model, m.q_b)
 
-    def contact_acceleration(w, with_command):
-        """Predicted ``x''_c*`` from the leader's predicted acceleration ``a_b``."""
-        H_b, _ = leader_dynamics(model, m.q_b, m.qd_b)
-        a_b = solve3(H_b, mv(J_c.T, w)) + (v if with_command else 0.0)
-        return mv(J_c, a_b) + contact_jdot_qdot(model, m.q_b, m.qd_b)
 
-    def torque(xdd_a, w):
-        """Computed torque that yields task acceleration ``xdd_a`` against wrench ``w``."""
-        return mv(H_a, solve3(J_a, xdd_a - Jd_a)) + b_a + mv(J_a.T, w)
+def _contact_acceleration(model: DualArm, m: Measurement, J_c, w, v):
+    """Predicted contact acceleration ``x''_c*`` [m/s^2, rad/s^2] (3,) from the leader's
+    predicted acceleration under wrench ``w``, plus the commanded ``v`` unless None."""
+    H_b, _ = leader_dynamics(model, m.q_b, m.qd_b)
+    a_b = solve3(H_b, mv(J_c.T, w)) + (0.0 if v is None else v)
+    return mv(J_c, a_b) + contact_jdot_qdot(model, m.q_b, m.qd_b)
 
-    def joint_torque(task_acceleration):
-        return mv(H_a, solve3(J_a, task_acceleration))
 
-    if scheme in ("force_position", "force_position_decoupled"):
-        xdd_c = contact_acceleration(m.w, scheme == "force_position_decoupled")
-        feedback = -(gains.K_df * m.w_rate + gains.K_pf * (m.w - w_d)) / model.K_pp
-        return torque(xdd_c + feedback, m.w), joint_torque(feedback)
+def _force_torque(model, gains, w_d, v, m, with_command: bool):
+    """The force schemes' torque and feedback part; ``with_command`` adds the leader's
+    commanded acceleration ``v`` to the predicted contact acceleration."""
+    H_a, b_a, J_a, Jd_a, J_c = _follower_model(model, m)
+    xdd_c = _contact_acceleration(model, m, J_c, m.w, v if with_command else None)
+    feedback = -(gains.K_df * m.w_rate + gains.K_pf * (m.w - w_d)) / model.K_pp
+    tau = mv(H_a, solve3(J_a, xdd_c + feedback - Jd_a)) + b_a + mv(J_a.T, m.w)
+    return tau, mv(H_a, solve3(J_a, feedback))
 
+
+def force_position(model, gains, w_d, v, m):
+    """Force/position (eq. 18): the force PD on the sensor's wrench, the leader's motion
+    predicted from the wrench alone (the paper's coupling)."""
+    return _force_torque(model, gains, w_d, v, m, with_command=False)
+
+
+def force_position_decoupled(model, gains, w_d, v, m):
+    """Force/position with the leader's commanded acceleration ``v`` in the prediction, which
+    removes the coupling."""
+    return _force_torque(model, gains, w_d, v, m, with_command=True)
+
+
+def _position_command(model: DualArm, gains: Gains, w_d, m: Measurement, J_a, J_c):
+    """The position schemes' task acceleration ``P*`` (3,) (eq. 20) from the contact offset."""
     dx = contact_offset(model, m.q_a, m.q_b)
     dxd = mv(J_a, m.qd_a) - mv(J_c, m.qd_b)
-    P = -gains.K_pf * (model.K_pp * dx - w_d) - gains.K_df * model.K_pp * dxd
-    if scheme == "position_position":
-        return joint_torque(P) + b_a, joint_torque(P)
-    if scheme == "position_position_feedforward":
-        w_hat = model.K_pp * dx
-        return torque(contact_acceleration(w_hat, True) + P, w_hat), joint_torque(P)
-    raise ValueError(f"unknown scheme {scheme!r}")
+    return -gains.K_pf * (model.K_pp * dx - w_d) - gains.K_df * model.K_pp * dxd, dx
+
+
+def position_position(model, gains, w_d, v, m):
+    """Position/position: ``tau_a = H_a J_a^-1 P* + b_a`` (the paper's eq. 21)."""
+    H_a, b_a, J_a, _, J_c = _follower_model(model, m)
+    P, _ = _position_command(model, gains, w_d, m, J_a, J_c)
+    fb = mv(H_a, solve3(J_a, P))
+    return fb + b_a, fb
+
+
+def position_position_feedforward(model, gains, w_d, v, m):
+    """Position/position with the force schemes' model feedforward, the wrench estimated as
+    ``K_pp_hat dx``."""
+    H_a, b_a, J_a, Jd_a, J_c = _follower_model(model, m)
+    P, dx = _position_command(model, gains, w_d, m, J_a, J_c)
+    w_hat = model.K_pp * dx
+    xdd = _contact_acceleration(model, m, J_c, w_hat, v) + P
+    tau = mv(H_a, solve3(J_a, xdd - Jd_a)) + b_a + mv(J_a.T, w_hat)
+    return tau, mv(H_a, solve3(J_a, P))
+
+
+#: Scheme name -> follower law. Every law has the signature
+#: ``law(model, gains, w_d, v, m) -> (tau_a, tau_fb_a)``: the model the controller believes in
+#: (a DualArm), the Gains, the desired wrench ``w_d`` (3,), the leader's commanded acceleration
+#: ``v`` (3,) [rad/s^2], and the :class:`Measurement`; it returns the follower's torque and its
+#: feedback part (what the gains add), (3,) each [N m].
+FOLLOWER_LAWS = {
+    "force_position": force_position,
+    "force_position_decoupled": force_position_decoupled,
+    "position_position": position_position,
+    "position_position_feedforward": position_position_feedforward,
+}
+
+
+def follower_law(scheme):
+    """The law of ``scheme``: a name of :data:`FOLLOWER_LAWS` or a callable with their
+    signature (returned as it is). Raises ``ValueError`` for anything else."""
+    if callable(scheme):
+        return scheme
+    if isinstance(scheme, str) and scheme in FOLLOWER_LAWS:
+        return FOLLOWER_LAWS[scheme]
+    raise ValueError(
+        f"unknown scheme {scheme!r}; valid schemes are {', '.join(FOLLOWER_LAWS)}, "
+        "or a follower law: a callable law(model, gains, w_d, v, measurement) -> "
+        "(tau_a, tau_fb_a)"
+    )

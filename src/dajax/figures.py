@@ -13,14 +13,14 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .gains import DAMPING_CASES, Gains, implied_damping, paper_gains
+from .gains import DAMPING_CASES, LEADER_PRESET, Gains, implied_damping, paper_gains
+from .objectives import objective
 from .scenario import Scenario, paper_scenario
 from .simulation import Trajectory, rollout
-from .sweep import damping_grid, sweep
+from .sweeping import damping_grid, sweep
 from .system import paper_system
+from .tuning import tune
 
-#: The leader loop held fixed in the follower sweeps: the presets' (omega [rad/s], zeta).
-SWEEP_LEADER = (10.0, 1.0)
 #: (omega_min, omega_max) [rad/s] and (zeta_min, zeta_max) of the follower sweeps, per scheme.
 SWEEP_BOX = {
     "force_position": ((10.0, 300.0), (0.1, 3.0)),
@@ -55,7 +55,7 @@ def follower_sweep(
     n_zeta: int = 16,
     *,
     scenario: Scenario | None = None,
-    leader=SWEEP_LEADER,
+    leader=LEADER_PRESET,
     box=None,
     K_pp=None,
     progress: bool = False,
@@ -73,7 +73,7 @@ def follower_sweep(
     gains, shape = damping_grid(
         [leader[0]], [leader[1]], omega, zeta, scheme=scheme, K_pp=system.K_pp
     )
-    result = sweep(system, scenario, gains, scheme, progress=progress)
+    result = sweep(system, gains, scenario, scheme, progress=progress)
     return FollowerSweep(
         omega, zeta, result.cost.reshape(n_omega, n_zeta), result.diverged.reshape(n_omega, n_zeta)
     )
@@ -84,11 +84,10 @@ def tune_from_preset(
 ):
     """L-BFGS-tune ``scheme`` from the ``case`` preset; returns ``(TuneResult, before, after)``
     with the two rollouts."""
-    from .tune import tune
-
     scenario = paper_scenario() if scenario is None else scenario
     system, start = paper_system(scheme), paper_gains(case, scheme)
-    result = tune(system, scenario, start, scheme, steps=steps, progress=progress)
+    label = f"tune {scheme}" if progress else False
+    result = tune(objective(system, scenario, scheme), start, steps=steps, progress=label)
     before = rollout(system, start, scenario, scheme)
     after = rollout(system, result.gains, scenario, scheme)
     return result, before, after
@@ -154,7 +153,7 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
         sw = follower_sweep(scheme, progress=progress)
         w, z = mean_follower_damping(result.gains, scheme)
         boundary = None
-        title = f"{scheme}: follower sweep, leader omega = {SWEEP_LEADER[0]:g} rad/s, zeta = {SWEEP_LEADER[1]:g}"
+        title = f"{scheme}: follower sweep, leader omega = {LEADER_PRESET[0]:g} rad/s, zeta = {LEADER_PRESET[1]:g}"
         if scheme == "force_position":
             boundary = sw.diverged & ~decoupled.diverged
             title += "\n(line: where the decoupled variant is stable but this scheme diverges)"

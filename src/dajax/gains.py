@@ -11,8 +11,9 @@ from ._validate import positive_array
 from .system import FORCE_SCHEMES, check_scheme, paper_system
 
 DAMPING_CASES = {"overdamped": 3.0, "critical": 1.0, "underdamped": 0.2}
-#: Assumed natural frequencies [rad/s] of the paper's presets (model.md, section 5).
-LEADER_OMEGA, LEADER_ZETA = 10.0, 1.0
+#: The leader loop of every preset: assumed (omega [rad/s], zeta) (model.md, section 5).
+LEADER_PRESET = (10.0, 1.0)
+#: Assumed follower natural frequencies [rad/s] of the presets, force and position schemes.
 FORCE_OMEGA = 50.0
 POSITION_OMEGA = 20.0
 
@@ -99,6 +100,20 @@ class Gains:
         return cls(**data)
 
 
+def check_gain_set(gains, name: str = "gains", hint: str = "") -> Gains:
+    """Return ``gains`` if it is one :class:`Gains` set (every leaf of shape (3,)), else raise
+    ``ValueError`` naming ``name`` (``hint``: what to do with a batch instead)."""
+    if not isinstance(gains, Gains):
+        raise ValueError(f"{name} must be a Gains, got {type(gains).__name__}")
+    shapes = sorted({tuple(np.shape(g)) for g in jax.tree_util.tree_leaves(gains)})
+    if shapes != [(3,)]:
+        raise ValueError(
+            f"{name} must be one gain set (leaves of shape (3,)), got shapes {shapes}"
+            + (f"; {hint}" if hint else "")
+        )
+    return gains
+
+
 def damping_fields(
     leader_omega,
     leader_zeta,
@@ -154,6 +169,4 @@ def paper_gains(case: str, scheme: str = "force_position") -> Gains:
         )
     check_scheme(scheme)
     omega_f = FORCE_OMEGA if scheme in FORCE_SCHEMES else POSITION_OMEGA
-    return Gains.from_damping(
-        (LEADER_OMEGA, LEADER_ZETA), (omega_f, DAMPING_CASES[case]), scheme=scheme
-    )
+    return Gains.from_damping(LEADER_PRESET, (omega_f, DAMPING_CASES[case]), scheme=scheme)

@@ -10,13 +10,14 @@ matplotlib is imported when the first figure is made, so ``import dajax.plot`` i
 
 from __future__ import annotations
 
-import os
+import io
 import sys
-import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from .runs import atomic_write_bytes
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
@@ -461,7 +462,7 @@ def tuning_history_figure(history: dict[str, np.ndarray], title: str | None = No
     if "cost" not in history:
         raise ValueError(f"history must contain 'cost'; got keys {sorted(history)}")
     cost = _arr(history["cost"]).ravel()
-    from .cost import TERMS
+    from .costs import TERMS
 
     terms = {k: _arr(history[k]).ravel() for k in TERMS if k in history}
 
@@ -610,23 +611,12 @@ def save_figure(fig: Figure, path) -> Path:
     from matplotlib.backend_bases import FigureCanvasBase
     from matplotlib.backends.backend_agg import FigureCanvasAgg
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     if type(fig.canvas) is FigureCanvasBase:  # a bare Figure(): give it an Agg canvas
         FigureCanvasAgg(fig)  # attaches itself as fig.canvas; needs no pyplot or backend
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fig.savefig(fh, format="png", dpi=DPI)
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=DPI)
+    atomic_write_bytes(path, buffer.getvalue())
     pyplot = sys.modules.get("matplotlib.pyplot")
     if pyplot is not None:  # a figure made through pyplot is released from its registry
         pyplot.close(fig)
-    return path
+    return Path(path)

@@ -8,18 +8,22 @@ and gravity alone: those are measured well on a real cell, masses and stiffness 
 
 from __future__ import annotations
 
-from functools import partial
+import inspect
 from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .cost import TERMS, CostWeights, cost_terms
-from .gains import Gains
+from ._pytree import pytree_dataclass
+from .costs import CostWeights
+from .gains import Gains, check_gain_set
+from .objectives import Evaluation, Objective, check_problem
+from .runs import fingerprint
 from .scenario import Scenario
-from .simulation import _rollout, check_start, noise_key
-from .system import DualArm, check_scheme
+from .simulation import check_grad_checkpoint, noise_key
+from .system import DualArm
+from .tuning import tune
 
 #: The parameter groups :func:`sample_systems` perturbs, each with its own relative spread.
 SPREAD_GROUPS = ("links", "payload", "K_pp")
@@ -100,28 +104,6 @@ def risk_measure(costs: jax.Array, measure: str = "mean", alpha: float = 0.9) ->
     return jnp.mean(jax.lax.top_k(costs, k)[0])
 
 
-def sample_costs(plants, model, gains, scenario, weights, scheme, keys=None, grad_checkpoint=None):
-    """Traceable: per sample (plant ``i``, noise key ``keys[i]`` or none), the total cost (n,),
-    the cost terms (dict of (n,)) and ``diverged`` (n,), in one vmapped rollout."""
-
-    def one(plant, key):
-        tr = _rollout(plant, gains, scenario, model, scheme, grad_checkpoint, key)
-        terms = cost_terms(tr, weights, scenario.w_d)
-        return sum(getattr(weights, n) * terms[n] for n in TERMS), terms, tr.diverged
-
-    return (
-        jax.vmap(one)(plants, keys)
-        if keys is not None
-        else jax.vmap(lambda p: one(p, None))(plants)
-    )
-
-
-@partial(jax.jit, static_argnames=("scheme",))
-def _sample_costs_jit(plants, model, gains, scenario, weights, scheme, keys):
-    cost, _, diverged = sample_costs(plants, model, gains, scenario, weights, scheme, keys)
-    return cost, diverged
-
-
 def batch_count(plants: DualArm, keys=None) -> int:
     """The number n of samples in a batched DualArm (leaves with a leading axis n), checked
     against ``keys`` (n,) when given; raises ``ValueError`` otherwise."""
@@ -139,6 +121,66 @@ def batch_count(plants: DualArm, keys=None) -> int:
     return n
 
 
+def _statics(o: Objective) -> tuple:
+    return o.scheme, o.grad_checkpoint, o.cost
+
+
+@pytree_dataclass(static=("risk", "alpha"))
+class RobustObjective:
+    """``objective(gains) -> (risk, terms)``: the ``risk`` measure (at level ``alpha``) of the
+    costs of one :class:`~dajax.objectives.Objective` per plant (its leaves batched over the
+    plants, and the noise keys when there are some), with the terms' means over the plants.
+    Build it with :func:`robust_objective`; ``evaluate(gains)`` gives the per-plant
+    :class:`~dajax.objectives.Evaluation` (arrays of shape (n,))."""
+
+    per_plant: Objective
+    risk: str = "mean"
+    alpha: float = 0.9
+
+    def evaluate(self, gains: Gains) -> Evaluation:
+        o = self.per_plant
+        # vmap over the plants (and keys); scenario, model and weights are shared.
+        axes = Objective(0, None, None, None, None if o.key is None else 0, *_statics(o))
+        return jax.vmap(lambda obj: obj.evaluate(gains), in_axes=(axes,))(o)
+
+    def __call__(self, gains: Gains):
+        e = self.evaluate(gains)
+        terms = {k: jnp.mean(v) for k, v in e.terms.items()}
+        return risk_measure(e.cost, self.risk, self.alpha), terms
+
+    @property
+    def fingerprint(self) -> str:
+        return fingerprint(self.per_plant.fingerprint, self.risk, self.alpha)
+
+
+def robust_objective(
+    plants: DualArm,
+    scenario: Scenario,
+    scheme,
+    *,
+    model: DualArm | None = None,
+    weights: CostWeights | None = None,
+    cost=None,
+    keys: jax.Array | None = None,
+    risk: str = "mean",
+    alpha: float = 0.9,
+    grad_checkpoint: int | None = None,
+) -> RobustObjective:
+    """The objective over a batch of ``plants`` (e.g. :func:`sample_systems`): the ``risk``
+    measure ("mean", "cvar" at level ``alpha``, or "worst") of their costs, in one vmapped
+    rollout. The controllers believe ``model`` (None: each plant is its own model). Plant
+    ``i`` draws its noise with ``keys[i]`` when the scenario has measurement noise.
+    ``weights``, ``cost`` and ``grad_checkpoint`` as in :func:`~dajax.objective`."""
+    batch_count(plants, keys)
+    first = jax.tree.map(lambda x: x[0], plants)
+    weights = check_problem(first, scenario, scheme, model, weights, cost)
+    risk, alpha = check_risk(risk, alpha)
+    keys = noise_key(scenario, keys)
+    grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
+    per_plant = Objective(plants, scenario, model, weights, keys, scheme, grad_checkpoint, cost)
+    return RobustObjective(per_plant, risk, alpha)
+
+
 class PlantReport(NamedTuple):
     """Costs of one gain set on a batch of plants: ``cost`` and ``diverged`` (n,) NumPy arrays,
     and their ``mean``, 90th ``p90`` percentile and ``diverged_fraction``."""
@@ -150,59 +192,52 @@ class PlantReport(NamedTuple):
     diverged_fraction: float
 
 
+@jax.jit
+def _evaluate_jit(objective: RobustObjective, gains: Gains):
+    e = objective.evaluate(gains)
+    return e.cost, e.diverged
+
+
 def evaluate_on_plants(
     plants: DualArm,
-    model: DualArm,
     gains: Gains,
     scenario: Scenario,
-    scheme: str,
+    scheme,
     *,
+    model: DualArm | None = None,
     weights: CostWeights | None = None,
+    cost=None,
     keys: jax.Array | None = None,
 ) -> PlantReport:
-    """The cost of ``gains`` (controllers believing ``model``) on every plant of the batch,
-    plant ``i`` with noise key ``keys[i]`` when the scenario has measurement noise."""
-    check_scheme(scheme)
-    check_start(model, scenario)
-    batch_count(plants, keys)
-    keys = noise_key(scenario, keys)
-    weights = CostWeights() if weights is None else weights
-    cost, diverged = jax.device_get(
-        _sample_costs_jit(plants, model, gains, scenario, weights, scheme, keys)
+    """The cost of ``gains`` (the controllers believing ``model``; None: each plant its own)
+    on every plant of the batch, plant ``i`` with noise key ``keys[i]`` when the scenario has
+    measurement noise, in one vmapped call."""
+    check_gain_set(gains)
+    objective = robust_objective(
+        plants, scenario, scheme, model=model, weights=weights, cost=cost, keys=keys
     )
-    cost, diverged = np.asarray(cost, float), np.asarray(diverged, bool)
+    cost_, diverged = jax.device_get(_evaluate_jit(objective, gains))
+    cost_, diverged = np.asarray(cost_, float), np.asarray(diverged, bool)
     return PlantReport(
-        cost, diverged, float(np.mean(cost)), float(np.percentile(cost, 90)), float(diverged.mean())
+        cost_,
+        diverged,
+        float(np.mean(cost_)),
+        float(np.percentile(cost_, 90)),
+        float(diverged.mean()),
     )
 
 
-def robust_tune(
-    model: DualArm,
-    plants: DualArm,
-    scenario: Scenario,
-    init_gains: Gains,
-    scheme: str,
-    *,
-    risk: str = "mean",
-    alpha: float = 0.9,
-    keys: jax.Array | None = None,
-    **tune_options,
-):
-    """Tune the gains for a batch of ``plants`` (e.g. :func:`sample_systems`), the controllers
-    believing ``model``: minimise the ``risk`` measure ("mean", "cvar" at level ``alpha``, or
-    "worst") of the plants' costs, each plant ``i`` with noise key ``keys[i]`` when the
-    scenario has measurement noise. ``tune_options`` go to :func:`dajax.tune.tune` (steps,
-    optimizer, weights, progress, on_step, resume, ...). Returns its TuneResult; its costs
-    are the risk measure, its terms means over the plants."""
-    from .tune import tune
+#: The keyword arguments of :func:`robust_tune` that go to :func:`~dajax.tune`.
+_TUNE_OPTIONS = frozenset(inspect.signature(tune).parameters) - {"objective", "init_gains"}
 
-    return tune(
-        plants,
-        scenario,
-        init_gains,
-        scheme,
-        model=model,
-        key=keys,
-        risk=(risk, alpha),
-        **tune_options,
-    )
+
+def robust_tune(plants: DualArm, init_gains: Gains, scenario: Scenario, scheme, **options):
+    """:func:`~dajax.tune` of :func:`robust_objective` from ``init_gains``: gains for a batch
+    of plants. ``options``: those of ``tune`` (steps, optimizer, progress, on_step, resume,
+    ...) go to it, the rest (model, weights, cost, keys, risk, alpha, grad_checkpoint) to
+    ``robust_objective``. Returns tune's TuneResult; its costs are the risk measure, its terms
+    means over the plants."""
+    tune_options = {k: v for k, v in options.items() if k in _TUNE_OPTIONS}
+    objective_options = {k: v for k, v in options.items() if k not in _TUNE_OPTIONS}
+    objective = robust_objective(plants, scenario, scheme, **objective_options)
+    return tune(objective, init_gains, **tune_options)

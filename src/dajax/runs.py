@@ -1,8 +1,9 @@
 """Run folders: everything a run computed, written atomically so that nothing is half-saved.
 
 A run folder holds ``config.json`` (system, scenario, weights, scheme, versions),
-``gains_<label>.json`` (loadable with :meth:`Gains.from_dict`), ``history_<label>.csv`` and
-figures (PNG).
+``gains_<label>.json`` (loadable with :meth:`Gains.from_dict`), ``history_<label>.csv``,
+figures (PNG) and checkpoints (``.npz``). A checkpoint is plain NumPy arrays plus one JSON
+document; object arrays are refused when read, so loading a run folder executes no code.
 """
 
 from __future__ import annotations
@@ -12,10 +13,12 @@ import dataclasses
 import io
 import json
 import os
-import pickle
 import tempfile
+import zipfile
 from pathlib import Path
+from typing import NamedTuple
 
+import jax
 import numpy as np
 
 
@@ -35,6 +38,7 @@ def atomic_write_bytes(path, data: bytes) -> Path:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)  # (mkstemp makes it private)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -72,10 +76,9 @@ def write_history_csv(path, history: dict) -> Path:
 
 
 def versions() -> dict[str, str]:
-    import jax
     import optax
 
-    from . import __version__
+    from ._version import __version__
 
     return {
         "dajax": __version__,
@@ -90,8 +93,6 @@ def fingerprint(*trees) -> str:
     same problem, whatever the process, so that a checkpoint can check what it belongs to."""
     import hashlib
 
-    import jax
-
     leaves, treedef = jax.tree_util.tree_flatten(trees)
     digest = hashlib.sha256(str(treedef).encode())
     for leaf in leaves:
@@ -101,30 +102,99 @@ def fingerprint(*trees) -> str:
     return digest.hexdigest()
 
 
-def save_checkpoint(path, checkpoint) -> Path:
-    """Write a checkpoint (a :class:`~dajax.tune.TuneCheckpoint` or
-    :class:`~dajax.sweep.SweepCheckpoint`; arrays pulled to the host) atomically."""
-    import jax
-
-    return atomic_write_bytes(path, pickle.dumps(jax.device_get(checkpoint)))
+#: The name of the JSON document inside a checkpoint file.
+_META = "__meta__.json"
 
 
-def load_checkpoint(path, kind=None):
-    """Read a checkpoint written by :func:`save_checkpoint`; ``kind``: the class it must be
-    (default :class:`~dajax.tune.TuneCheckpoint`). Checkpoints are pickles: load only run
-    folders you (or dajax) wrote. Raises ``ValueError`` if it is missing or corrupt."""
-    if kind is None:
-        from .tune import TuneCheckpoint as kind
+def write_arrays(path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
+    """Write named arrays and a JSON-able ``meta`` dict to ``path`` (an ``.npz``), atomically."""
+    buffer = io.BytesIO()
+    arrays = {name: np.asarray(value) for name, value in arrays.items()}
+    if _META in arrays:
+        raise ValueError(f"{_META} is reserved")
+    meta_bytes = np.frombuffer(json.dumps(to_jsonable(meta)).encode(), dtype=np.uint8)
+    np.savez(buffer, **arrays, **{_META: meta_bytes})
+    return atomic_write_bytes(path, buffer.getvalue())
 
+
+def read_arrays(path) -> tuple[dict[str, np.ndarray], dict]:
+    """The arrays and meta dict that :func:`write_arrays` wrote; object arrays are refused
+    (NumPy's default), so reading executes no code. Raises
+    ``ValueError`` naming ``path`` if it is missing, truncated or not such a file."""
     path = Path(path)
     try:
-        checkpoint = pickle.loads(path.read_bytes())
-    except FileNotFoundError as err:
-        raise ValueError(f"no checkpoint at {path}") from err
-    except Exception as err:  # truncated or foreign file
-        raise ValueError(f"corrupt checkpoint {path}: {err}") from err
-    if not isinstance(checkpoint, kind):
-        raise ValueError(
-            f"corrupt checkpoint {path}: holds a {type(checkpoint).__name__}, not a {kind.__name__}"
-        )
-    return checkpoint
+        with open(path, "rb") as f:
+            magic = f.read(4)
+        if magic != b"PK\x03\x04":
+            raise ValueError("not an .npz file")
+        with np.load(path) as data:  # (object arrays refused: NumPy's default)
+            arrays = {name: data[name] for name in data.files}
+    except FileNotFoundError:
+        raise ValueError(f"no checkpoint at {path}") from None
+    except (zipfile.BadZipFile, EOFError) as err:
+        raise ValueError(f"corrupt checkpoint {path}: truncated or damaged ({err})") from None
+    except ValueError as err:
+        if "object" in str(err).lower():
+            err = "it holds object arrays, which are never loaded"
+        raise ValueError(f"corrupt checkpoint {path}: {err}") from None
+    except OSError as err:
+        raise ValueError(f"corrupt checkpoint {path}: {err}") from None
+    try:
+        meta = json.loads(arrays.pop(_META).tobytes().decode())
+    except (KeyError, UnicodeDecodeError, ValueError) as err:
+        raise ValueError(f"corrupt checkpoint {path}: no readable {_META} ({err})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"corrupt checkpoint {path}: {_META} is not a JSON object")
+    return arrays, meta
+
+
+class StoredTree(NamedTuple):
+    """A pytree as a checkpoint stores it: its structure in words (``str`` of the treedef)
+    and its leaves. :meth:`restore` rebuilds it on the structure of a live tree."""
+
+    treedef: str
+    leaves: tuple
+
+    @classmethod
+    def of(cls, tree) -> StoredTree:
+        leaves, treedef = jax.tree_util.tree_flatten(tree)
+        return cls(str(treedef), tuple(np.asarray(leaf) for leaf in leaves))
+
+    def restore(self, like, what: str):
+        """The stored tree on the structure of ``like``; ``ValueError`` (starting with
+        ``what``) unless structure, shapes and dtypes all match."""
+        leaves, treedef = jax.tree_util.tree_flatten(like)
+        if str(treedef) != self.treedef or len(leaves) != len(self.leaves):
+            raise ValueError(f"{what}: the stored structure differs from this run's")
+        for i, (live, stored) in enumerate(zip(leaves, self.leaves)):
+            live = np.asarray(live)
+            if live.shape != stored.shape or live.dtype != stored.dtype:
+                raise ValueError(
+                    f"{what}: leaf {i} is {stored.dtype}{list(stored.shape)}, this run's is "
+                    f"{live.dtype}{list(live.shape)}"
+                )
+        return jax.tree_util.tree_unflatten(treedef, [np.asarray(x) for x in self.leaves])
+
+
+def save_checkpoint(path, checkpoint) -> Path:
+    """Write a checkpoint (a :class:`~dajax.TuneCheckpoint` or :class:`~dajax.SweepCheckpoint`:
+    anything with ``to_arrays() -> (arrays, meta)``) atomically to ``path`` (``.npz``)."""
+    arrays, meta = checkpoint.to_arrays()
+    return write_arrays(path, arrays, {"kind": type(checkpoint).__name__, **meta})
+
+
+def load_checkpoint(path, kind):
+    """Read a checkpoint of class ``kind`` (with ``from_arrays(arrays, meta)``) written by
+    :func:`save_checkpoint`. Executes no code. Raises ``ValueError`` if it is missing,
+    truncated, tampered with or of another kind; the file and its folder are left as they are."""
+    arrays, meta = read_arrays(path)
+    found = meta.get("kind")
+    if found != kind.__name__:
+        what = "no checkpoint kind" if found is None else f"a {found!r}"
+        raise ValueError(f"corrupt checkpoint {path}: holds {what}, not a {kind.__name__}")
+    try:
+        return kind.from_arrays(arrays, meta)
+    except KeyError as err:
+        raise ValueError(f"corrupt checkpoint {path}: missing entry {err}") from None
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"corrupt checkpoint {path}: {err}") from None

@@ -28,6 +28,7 @@ Actuation and sensing, each off by default (and then the rollout is exactly the 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from functools import partial
 from typing import NamedTuple
 
@@ -39,7 +40,7 @@ from ._linalg import mv, solve3
 from ._validate import is_concrete
 from .controllers import (
     Measurement,
-    follower_torque,
+    follower_law,
     leader_command,
     leader_reference,
     leader_torque,
@@ -52,10 +53,10 @@ from .dynamics import (
     leader_dynamics,
     object_pose,
 )
-from .gains import Gains
+from .gains import Gains, check_gain_set
 from .kinematics import REACH_TOLERANCE, inverse_kinematics, pose_jacobian
 from .scenario import NOISE_FIELDS, Scenario
-from .system import DualArm, check_scheme
+from .system import DualArm
 
 #: A follower start with |sin q_a2| below this is singular (its Jacobian has no inverse).
 SINGULAR_SIN_Q2 = 1e-3
@@ -166,6 +167,33 @@ def check_start(system: DualArm, scenario: Scenario, model: DualArm | None = Non
         )
 
 
+class InitialState(NamedTuple):
+    """Where a rollout starts. ``x`` (12,): the state ``(q_a, qd_a, q_b, qd_b)`` [rad, rad/s],
+    both arms at rest, the leader at the inverse kinematics of ``scenario.x_start`` and the
+    follower preloading the contact with ``scenario.w0``; ``q_ref_start``, ``q_ref_end`` (3,)
+    [rad]: the leader's joint reference at the start and at the end of the move (the model's
+    inverse kinematics)."""
+
+    x: jax.Array
+    q_ref_start: jax.Array
+    q_ref_end: jax.Array
+
+
+def initial_state(
+    system: DualArm, scenario: Scenario, model: DualArm | None = None
+) -> InitialState:
+    """The start of :func:`rollout` for this plant, scenario and ``model`` (default: the
+    plant), without simulating. Raises ``ValueError`` for an unreachable or singular start."""
+    for name, value, cls in (("system", system, DualArm), ("scenario", scenario, Scenario)):
+        if not isinstance(value, cls):
+            raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    if model is not None and not isinstance(model, DualArm):
+        raise ValueError(f"model must be a DualArm or None, got {type(model).__name__}")
+    check_start(system, scenario, model)
+    start = _start_jit(system, system if model is None else model, scenario)
+    return InitialState(start.x0, start.qr0, start.qrf)
+
+
 def _contact(system: DualArm, q_a: jax.Array, q_b: jax.Array):
     """The plant's contact wrench (3,) and the Jacobians ``J_a``, ``J_c`` (3, 3)."""
     return (
@@ -240,46 +268,21 @@ def _sense(system: DualArm, state, contact, noise) -> Measurement:
     return Measurement(*(a + n for a, n in zip(m, jnp.split(noise, 6))))
 
 
-def _controller(system, model, gains, scenario, scheme, qr0, qrf):
+def _controller(system, model, gains, scenario, law, qr0, qrf):
     """``control(t, state, contact, noise) -> (tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref)``: both
-    controllers on the measurement at ``(t, state = _split(x))``, ``contact`` there, with the
-    applied (saturated) torques."""
+    controllers (the follower's ``law``) on the measurement at ``(t, state = _split(x))``,
+    ``contact`` there, with the applied (saturated) torques."""
 
     def control(t, state, contact, noise=None):
         ref = leader_reference(qr0, qrf, scenario.motion_time, t)
         m = _sense(system, state, contact, noise)
         v = leader_command(gains, ref, m.q_b, m.qd_b)
         tau_b, fb_b = leader_torque(model, v, ref, m.q_b, m.qd_b)
-        tau_a, fb_a = follower_torque(scheme, model, gains, scenario.w_d, v, m)
+        tau_a, fb_a = law(model, gains, scenario.w_d, v, m)
         tau_a, tau_b = saturate(tau_a, system.tau_max_a), saturate(tau_b, system.tau_max_b)
         return tau_a, tau_b, fb_a, fb_b, ref.q
 
     return control
-
-
-def _vector_field(system, model, gains, scenario, scheme, qr0, qrf):
-    """``f(t, x, noise=None) -> (x', (wrench, tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref))``,
-    the closed loop with the control evaluated inside (continuous control)."""
-    control = _controller(system, model, gains, scenario, scheme, qr0, qrf)
-
-    def field(t, x, noise=None):
-        state = q_a, _, q_b, _ = _split(x)
-        contact = _contact(system, q_a, q_b)
-        tau_a, tau_b, fb_a, fb_b, q_ref = control(t, state, contact, noise)
-        xdot = _plant_rates(system, x, tau_a, tau_b, contact)
-        return xdot, (contact[0], tau_a, tau_b, fb_a, fb_b, q_ref)
-
-    return field
-
-
-def _held_field(system: DualArm, tau_a: jax.Array, tau_b: jax.Array):
-    """``f(t, x) -> (x', wrench)``: the plant under torques held constant (digital control)."""
-
-    def field(t, x):
-        contact = _contact(system, x[0:3], x[6:9])
-        return _plant_rates(system, x, tau_a, tau_b, contact), contact[0]
-
-    return field
 
 
 def _rk4_step(field, t, x, dt):
@@ -359,7 +362,9 @@ def noise_key(scenario: Scenario, key) -> jax.Array | None:
             if is_concrete(sigma) and np.any(np.asarray(sigma) != 0):
                 raise ValueError(
                     f"Scenario.{name}={np.asarray(sigma).tolist()} asks for measurement noise, "
-                    "which needs a PRNG key: rollout(..., key=jax.random.key(seed))"
+                    "which needs a PRNG key: key=jax.random.key(seed) (rollout, objective, "
+                    "sweep), or keys= with one key per plant (robust_objective, "
+                    "evaluate_on_plants, robust_tune)"
                 )
         return None
     if all(is_concrete(s) and not np.any(np.asarray(s) != 0) for s in sigmas.values()):
@@ -403,96 +408,134 @@ def _scan_steps(step, init, n_steps: int, grad_checkpoint: int | None):
     return carry, jax.tree.map(lambda y: y.reshape(n_chunks * c, *y.shape[2:])[:n_steps], ys)
 
 
-@partial(jax.jit, static_argnames=("scheme", "grad_checkpoint"))
-def _rollout(
-    system: DualArm,
-    gains: Gains,
-    scenario: Scenario,
-    model: DualArm | None,
-    scheme: str,
-    grad_checkpoint: int | None = None,
-    key: jax.Array | None = None,
+class Stepper(NamedTuple):
+    """How the controllers drive the plant over one step ``k`` (the rows of a trajectory).
+
+    ``advance(t, k, x, held, resample) -> (x_new, outputs, held)``: one RK4 step from the
+    state ``x`` (12,) at ``t = k dt``; ``outputs = (wrench, tau_a, tau_b, tau_fb_a, tau_fb_b,
+    q_ref)`` of row k; ``held`` is what the stepper carries between steps (the held torques
+    of digital control) and ``resample`` forces a new control sample. ``last(t, x, held)``:
+    the outputs of the final row. ``held0(x0)``: the initial ``held``."""
+
+    advance: Callable
+    last: Callable
+    held0: Callable
+
+
+def _closed_loop(system: DualArm, control):
+    """``field(t, x, noise) -> (x', outputs)``: the plant with ``control`` inside."""
+
+    def field(t, x, z=None):
+        state = q_a, _, q_b, _ = _split(x)
+        contact = _contact(system, q_a, q_b)
+        tau_a, tau_b, fb_a, fb_b, q_ref = control(t, state, contact, z)
+        xdot = _plant_rates(system, x, tau_a, tau_b, contact)
+        return xdot, (contact[0], tau_a, tau_b, fb_a, fb_b, q_ref)
+
+    return field
+
+
+def closed_loop_field(
+    system: DualArm, gains: Gains, scenario: Scenario, scheme, *, model: DualArm | None = None
 ):
-    # ``model=None`` is part of the cache key; the plant then doubles as the model, and
-    # XLA shares the dynamics that the controllers and the plant both evaluate. So is
-    # ``key=None``: no noise is drawn at all.
+    """``f(t, x) -> x'``: the closed loop's vector field under continuous control, without
+    noise, as a rollout's RK4 stages evaluate it. ``t`` [s], ``x`` (12,) = ``(q_a, qd_a, q_b,
+    qd_b)``; the reference is the scenario's move. Pure and traceable (for linearisation,
+    ``jax.jacfwd(f, argnums=1)``, or cost analysis)."""
     model = system if model is None else model
-    x0, qr0, qrf, _, _, start_ok = _start(system, model, scenario)
-    dt, n, p = scenario.dt, scenario.n_steps, scenario.control_period_steps
-    dtype = x0.dtype
-    scale = _noise_scale(scenario)
+    start = _start(system, model, scenario)
+    control = _controller(
+        system, model, gains, scenario, follower_law(scheme), start.qr0, start.qrf
+    )
+    field = _closed_loop(system, control)
+    return lambda t, x: field(t, x)[0]
 
-    def noise(k):
-        """The measurement noise (18,) of sample ``k``, or None without a key."""
-        return None if key is None else scale * _draw(key, k, dtype)
 
-    if p == 0:  # continuous control: inside the vector field, at every RK4 stage
-        field = _vector_field(system, model, gains, scenario, scheme, qr0, qrf)
+def continuous_stepper(system: DualArm, control, noise, dt: float, n_steps: int) -> Stepper:
+    """Continuous control: ``control`` is evaluated inside the vector field, at every RK4
+    stage, on the noise draw of the step (``noise(k)``, (18,) or None)."""
+    field = _closed_loop(system, control)
 
-        def advance(t, k, x, held, resample):
-            """One step from ``x``; returns the new state, row k's outputs, ``held`` (unused)."""
-            z = noise(k)
-            x_new, out = _rk4_step(lambda s, y: field(s, y, z), t, x, dt)
-            return x_new, out, held
+    def advance(t, k, x, held, resample):
+        z = noise(k)
+        x_new, out = _rk4_step(lambda s, y: field(s, y, z), t, x, dt)
+        return x_new, out, held
 
-        def last_outputs(t, x, held):
-            return field(t, x, noise(n))[1]
+    def last(t, x, held):
+        return field(t, x, noise(n_steps))[1]
 
-        held0 = ()
-    else:  # digital control: sampled every p steps, held in between
-        control = _controller(system, model, gains, scenario, scheme, qr0, qrf)
+    return Stepper(advance, last, lambda x0: ())
 
-        def sample(t, k, x):
-            """The held outputs (tau_a, tau_b, tau_fb_a, tau_fb_b) of a sample at ``(t, x)``."""
-            state = q_a, _, q_b, _ = _split(x)
-            return control(t, state, _contact(system, q_a, q_b), noise(k))[:4]
 
-        def q_ref(t):
-            return leader_reference(qr0, qrf, scenario.motion_time, t).q
+def sampled_stepper(
+    system: DualArm, control, noise, reference, dt: float, n_steps: int, period: int
+) -> Stepper:
+    """Digital control: ``control`` runs on the state at every ``period``-th sample (or when
+    ``resample``), and its torques are held (zero-order hold) while RK4 integrates the plant
+    at ``dt``. ``reference(t)``: the leader's joint reference (3,), for the outputs."""
 
-        def advance(t, k, x, held, resample):
-            held = jax.lax.cond((k % p == 0) | resample, lambda: sample(t, k, x), lambda: held)
-            x_new, w = _rk4_step(_held_field(system, held[0], held[1]), t, x, dt)
-            return x_new, (w, *held, q_ref(t)), held
+    def sample(t, k, x):
+        """The held outputs (tau_a, tau_b, tau_fb_a, tau_fb_b) of a sample at ``(t, x)``."""
+        state = q_a, _, q_b, _ = _split(x)
+        return control(t, state, _contact(system, q_a, q_b), noise(k))[:4]
 
-        def last_outputs(t, x, held):
-            held = sample(t, n, x) if n % p == 0 else held
-            return (contact_wrench(system, x[0:3], x[6:9]), *held, q_ref(t))
+    def plant(tau_a, tau_b):
+        def field(t, x):
+            contact = _contact(system, x[0:3], x[6:9])
+            return _plant_rates(system, x, tau_a, tau_b, contact), contact[0]
 
-        held0 = (jnp.zeros(3, dtype),) * 4
+        return field
+
+    def advance(t, k, x, held, resample):
+        held = jax.lax.cond((k % period == 0) | resample, lambda: sample(t, k, x), lambda: held)
+        x_new, w = _rk4_step(plant(held[0], held[1]), t, x, dt)
+        return x_new, (w, *held, reference(t)), held
+
+    def last(t, x, held):
+        held = sample(t, n_steps, x) if n_steps % period == 0 else held
+        return (contact_wrench(system, x[0:3], x[6:9]), *held, reference(t))
+
+    return Stepper(advance, last, lambda x0: (jnp.zeros_like(x0[:3]),) * 4)
+
+
+def _guarded(stepper: Stepper, accepted, x0: jax.Array, dt: float):
+    """The scan body ``step(carry, k) -> (carry, (x_k, outputs_k))`` around a stepper, with
+    the divergence freeze: a step whose new state is not ``accepted`` is rejected, and from
+    then on the state stays at the last accepted one. Carry: ``(x, diverged,
+    diverged_step, held)``."""
 
     def step(carry, k):
         x, diverged, diverged_step, held = carry
-        t = k.astype(dtype) * dt
+        t = k.astype(x.dtype) * dt
         # Once diverged, integrate from the (sane) start instead and discard the result,
         # so that no non-finite value enters the backward pass; a digital controller then
         # resamples at every step, so that the discarded step uses torques computed at x0.
-        x_new, out, held = advance(t, k, jnp.where(diverged, x0, x), held, diverged)
-        ok = _accepted(system, scenario, x_new) & ~diverged
+        x_new, out, held = stepper.advance(t, k, jnp.where(diverged, x0, x), held, diverged)
+        ok = accepted(x_new) & ~diverged
         diverged_step = jnp.where(diverged | ok, diverged_step, k + 1)
         return (jnp.where(ok, x_new, x), ~ok, diverged_step, held), (x, out)
 
-    init = (x0, ~start_ok, jnp.where(start_ok, -1, 0), held0)
-    (x_last, diverged, diverged_step, held_last), (xs, outs) = _scan_steps(
-        step, init, n, grad_checkpoint
-    )
-    out_last = last_outputs(jnp.asarray(n * dt, dtype), x_last, held_last)
+    return step
+
+
+def _trajectory(system, scenario, carry, xs, outs, out_last) -> Trajectory:
+    """Stack the scan's rows and the final one into a Trajectory, with the state-dependent
+    outputs frozen from the first rejected sample on."""
+    x_last, diverged, diverged_step, _ = carry
+    dtype = x_last.dtype
     xs = jnp.concatenate([xs, x_last[None]])
     w, tau_a, tau_b, fb_a, fb_b, q_ref = (
         jnp.concatenate([o, ol[None]]) for o, ol in zip(outs, out_last)
     )
-
-    # Freeze the state-dependent outputs from the first rejected sample on.
     rows = jnp.arange(scenario.n_steps + 1)
     last_good = jnp.maximum(diverged_step - 1, 0)
     frozen = diverged & (rows >= diverged_step)
     w, tau_a, tau_b, fb_a, fb_b = (
         jnp.where(frozen[:, None], a[last_good], a) for a in (w, tau_a, tau_b, fb_a, fb_b)
     )
-
     q_b = xs[:, 6:9]
     return Trajectory(
-        t=rows.astype(dtype) * dt,
+        t=rows.astype(dtype) * scenario.dt,
         q_a=xs[:, 0:3],
         qd_a=xs[:, 3:6],
         q_b=q_b,
@@ -510,17 +553,57 @@ def _rollout(
     )
 
 
+@partial(jax.jit, static_argnames=("scheme", "grad_checkpoint"))
+def _rollout(
+    system: DualArm,
+    gains: Gains,
+    scenario: Scenario,
+    model: DualArm | None,
+    scheme,
+    grad_checkpoint: int | None = None,
+    key: jax.Array | None = None,
+):
+    # ``model=None`` is part of the cache key; the plant then doubles as the model, and
+    # XLA shares the dynamics that the controllers and the plant both evaluate. So is
+    # ``key=None``: no noise is drawn at all.
+    model = system if model is None else model
+    start = _start(system, model, scenario)
+    dt, n, p = scenario.dt, scenario.n_steps, scenario.control_period_steps
+    dtype = start.x0.dtype
+    scale = _noise_scale(scenario)
+
+    def noise(k):
+        """The measurement noise (18,) of sample ``k``, or None without a key."""
+        return None if key is None else scale * _draw(key, k, dtype)
+
+    law = follower_law(scheme)
+    control = _controller(system, model, gains, scenario, law, start.qr0, start.qrf)
+    if p == 0:
+        stepper = continuous_stepper(system, control, noise, dt, n)
+    else:
+        reference = lambda t: leader_reference(start.qr0, start.qrf, scenario.motion_time, t).q  # noqa: E731
+        stepper = sampled_stepper(system, control, noise, reference, dt, n, p)
+    step = _guarded(stepper, lambda x: _accepted(system, scenario, x), start.x0, dt)
+    init = (start.x0, ~start.ok, jnp.where(start.ok, -1, 0), stepper.held0(start.x0))
+    carry, (xs, outs) = _scan_steps(step, init, n, grad_checkpoint)
+    out_last = stepper.last(jnp.asarray(n * dt, dtype), carry[0], carry[3])
+    return _trajectory(system, scenario, carry, xs, outs, out_last)
+
+
 def rollout(
     system: DualArm,
     gains: Gains,
     scenario: Scenario,
-    scheme: str,
+    scheme,
     *,
     model: DualArm | None = None,
     grad_checkpoint: int | None = None,
     key: jax.Array | None = None,
 ) -> Trajectory:
-    """Simulate the closed loop of ``scheme`` (one of :data:`~dajax.SCHEMES`) over the scenario.
+    """Simulate the closed loop of ``scheme`` over the scenario: a name of
+    :data:`~dajax.SCHEMES`, or a follower law with the signature of
+    :data:`~dajax.FOLLOWER_LAWS` (``law(model, gains, w_d, v, measurement) -> (tau_a,
+    tau_fb_a)``; a module-level function is best: it is part of the compilation cache key).
 
     ``model`` is the system the controllers believe in (default: the plant). Pure, jitted
     and differentiable in ``system``, ``gains``, ``scenario`` leaves and ``model``. Inputs
@@ -539,7 +622,7 @@ def rollout(
     ``sigma_*`` concretely zero the key is unused and the run is exactly the noise-free one;
     with traced zero ``sigma_*`` (under a transform) it agrees to rounding only.
     """
-    check_scheme(scheme)
+    follower_law(scheme)
     for name, value, cls in (
         ("system", system, DualArm),
         ("gains", gains, Gains),
@@ -549,12 +632,7 @@ def rollout(
         if not isinstance(value, cls) and not (name == "model" and value is None):
             raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
     # (Under jax.vmap the leaves seen here are tracers of shape (3,): batching that way works.)
-    shapes = sorted({tuple(np.shape(g)) for g in jax.tree_util.tree_leaves(gains)})
-    if shapes != [(3,)]:
-        raise ValueError(
-            f"gains must be one gain set (leaves of shape (3,)), got shapes {shapes}; "
-            "for a batch use jax.vmap over rollout or dajax.sweep.sweep"
-        )
+    check_gain_set(gains, hint="for a batch use jax.vmap over rollout, or dajax.sweep")
     grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
     key = noise_key(scenario, check_key(key))
     check_start(system, scenario, model)

@@ -3,7 +3,6 @@ and the batch sharded over all local devices when there are several."""
 
 from __future__ import annotations
 
-from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -11,18 +10,19 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._progress import Progress
-from .cost import TERMS, CostWeights, cost_terms
-from .gains import Gains, damping_fields
+from ._validate import check_number
+from .costs import CostWeights
+from .gains import Gains, check_gain_set, damping_fields
+from .objectives import Objective, objective
 from .runs import fingerprint
 from .scenario import Scenario
-from .simulation import _rollout
 from .system import DualArm, check_scheme
-from .tune import check_number, check_problem
 
 
 class SweepResult(NamedTuple):
-    """Per gain set: total ``cost`` (B,), ``terms`` (dict of (B,) arrays), ``diverged`` (B,)
-    and ``diverged_step`` (B,). NumPy arrays."""
+    """Per gain set: total ``cost`` (B,), ``terms`` (dict of (B,) arrays: the cost terms, or a
+    custom cost's, with ``"divergence"``), ``diverged`` (B,) and ``diverged_step`` (B,).
+    NumPy arrays."""
 
     cost: np.ndarray
     terms: dict
@@ -30,14 +30,39 @@ class SweepResult(NamedTuple):
     diverged_step: np.ndarray
 
 
+_RESULT_ARRAYS = ("cost", "diverged", "diverged_step")
+
+
 class SweepCheckpoint(NamedTuple):
     """A sweep's first ``done`` results (a :class:`SweepResult` of that length) and the
-    :func:`~dajax.runs.fingerprint` of the sweep they belong to; pass it back to
-    :func:`sweep` as ``resume`` to evaluate only the rest."""
+    fingerprint of the sweep they belong to; pass it back to :func:`sweep` as ``resume`` to
+    evaluate only the rest. ``save_checkpoint`` / ``load_checkpoint`` (:mod:`dajax.runs`)
+    write and read it as ``.npz`` + JSON."""
 
     done: int
     result: SweepResult
     problem: str
+
+    def to_arrays(self) -> tuple[dict, dict]:
+        r = self.result
+        arrays = {name: getattr(r, name) for name in _RESULT_ARRAYS}
+        arrays.update({f"terms/{k}": v for k, v in r.terms.items()})
+        return arrays, {"done": int(self.done), "terms": list(r.terms), "problem": self.problem}
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, meta: dict) -> SweepCheckpoint:
+        done = meta["done"]
+        result = SweepResult(
+            arrays["cost"],
+            {k: arrays[f"terms/{k}"] for k in meta["terms"]},
+            arrays["diverged"],
+            arrays["diverged_step"],
+        )
+        lengths = {len(a) for a in (result.cost, result.diverged, result.diverged_step)}
+        lengths |= {len(a) for a in result.terms.values()}
+        if isinstance(done, bool) or not isinstance(done, int) or lengths != {done}:
+            raise ValueError(f"done={done!r} does not match the stored lengths {sorted(lengths)}")
+        return cls(done, result, str(meta["problem"]))
 
 
 def stack_gains(gain_sets) -> Gains:
@@ -46,14 +71,7 @@ def stack_gains(gain_sets) -> Gains:
     if not gain_sets:
         raise ValueError("stack_gains needs at least one Gains, got an empty sequence")
     for i, g in enumerate(gain_sets):
-        if not isinstance(g, Gains):
-            raise ValueError(f"stack_gains: item {i} is a {type(g).__name__}, not a Gains")
-        shapes = sorted({np.shape(x) for x in jax.tree_util.tree_leaves(g)})
-        if shapes != [(3,)]:
-            raise ValueError(
-                f"stack_gains: item {i} must be one gain set (leaves of shape (3,)), "
-                f"got shapes {shapes}"
-            )
+        check_gain_set(g, f"stack_gains: item {i}")
     return jax.tree.map(lambda *xs: jnp.stack(xs), *gain_sets)
 
 
@@ -99,18 +117,9 @@ def damping_grid(
     return Gains.batch(**fields), tuple(a.size for a in axes)
 
 
-def _evaluate(system, gains, scenario, model, weights, scheme):
-    tr = _rollout(system, gains, scenario, model, scheme)
-    terms = cost_terms(tr, weights, scenario.w_d)
-    total = sum(getattr(weights, name) * terms[name] for name in TERMS)
-    return total, terms, tr.diverged, tr.diverged_step
-
-
-@partial(jax.jit, static_argnames=("scheme",))
-def _evaluate_batch(system, gains, scenario, model, weights, scheme):
-    return jax.vmap(_evaluate, in_axes=(None, 0, None, None, None, None))(
-        system, gains, scenario, model, weights, scheme
-    )
+@jax.jit
+def _evaluate_batch(objective: Objective, gains: Gains):
+    return jax.vmap(objective.evaluate)(gains)
 
 
 def _check_batch(gains_batch: Gains) -> int:
@@ -126,20 +135,24 @@ def _check_batch(gains_batch: Gains) -> int:
 
 def sweep(
     system: DualArm,
-    scenario: Scenario,
     gains_batch: Gains,
-    scheme: str,
+    scenario: Scenario,
+    scheme,
     *,
     weights: CostWeights | None = None,
-    chunk_size: int | None = None,
+    cost=None,
     model: DualArm | None = None,
+    key: jax.Array | None = None,
+    chunk_size: int | None = None,
     progress: bool = False,
     on_chunk=None,
     resume: SweepCheckpoint | None = None,
 ) -> SweepResult:
-    """Evaluate every gain set of ``gains_batch`` (leaves (B, 3)) and return its cost terms.
+    """Evaluate every gain set of ``gains_batch`` (leaves (B, 3)) and return its costs.
 
-    The batch runs in chunks of ``chunk_size`` gain sets (default 256, rounded up to a
+    The cost of a set is that of :func:`~dajax.objective` with the same ``weights``, ``cost``
+    (any ``cost(trajectory)``), ``model`` and noise ``key`` (one key: every set sees the same
+    noise). The batch runs in chunks of ``chunk_size`` gain sets (default 256, rounded up to a
     multiple of the device count), each one compiled call of a vmapped rollout; the last
     chunk is padded so that nothing recompiles. With several local devices each chunk is
     sharded over all of them along the batch axis. ``on_chunk(checkpoint)`` receives a
@@ -147,11 +160,10 @@ def sweep(
     arguments) evaluates only the gain sets after it, and the result equals an uninterrupted
     sweep's. Bad arguments raise ``ValueError``.
     """
-    check_scheme(scheme)
     n = _check_batch(gains_batch)
     chunk_size = 256 if chunk_size is None else chunk_size
     chunk = min(check_number("chunk_size", chunk_size, low=1, strict=False, integer=True), n)
-    weights = check_problem(system, scenario, scheme, model, weights)
+    problem = objective(system, scenario, scheme, weights=weights, cost=cost, model=model, key=key)
     devices = jax.local_devices()
     chunk = -(-chunk // len(devices)) * len(devices)
     sharding = None
@@ -159,7 +171,7 @@ def sweep(
         mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
         sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     host = jax.tree.map(np.asarray, gains_batch)
-    key = fingerprint(system, scenario, model, weights, host, scheme)
+    key = fingerprint(problem.fingerprint, host)
     results = []  # SweepResults, in order
     if resume is not None:
         if not isinstance(resume, SweepCheckpoint):
@@ -169,22 +181,24 @@ def sweep(
         if resume.problem != key:
             raise ValueError(
                 "resume: the checkpoint belongs to another sweep (system, scenario, model, "
-                "weights, gains or scheme differ)"
+                "weights, cost, gains or scheme differ)"
             )
         results.append(resume.result)
     done = 0 if resume is None else resume.done
-    with Progress(n, f"sweep {scheme}", enabled=progress) as bar:
+    label = scheme if isinstance(scheme, str) else "custom law"
+    with Progress(n, f"sweep {label}", enabled=progress) as bar:
         bar.update(done)
         for start in range(done, n, chunk):
             idx = np.minimum(np.arange(start, start + chunk), n - 1)  # pad with the last row
             part = jax.tree.map(lambda x: x[idx], host)
             if sharding is not None:
                 part = jax.device_put(part, sharding)
-            out = jax.device_get(_evaluate_batch(system, part, scenario, model, weights, scheme))
+            out = jax.device_get(_evaluate_batch(problem, part))
             k = min(chunk, n - start)
-            total, terms, diverged, diverged_step = out
-            terms = {name: terms[name][:k] for name in TERMS}
-            results.append(SweepResult(total[:k], terms, diverged[:k], diverged_step[:k]))
+            terms = {name: value[:k] for name, value in out.terms.items()}
+            results.append(
+                SweepResult(out.cost[:k], terms, out.diverged[:k], out.diverged_step[:k])
+            )
             bar.update(k)
             if on_chunk is not None:
                 on_chunk(SweepCheckpoint(start + k, _concatenate(results), key))
@@ -197,7 +211,7 @@ def _concatenate(results) -> SweepResult:
 
     return SweepResult(
         cost=cat(lambda r: r.cost),
-        terms={name: cat(lambda r, name=name: r.terms[name]) for name in TERMS},
+        terms={name: cat(lambda r, name=name: r.terms[name]) for name in results[0].terms},
         diverged=cat(lambda r: r.diverged),
         diverged_step=cat(lambda r: r.diverged_step),
     )

@@ -89,8 +89,22 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
     }
 
 
+def weighted_sum(terms: dict[str, jax.Array], weights: CostWeights) -> jax.Array:
+    """``sum(weights.<name> * terms[name])`` over :data:`TERMS`: the cost from its terms."""
+    return sum(getattr(weights, name) * terms[name] for name in TERMS)
+
+
 def cost(trajectory, weights: CostWeights | None = None, w_d=None) -> jax.Array:
     """The weighted sum of :func:`cost_terms` (a scalar; lower is better)."""
     weights = CostWeights() if weights is None else weights
-    terms = cost_terms(trajectory, weights, w_d)
-    return sum(getattr(weights, name) * terms[name] for name in TERMS)
+    return weighted_sum(cost_terms(trajectory, weights, w_d), weights)
+
+
+def check_weights(weights) -> CostWeights:
+    """Default :class:`CostWeights` for None; else check that it is one (a CostWeights checks
+    its values when built)."""
+    if weights is None:
+        return CostWeights()
+    if not isinstance(weights, CostWeights):
+        raise ValueError(f"weights must be a CostWeights, got {type(weights).__name__}")
+    return weights

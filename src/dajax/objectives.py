@@ -1,0 +1,158 @@
+"""Objectives: functions of the gains that :func:`~dajax.tune` minimises and
+:func:`~dajax.sweep` evaluates.
+
+:func:`objective` builds the standard one, the cost of one rollout: the weighted
+:func:`~dajax.cost` by default, or any ``cost(trajectory)`` of the user's. It is a pytree
+(its arrays are leaves, the scheme and the cost function static), so a tuner compiled for
+one objective is reused for another that differs only in values.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._pytree import pytree_dataclass
+from ._validate import check_type
+from .controllers import follower_law
+from .costs import CostWeights, check_weights, cost_terms, weighted_sum
+from .gains import Gains
+from .runs import fingerprint
+from .scenario import Scenario
+from .simulation import (
+    _rollout,
+    check_grad_checkpoint,
+    check_key,
+    check_start,
+    noise_key,
+)
+from .system import DualArm
+
+
+class Evaluation(NamedTuple):
+    """One gain set's result: ``cost`` (scalar), ``terms`` (dict of scalars: the cost's terms,
+    or a custom cost's own, always with ``"divergence"``, the fraction of the horizon lost),
+    ``diverged`` (bool) and ``diverged_step`` (int, -1 if not)."""
+
+    cost: jax.Array
+    terms: dict
+    diverged: jax.Array
+    diverged_step: jax.Array
+
+
+def lost_fraction(trajectory) -> jax.Array:
+    """The fraction of the horizon lost to divergence, (scalar, 0 for a clean run)."""
+    n = trajectory.t.shape[0]
+    lost = jnp.where(trajectory.diverged, (n - jnp.maximum(trajectory.diverged_step, 0)) / n, 0.0)
+    return lost.astype(trajectory.t.dtype)
+
+
+def _custom_cost(cost: Callable, trajectory) -> tuple[jax.Array, dict]:
+    """``cost(trajectory)`` as ``(value, terms)``: a scalar, or a ``(scalar, dict)`` pair."""
+    out = cost(trajectory)
+    value, terms = out if isinstance(out, tuple) else (out, {})
+    if not isinstance(terms, dict):
+        raise ValueError(
+            f"a custom cost must return a scalar or (scalar, dict), got a {type(terms).__name__} "
+            "as the second item"
+        )
+    value = jnp.asarray(value)
+    if value.shape != ():
+        raise ValueError(f"a custom cost must return a scalar, got shape {value.shape}")
+    return value, {**terms, "divergence": terms.get("divergence", lost_fraction(trajectory))}
+
+
+def _scheme_name(scheme) -> str:
+    return scheme if isinstance(scheme, str) else f"{scheme.__module__}.{scheme.__qualname__}"
+
+
+@pytree_dataclass(static=("scheme", "grad_checkpoint", "cost"))
+class Objective:
+    """``objective(gains) -> (cost, terms)``: the cost of one rollout of ``scheme`` on
+    ``system`` over ``scenario``, the controllers believing ``model``, with noise ``key``.
+    Build it with :func:`objective`. ``evaluate(gains)`` returns the :class:`Evaluation`.
+    ``fingerprint``: a hash of everything it depends on (for checkpoints)."""
+
+    system: DualArm
+    scenario: Scenario
+    model: DualArm | None
+    weights: CostWeights
+    key: jax.Array | None
+    scheme: object
+    grad_checkpoint: int | None = None
+    cost: Callable | None = None
+
+    def evaluate(self, gains: Gains) -> Evaluation:
+        tr = _rollout(
+            self.system,
+            gains,
+            self.scenario,
+            self.model,
+            self.scheme,
+            self.grad_checkpoint,
+            self.key,
+        )
+        if self.cost is None:
+            terms = cost_terms(tr, self.weights, self.scenario.w_d)
+            value = weighted_sum(terms, self.weights)
+        else:
+            value, terms = _custom_cost(self.cost, tr)
+        return Evaluation(value, terms, tr.diverged, tr.diverged_step)
+
+    def __call__(self, gains: Gains):
+        e = self.evaluate(gains)
+        return e.cost, e.terms
+
+    @property
+    def fingerprint(self) -> str:
+        key = None if self.key is None else jax.random.key_data(self.key)
+        cost = None if self.cost is None else _scheme_name(self.cost)
+        return fingerprint(
+            self.system, self.scenario, self.model, self.weights, key, _scheme_name(self.scheme),
+            cost,
+        )  # fmt: skip
+
+
+def check_problem(system, scenario, scheme, model=None, weights=None, cost=None) -> CostWeights:
+    """The checks every problem shares: the scheme, the types of ``system``, ``scenario``,
+    ``model``, ``weights`` and ``cost``, the weights' values, and a reachable, non-singular
+    start. Returns the weights (the default ones for None)."""
+    follower_law(scheme)
+    if cost is not None and not callable(cost):
+        raise ValueError(f"cost must be a callable cost(trajectory) or None, got {cost!r}")
+    check_type("system", system, DualArm)
+    check_type("scenario", scenario, Scenario)
+    check_type("model", model, DualArm, optional=True)
+    weights = check_weights(weights)
+    check_start(system, scenario, model)
+    return weights
+
+
+def objective(
+    system: DualArm,
+    scenario: Scenario,
+    scheme,
+    *,
+    weights: CostWeights | None = None,
+    cost: Callable | None = None,
+    model: DualArm | None = None,
+    key: jax.Array | None = None,
+    grad_checkpoint: int | None = None,
+) -> Objective:
+    """The standard objective: ``gains -> (cost, terms)`` of one rollout.
+
+    ``scheme``: a name of :data:`~dajax.SCHEMES` or a follower law (see
+    :data:`~dajax.FOLLOWER_LAWS`). ``weights``: the :class:`~dajax.CostWeights` of
+    :func:`~dajax.cost` (default ones). ``cost``: instead, any differentiable
+    ``cost(trajectory) -> scalar`` or ``-> (scalar, dict of scalars)``; a module-level
+    function is best, since a tuner compiled for it is reused while it is the same object.
+    ``model``, ``key`` (measurement noise) and ``grad_checkpoint`` as in :func:`~dajax.rollout`.
+    Bad arguments raise ``ValueError``.
+    """
+    weights = check_problem(system, scenario, scheme, model, weights, cost)
+    key = noise_key(scenario, check_key(key))
+    grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
+    return Objective(system, scenario, model, weights, key, scheme, grad_checkpoint, cost)

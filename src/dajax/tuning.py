@@ -1,0 +1,421 @@
+"""Gain tuning: minimise any objective of the gains with optax, on log-gains (so that gains stay
+positive), one compiled step reused across calls."""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Callable
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+
+from ._progress import Progress
+from ._validate import check_number
+from .costs import TERMS
+from .gains import Gains, check_gain_set
+from .runs import StoredTree, fingerprint
+
+#: The optimisers :func:`tune` knows by name (any optax transformation works too).
+OPTIMIZERS = ("lbfgs", "adam")
+#: History columns besides the objective's own terms: first "cost", last these two.
+BOOKKEEPING = ("grad_norm", "evaluations")
+_GAIN_NAMES = ("K_pb", "K_db", "K_pf", "K_df")
+
+
+class TuneResult(NamedTuple):
+    """Outcome of :func:`tune`.
+
+    gains: the best gains found. history: per step, "cost", each term the objective returns
+    in its aux dict (for :func:`~dajax.objective`, every cost term), "grad_norm" and
+    "evaluations" (cumulative value-and-grad evaluations, line searches included), as 1-D
+    NumPy arrays; row 0 is the start. initial_cost, final_cost: floats (``inf`` if no finite
+    cost was met). converged: whether the stopping test was met. message: what happened, in
+    words. skipped: steps whose cost, gradient or new gains were not finite (the run stops at
+    the first, which changes nothing and would repeat). start_diverged, diverged: whether
+    ``init_gains`` and the returned gains diverge, when the objective reports a
+    ``"divergence"`` term (the fraction of the horizon lost); None when it does not.
+    """
+
+    gains: Gains
+    history: dict
+    initial_cost: float
+    final_cost: float
+    converged: bool
+    message: str
+    skipped: int = 0
+    start_diverged: bool | None = None
+    diverged: bool | None = None
+
+
+class TuneCheckpoint(NamedTuple):
+    """Everything :func:`tune` needs to continue: steps done, log-gains, optimiser state,
+    history (lists), the best log-gains and cost so far, the stopping counters, and the
+    fingerprint of the problem it belongs to (None: unchecked). ``save_checkpoint`` and
+    ``load_checkpoint`` (:mod:`dajax.runs`) write and read it as ``.npz`` + JSON; a loaded one
+    holds its optimiser state as a :class:`~dajax.runs.StoredTree` until ``tune`` resumes."""
+
+    step: int
+    params: Gains
+    opt_state: object
+    history: dict
+    best_params: Gains
+    best_cost: float
+    quiet: int
+    skipped: int
+    problem: str | None = None
+
+    def to_arrays(self) -> tuple[dict, dict]:
+        opt = self.opt_state if isinstance(self.opt_state, StoredTree) else None
+        opt = StoredTree.of(self.opt_state) if opt is None else opt
+        arrays = {f"opt_state/{i}": leaf for i, leaf in enumerate(opt.leaves)}
+        for which in ("params", "best_params"):
+            for name in _GAIN_NAMES:
+                arrays[f"{which}/{name}"] = np.asarray(getattr(getattr(self, which), name))
+        meta = {
+            "step": int(self.step),
+            "history": {k: [float(v) for v in vs] for k, vs in self.history.items()},
+            "history_order": list(self.history),
+            "best_cost": float(self.best_cost),
+            "quiet": int(self.quiet),
+            "skipped": int(self.skipped),
+            "problem": self.problem,
+            "opt_state_treedef": opt.treedef,
+        }
+        return arrays, meta
+
+    @classmethod
+    def from_arrays(cls, arrays: dict, meta: dict) -> TuneCheckpoint:
+        def gains(which):
+            shapes = [arrays[f"{which}/{n}"].shape for n in _GAIN_NAMES]
+            if shapes != [(3,)] * 4:
+                raise ValueError(f"{which} must be four (3,) arrays, got shapes {shapes}")
+            # log-gains: any finite reals (a Gains built directly would require > 0)
+            return jax.tree.unflatten(_GAINS_TREEDEF, [arrays[f"{which}/{n}"] for n in _GAIN_NAMES])
+
+        n_opt = sum(k.startswith("opt_state/") for k in arrays)
+        history = {k: list(meta["history"][k]) for k in meta["history_order"]}
+        lengths = {len(v) for v in history.values()}
+        if len(lengths) > 1:
+            raise ValueError(f"history columns differ in length: {sorted(lengths)}")
+        return cls(
+            step=_int(meta["step"], "step"),
+            params=gains("params"),
+            opt_state=StoredTree(
+                str(meta["opt_state_treedef"]),
+                tuple(arrays[f"opt_state/{i}"] for i in range(n_opt)),
+            ),
+            history=history,
+            best_params=gains("best_params"),
+            best_cost=float(meta["best_cost"]),
+            quiet=_int(meta["quiet"], "quiet"),
+            skipped=_int(meta["skipped"], "skipped"),
+            problem=meta["problem"],
+        )
+
+
+_GAINS_TREEDEF = jax.tree.structure(Gains(*(np.ones(3),) * 4))
+
+
+def _int(value, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
+    return value
+
+
+def _log_gains(gains: Gains) -> Gains:
+    return jax.tree.map(jnp.log, gains)
+
+
+def _exp_gains(log_gains: Gains) -> Gains:
+    return jax.tree.map(jnp.exp, log_gains)
+
+
+@functools.cache
+def _optimizer(name_or_tx, learning_rate: float, max_step: float):
+    """``(transformation, needs_value_fn)``; cached, so that equal settings give the very same
+    (hashable) transformation and the jitted step is reused across :func:`tune` calls."""
+    if isinstance(name_or_tx, optax.GradientTransformation):
+        return name_or_tx, False
+    if name_or_tx == "adam":
+        return optax.chain(optax.clip_by_global_norm(max_step), optax.adam(learning_rate)), False
+    if name_or_tx == "lbfgs":
+        # The line search needs the objective; the step in log-gains is then clipped.
+        return optax.chain(optax.lbfgs(), optax.clip_by_global_norm(max_step)), True
+    raise AssertionError(name_or_tx)  # tune checked it
+
+
+def _is_array(leaf) -> bool:
+    return isinstance(leaf, jax.Array | np.ndarray | np.generic | float | int | complex)
+
+
+class _Static(NamedTuple):
+    """The hashable part of an objective: its tree structure and its non-array leaves."""
+
+    treedef: object
+    others: tuple
+
+
+def _partition(objective) -> tuple[list, _Static]:
+    """Split ``objective`` into its array leaves (traced by jit) and the rest (static): a
+    pytree objective recompiles only when its structure or static fields change; a plain
+    function is static as a whole."""
+    leaves, treedef = jax.tree_util.tree_flatten(objective)
+    arrays = [leaf if _is_array(leaf) else None for leaf in leaves]
+    others = tuple(None if _is_array(leaf) else leaf for leaf in leaves)
+    return arrays, _Static(treedef, others)
+
+
+def _combine(arrays, static: _Static):
+    leaves = [a if o is None else o for a, o in zip(arrays, static.others)]
+    return jax.tree_util.tree_unflatten(static.treedef, leaves)
+
+
+def _value_and_aux(objective, gains):
+    """``(value, aux dict)`` of an objective returning a scalar or ``(scalar, aux)``; an aux
+    that is not a dict of scalars is not recorded."""
+    out = objective(gains)
+    value, aux = out if isinstance(out, tuple) else (out, {})
+    if not isinstance(aux, dict):
+        aux = {}
+    return value, {k: v for k, v in aux.items() if jnp.shape(v) == ()}
+
+
+def _all_finite(tree) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
+
+
+@partial(jax.jit, static_argnames=("static", "tx", "needs_value_fn"))
+def _tune_step(params, opt_state, arrays, *, static, tx, needs_value_fn):
+    """One guarded optimiser step on log-gains of the objective ``_combine(arrays, static)``."""
+    objective = _combine(arrays, static)
+
+    def f(p):
+        return _value_and_aux(objective, _exp_gains(p))
+
+    (value, aux), grad = jax.value_and_grad(f, has_aux=True)(params)
+    finite = jnp.isfinite(value) & _all_finite(grad)
+    grad = jax.tree.map(lambda g: jnp.where(finite, g, 0.0), grad)
+    extra = {}
+    if needs_value_fn:
+        extra = dict(value=value, grad=grad, value_fn=lambda p: f(p)[0])
+    updates, new_state = tx.update(grad, opt_state, params, **extra)
+    new_params = optax.apply_updates(params, updates)
+    new_gains = _exp_gains(new_params)
+    positive = jnp.all(jnp.stack([jnp.all(g > 0) for g in jax.tree_util.tree_leaves(new_gains)]))
+    ok = finite & _all_finite(new_gains) & positive
+    new_params = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_params, params)
+    new_state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_state, opt_state)
+    return new_params, new_state, value, aux, optax.tree.norm(grad), ok
+
+
+@partial(jax.jit, static_argnames=("static",))
+def _tune_value(params, arrays, *, static):
+    return _value_and_aux(_combine(arrays, static), _exp_gains(params))
+
+
+def _aux_names(objective, init_gains) -> tuple[str, ...]:
+    """The aux terms the objective returns, in :data:`~dajax.TERMS` order, then sorted."""
+    _, aux = jax.eval_shape(lambda g: _value_and_aux(objective, g), init_gains)
+    known = [k for k in TERMS if k in aux]
+    return (*known, *sorted(k for k in aux if k not in TERMS))
+
+
+def tune(
+    objective: Callable,
+    init_gains: Gains,
+    *,
+    optimizer="lbfgs",
+    steps: int = 50,
+    learning_rate: float = 0.05,
+    max_step: float = 1.0,
+    rtol: float = 1e-5,
+    patience: int = 3,
+    progress: bool | str = False,
+    on_step: Callable | None = None,
+    resume: TuneCheckpoint | None = None,
+) -> TuneResult:
+    """Minimise ``objective(gains)`` over the 12 gains from ``init_gains``.
+
+    ``objective``: any differentiable JAX function of a :class:`~dajax.Gains`, returning a
+    scalar or ``(scalar, aux)``; an aux dict's scalar entries are recorded in the history, and
+    a ``"divergence"`` entry (fraction of the horizon lost) is reported in the result. Build the
+    standard one with :func:`~dajax.objective`, the robust one with
+    :func:`~dajax.robust_objective`. A pytree objective (those two) is traced by its arrays,
+    so the compiled step is reused for equal structure; any other callable is compiled per
+    object. An ``objective.fingerprint`` string, if present, is stored in the checkpoints, and
+    ``resume`` refuses a checkpoint of another problem.
+
+    optimizer: "lbfgs" (default; optax.lbfgs with its zoom line search), "adam", or any optax
+    transformation. The step in log-gains is clipped to ``max_step`` (global norm). A
+    non-finite cost or gradient, or a step to non-finite gains, never reaches the optimiser:
+    the run stops there (the step is deterministic, so it would only repeat) and returns the
+    best gains met, which are always finite and > 0. Stops after ``steps`` steps or once the
+    cost improved by less than ``rtol`` (relative) for ``patience`` steps in a row.
+    ``on_step(checkpoint)`` receives a :class:`TuneCheckpoint` after every step; passing one
+    back as ``resume`` continues the run exactly where it stopped. ``progress``: a bar on
+    stderr (True, or its label). Bad arguments raise ``ValueError``.
+    """
+    if not callable(objective):
+        raise ValueError(f"objective must be a callable objective(gains), got {objective!r}")
+    check_gain_set(init_gains, "init_gains", "tune the sets of a batch one at a time")
+    steps = check_number("steps", steps, low=0, strict=False, integer=True)
+    if not callable(learning_rate):  # (an optax schedule is fine too)
+        learning_rate = check_number("learning_rate", learning_rate, low=0, strict=True)
+    max_step = check_number("max_step", max_step, low=0, strict=True)
+    rtol = check_number("rtol", rtol, low=0, strict=False)
+    patience = check_number("patience", patience, low=1, strict=False, integer=True)
+    if not (isinstance(optimizer, optax.GradientTransformation) or optimizer in OPTIMIZERS):
+        raise ValueError(
+            f"unknown optimizer {optimizer!r}; valid: {', '.join(OPTIMIZERS)} "
+            "or an optax.GradientTransformation"
+        )
+    tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
+    names = ("cost", *_aux_names(objective, init_gains), *BOOKKEEPING)
+    arrays, static = _partition(objective)
+    own = getattr(objective, "fingerprint", None)
+    problem = None
+    if own is not None:
+        problem = fingerprint(str(own), optimizer if isinstance(optimizer, str) else "custom")
+
+    def step_fn(params, opt_state):
+        return _tune_step(
+            params, opt_state, arrays, static=static, tx=tx, needs_value_fn=needs_value_fn
+        )
+
+    def evaluate(params):
+        value, aux = _tune_value(params, arrays, static=static)
+        return float(value), (float(aux["divergence"]) if "divergence" in aux else None)
+
+    start = _log_gains(init_gains)
+    fresh_state = tx.init(start)
+    if resume is None:
+        resume = TuneCheckpoint(
+            0, start, fresh_state, {k: [] for k in names}, start, np.inf, 0, 0, problem
+        )
+    ck = _checked_resume(resume, problem, fresh_state, names)
+    params, opt_state, history = ck.params, ck.opt_state, {k: list(ck.history[k]) for k in names}
+    best_params, best_cost, quiet, skipped = ck.best_params, ck.best_cost, ck.quiet, ck.skipped
+    evaluations = history["evaluations"][-1] if history["evaluations"] else 0
+    converged = quiet >= patience
+    stop = None  # why the run stopped early, if it did
+    label = progress if isinstance(progress, str) else "tune"
+    with Progress(steps - ck.step, label, enabled=bool(progress)) as bar:
+        for k in range(ck.step, steps):
+            if converged:
+                break
+            new_params, new_state, value, aux, gnorm, ok = step_fn(params, opt_state)
+            value = float(value)
+            evaluations += 1 + (_linesearch_steps(new_state) if needs_value_fn else 0)
+            _record(history, value, aux, float(gnorm), evaluations)
+            if value < best_cost:
+                best_cost, best_params = value, params
+            if not bool(ok):
+                # Nothing changed, so the next step would be this one again: stop here.
+                skipped += 1
+                stop = (
+                    f"stopped at step {k + 1}: the cost ({value:.4g}), its gradient or the "
+                    "optimiser's step is not finite at the current gains"
+                )
+                bar.update(1, f"cost {value:.4g}")
+                break
+            prev = history["cost"][-2] if len(history["cost"]) > 1 else np.inf
+            quiet = quiet + 1 if abs(prev - value) <= rtol * abs(value) else 0
+            converged = quiet >= patience
+            params, opt_state = new_params, new_state
+            bar.update(1, f"cost {value:.4g}")
+            if on_step is not None:
+                snapshot = {k: list(v) for k, v in history.items()}
+                on_step(
+                    TuneCheckpoint(
+                        k + 1,
+                        params,
+                        opt_state,
+                        snapshot,
+                        best_params,
+                        best_cost,
+                        quiet,
+                        skipped,
+                        problem,
+                    )  # fmt: skip
+                )
+    # Score the last parameters too (the loop scores each step's parameters before the update).
+    final_value, final_lost = evaluate(params)
+    if final_value < best_cost:
+        best_cost, best_params = final_value, params
+    best_lost = final_lost if best_params is params else evaluate(best_params)[1]
+    if "divergence" in history and history["divergence"]:
+        start_lost = history["divergence"][0]
+    else:
+        start_lost = evaluate(start)[1]
+    initial = history["cost"][0] if history["cost"] else final_value
+    if stop is None:
+        stop = (
+            f"converged (cost flat within rtol={rtol:g} for {patience} steps)"
+            if converged
+            else f"stopped after {steps} steps"
+        )
+    msg = f"{stop}; cost {initial:.4g} -> {best_cost:.4g}"
+    if not np.isfinite(best_cost):
+        msg += "; no gains met had a finite cost, so these are the start gains"
+    if start_lost is not None and (start_lost > 0 or best_lost > 0):
+        msg += "; the start gains diverge" if start_lost > 0 else "; the start gains do not diverge"
+        msg += (
+            f", the returned ones do too (they lose {best_lost:.0%} of the horizon)"
+            if best_lost > 0
+            else ", the returned ones do not"
+        )
+    return TuneResult(
+        gains=Gains(**vars(_exp_gains(best_params))),  # validated: finite and > 0
+        history={k: np.asarray(v) for k, v in history.items()},
+        initial_cost=float(initial),
+        final_cost=float(best_cost),
+        converged=converged,
+        message=msg,
+        skipped=skipped,
+        start_diverged=None if start_lost is None else start_lost > 0,
+        diverged=None if best_lost is None else best_lost > 0,
+    )
+
+
+def _checked_resume(resume, problem: str | None, fresh_state, names) -> TuneCheckpoint:
+    """``resume`` with its optimiser state restored; ``ValueError`` unless it is a checkpoint
+    of this problem, optimiser and history."""
+    if not isinstance(resume, TuneCheckpoint):
+        raise ValueError(f"resume must be a TuneCheckpoint or None, got {type(resume).__name__}")
+    if resume.problem is not None and resume.problem != problem:
+        raise ValueError(
+            "resume: the checkpoint belongs to another problem: the objective's fingerprint "
+            "differs (for dajax.objective: the system, scenario, model, weights, cost, scheme "
+            "or noise key) or the optimiser does"
+        )
+    state = resume.opt_state
+    if isinstance(state, StoredTree):
+        state = state.restore(
+            fresh_state, "resume: the checkpoint was written by another optimiser"
+        )
+    elif jax.tree.structure(state) != jax.tree.structure(fresh_state):
+        raise ValueError("resume: the checkpoint was written by another optimiser")
+    if not isinstance(resume.history, dict) or set(resume.history) != set(names):
+        raise ValueError(
+            f"resume: the checkpoint's history has columns {sorted(resume.history)}, this "
+            f"objective's are {sorted(names)}"
+        )
+    return resume._replace(opt_state=state)
+
+
+def _linesearch_steps(opt_state) -> int:
+    found = optax.tree_utils.tree_get(opt_state, "num_linesearch_steps", default=0)
+    return int(found)
+
+
+def _record(history, value, aux, gnorm, evaluations):
+    history["cost"].append(value)
+    for name in history:
+        if name not in ("cost", *BOOKKEEPING):
+            history[name].append(float(aux[name]))
+    history["grad_norm"].append(gnorm)
+    history["evaluations"].append(evaluations)

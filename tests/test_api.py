@@ -1,0 +1,178 @@
+"""The shape of the library: a flat public namespace, modules named for what they hold, one
+direction of imports, and user-defined follower laws."""
+
+import ast
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import dajax
+
+PACKAGE = Path(dajax.__file__).resolve().parent
+
+
+def _imports(path: Path) -> set[str]:
+    """The dajax modules a source file imports, at any depth (function-level included)."""
+    tree = ast.parse(path.read_text())
+    found = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level == 1:  # from .x import y / from . import y
+                base = node.module
+                found |= {base} if base else {alias.name for alias in node.names}
+            elif node.module and node.module.split(".")[0] == "dajax":
+                rest = node.module.split(".")[1:]
+                found |= {rest[0]} if rest else {alias.name for alias in node.names}
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                parts = alias.name.split(".")
+                if parts[0] == "dajax" and len(parts) > 1:
+                    found.add(parts[1])
+    return {m.split(".")[0] for m in found}
+
+
+def import_graph() -> dict[str, set[str]]:
+    modules = {p.stem for p in PACKAGE.glob("*.py")}
+    graph = {}
+    for path in PACKAGE.glob("*.py"):
+        if path.stem == "__init__":
+            continue
+        graph[path.stem] = (_imports(path) & modules) - {"__init__"}
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]):
+    """A list of modules forming an import cycle, or None."""
+    state = {}
+
+    def visit(node, stack):
+        state[node] = "open"
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == "open":
+                return [*stack[stack.index(nxt) :], nxt] if nxt in stack else [node, nxt]
+            if nxt not in state:
+                cycle = visit(nxt, [*stack, nxt])
+                if cycle:
+                    return cycle
+        state[node] = "done"
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            cycle = visit(node, [node])
+            if cycle:
+                return cycle
+    return None
+
+
+def test_no_import_cycle_in_the_package():
+    graph = import_graph()
+    assert {"tuning", "robust", "runs", "objectives", "simulation"} <= set(graph)
+    assert find_cycle(graph) is None, find_cycle(graph)
+    # No module imports the package itself (that is how a cycle through __init__ hides).
+    for path in PACKAGE.glob("*.py"):
+        if path.stem != "__init__":
+            tree = ast.parse(path.read_text())
+            for node in ast.walk(tree):
+                if isinstance(node, ast.ImportFrom) and node.level == 1 and not node.module:
+                    pytest.fail(f"{path.name} imports from the package itself")
+    assert "dajax" not in {m for deps in graph.values() for m in deps}
+    # the reference oracle stays independent of the package
+    assert graph["reference"] == set()
+
+
+def test_the_cycle_finder_finds_a_cycle():
+    assert find_cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert find_cycle({"a": {"b"}, "b": set()}) is None
+    # a function-level import counts
+    source = "def f():\n    from .tuning import tune\n"
+    tree = ast.parse(source)
+    node = next(n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom))
+    assert node.level == 1 and node.module == "tuning"
+
+
+def test_public_names_are_flat_and_modules_never_share_a_function_name():
+    for name in dajax.__all__:
+        assert hasattr(dajax, name), name
+    for name in (
+        "rollout", "cost", "cost_terms", "tune", "sweep", "robust_tune", "sample_systems",
+        "evaluate_on_plants", "objective", "robust_objective", "initial_state", "TuneResult",
+        "SweepResult", "PlantReport", "TuneCheckpoint", "SweepCheckpoint", "Trajectory",
+        "FOLLOWER_LAWS",
+    ):  # fmt: skip
+        assert name in dajax.__all__, name
+        assert callable(getattr(dajax, name)) or isinstance(getattr(dajax, name), dict)
+    modules = {p.stem for p in PACKAGE.glob("*.py")}
+    assert not modules & set(dajax.__all__), modules & set(dajax.__all__)
+
+
+def test_no_pickle_in_the_package():
+    for path in PACKAGE.glob("*.py"):
+        assert "pickle" not in path.read_text(), path.name
+
+
+# A follower law written by a user from public parts only: the paper's position/position law
+# (tau_a = H_a J_a^-1 P* + b_a), in the same operations as the built-in one.
+def my_position_law(model, gains, w_d, v, m):
+    H_a, b_a = dajax.follower_dynamics(model, m.q_a, m.qd_a)
+    J_a = dajax.pose_jacobian(model.follower.lengths, m.q_a)
+    J_c = dajax.contact_jacobian(model, m.q_b)
+    dx = dajax.contact_offset(model, m.q_a, m.q_b)
+    dxd = jnp.sum(J_a * m.qd_a, axis=-1) - jnp.sum(J_c * m.qd_b, axis=-1)
+    P = -gains.K_pf * (model.K_pp * dx - w_d) - gains.K_df * model.K_pp * dxd
+    fb = jnp.sum(H_a * jnp.linalg.solve(J_a, P), axis=-1)
+    return fb + b_a, fb
+
+
+def test_a_user_law_equal_to_a_built_in_one_gives_its_trajectory():
+    scheme = "position_position"
+    system, gains = dajax.paper_system(scheme), dajax.paper_gains("underdamped", scheme)
+    scenario = dajax.paper_scenario(horizon=0.3, motion_time=0.3)
+    built_in = dajax.rollout(system, gains, scenario, scheme)
+    # The table's own entry, passed as a callable, is the built-in exactly.
+    same = dajax.rollout(system, gains, scenario, dajax.FOLLOWER_LAWS[scheme])
+    for field, a, b in zip(dajax.Trajectory._fields, built_in, same):
+        np.testing.assert_array_equal(a, b, err_msg=field)
+    # A law written from the public parts agrees to rounding (its 3x3 solve is LAPACK's,
+    # the built-in's a closed form).
+    mine = dajax.rollout(system, gains, scenario, my_position_law)
+    for field, a, b in zip(dajax.Trajectory._fields, built_in, mine):
+        scale = max(1.0, float(np.max(np.abs(np.asarray(a, float)))))
+        np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * scale, err_msg=field)
+    # ... and it tunes like any scheme.
+    objective = dajax.objective(system, scenario, my_position_law)
+    value, _ = objective(gains)
+    np.testing.assert_allclose(value, dajax.cost(built_in, w_d=scenario.w_d), rtol=1e-9)
+    grad = jax.grad(lambda g: objective(g)[0])(gains)
+    assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(grad))
+
+
+def test_bad_follower_laws_are_refused():
+    system, gains, scenario = (
+        dajax.paper_system(),
+        dajax.paper_gains("critical"),
+        dajax.paper_scenario(),
+    )
+    for bad in ("hybrid", 3, None):
+        with pytest.raises(ValueError, match="unknown scheme"):
+            dajax.rollout(system, gains, scenario, bad)
+
+
+def test_initial_state_is_the_first_row_of_a_rollout():
+    for scheme in ("force_position", "position_position"):
+        system, scenario = (
+            dajax.paper_system(scheme),
+            dajax.paper_scenario(horizon=0.01, motion_time=0.01),
+        )
+        start = dajax.initial_state(system, scenario)
+        tr = dajax.rollout(system, dajax.paper_gains("critical", scheme), scenario, scheme)
+        np.testing.assert_array_equal(
+            start.x, np.concatenate([tr.q_a[0], tr.qd_a[0], tr.q_b[0], tr.qd_b[0]])
+        )
+        np.testing.assert_array_equal(start.q_ref_start, tr.q_ref[0])
+        np.testing.assert_allclose(start.q_ref_end, tr.q_ref[-1], rtol=0, atol=1e-12)
+    with pytest.raises(ValueError, match="out of reach"):
+        dajax.initial_state(dajax.paper_system(), dajax.paper_scenario(x_end=(5.0, 0.0, 0.0)))
