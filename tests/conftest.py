@@ -52,6 +52,8 @@ def random_system():
 
 
 def pytest_collection_modifyitems(items):
-    """Start the slowest tests (the notebooks, several minutes each) first, so that with
-    pytest-xdist they do not leave one worker busy at the end while the others idle."""
+    """Start the slowest tests (the notebooks, up to two minutes each in quick mode) first, so
+    that with pytest-xdist they do not leave one worker busy at the end while the others idle.
+    (They also compile first, and the tests that share their problems load those from the
+    compilation cache.)"""
     items.sort(key=lambda item: "test_notebook_runs" not in item.nodeid)

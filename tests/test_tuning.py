@@ -15,6 +15,7 @@ import pytest
 import dajax
 from dajax import CostWeights, cost, cost_terms, damping_grid, stack_gains, sweep, tune
 
+# (also the quick scenario of notebooks/02_gradient_tuning.ipynb, which shares its compiled step)
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
 
 
