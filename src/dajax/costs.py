@@ -56,6 +56,13 @@ class CostWeights:
                 )
 
 
+def lost_fraction(trajectory) -> jax.Array:
+    """The fraction of the horizon lost to divergence (scalar; 0 for a clean run)."""
+    n = trajectory.t.shape[0]
+    lost = jnp.where(trajectory.diverged, (n - jnp.maximum(trajectory.diverged_step, 0)) / n, 0.0)
+    return lost.astype(trajectory.t.dtype)
+
+
 def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict[str, jax.Array]:
     """Each unweighted term of the cost, as a dict of scalars (see :data:`TERMS`).
 
@@ -73,10 +80,8 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
     dp = tr.x_obj[:, :2] - tr.x_obj_ref[:, :2]
     dphi = tr.x_obj[:, 2] - tr.x_obj_ref[:, 2]
     dw = tr.wrench if w_d is None else tr.wrench - w_d
-    n = tr.t.shape[0]
     fb = jnp.concatenate([tr.tau_fb_a, tr.tau_fb_b], axis=1)
     fb_rate = jnp.diff(fb, axis=0) / (tr.t[1] - tr.t[0])
-    lost = jnp.where(tr.diverged, (n - jnp.maximum(tr.diverged_step, 0)) / n, 0.0)
     return {
         "tracking": jnp.mean(jnp.sum(dp**2, axis=1)) / weights.position_scale**2
         + jnp.mean(dphi**2) / weights.orientation_scale**2,
@@ -85,7 +90,7 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
         "effort": jnp.mean(jnp.sum(tr.tau_fb_a**2 + tr.tau_fb_b**2, axis=1))
         / weights.torque_scale**2,
         "torque_rate": jnp.mean(jnp.sum(fb_rate**2, axis=1)) / weights.torque_rate_scale**2,
-        "divergence": lost.astype(tr.t.dtype),
+        "divergence": lost_fraction(tr),
     }
 
 

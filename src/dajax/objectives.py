@@ -18,7 +18,7 @@ import jax.numpy as jnp
 from ._pytree import pytree_dataclass
 from ._validate import check_type
 from .controllers import follower_law
-from .costs import CostWeights, check_weights, cost_terms, weighted_sum
+from .costs import CostWeights, check_weights, cost_terms, lost_fraction, weighted_sum
 from .gains import Gains
 from .runs import fingerprint
 from .scenario import Scenario
@@ -41,13 +41,6 @@ class Evaluation(NamedTuple):
     terms: dict
     diverged: jax.Array
     diverged_step: jax.Array
-
-
-def lost_fraction(trajectory) -> jax.Array:
-    """The fraction of the horizon lost to divergence, (scalar, 0 for a clean run)."""
-    n = trajectory.t.shape[0]
-    lost = jnp.where(trajectory.diverged, (n - jnp.maximum(trajectory.diverged_step, 0)) / n, 0.0)
-    return lost.astype(trajectory.t.dtype)
 
 
 def _custom_cost(cost: Callable, trajectory) -> tuple[jax.Array, dict]:
