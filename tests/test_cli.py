@@ -148,3 +148,22 @@ def test_bad_gains_file_is_a_clear_error(tmp_path, gains, message, run_cli):
     proc = run_cli("simulate", "--gains", str(path), "--horizon", "0.1")
     assert proc.returncode == 2
     assert message in proc.stderr and "Traceback" not in proc.stderr
+
+
+def test_an_old_format_checkpoint_is_never_loaded_and_is_kept(tmp_path, run_cli):
+    """A run folder from an older dajax holds checkpoint_<label>.pkl: resuming says it will not
+    read it (such files can run code when loaded), starts that part afresh and keeps the file."""
+    out = tmp_path / "tune"
+    args = ("tune", "--horizon", "0.1", "--optimizer", "adam", "--steps", "1", "--preset",
+            "critical", "--schemes", "force_position", "--out", out, "--quiet")  # fmt: skip
+    first = run_cli(*args)
+    assert first.returncode == 0, first.stderr
+    (out / "result_force_position-critical.json").unlink()  # as if interrupted
+    (out / "checkpoint_force_position-critical.npz").unlink()
+    old = out / "checkpoint_force_position-critical.pkl"
+    old.write_bytes(b"cos\nsystem\n(S'echo this must never run'\ntR.")
+    again = run_cli("tune", "--resume", out, "--quiet")
+    assert again.returncode == 0, again.stderr
+    assert "old-format checkpoint, which this version never loads" in again.stderr
+    assert old.read_bytes().startswith(b"cos\nsystem")
+    assert (out / "result_force_position-critical.json").exists()

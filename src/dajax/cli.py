@@ -294,6 +294,13 @@ def _load_run_checkpoint(path: Path, kind, what: str):
     from .runs import load_checkpoint
 
     if not path.exists():
+        old = path.with_suffix(".pkl")
+        if old.exists():  # written by dajax before 0.2: a format that can execute code
+            print(
+                f"dajax: {old} is an old-format checkpoint, which this version never loads "
+                "(loading it could run code); starting that part afresh, the file is kept",
+                file=sys.stderr,
+            )
         return None
     try:
         return load_checkpoint(path, kind)
