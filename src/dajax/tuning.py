@@ -69,8 +69,8 @@ class TuneCheckpoint(NamedTuple):
     problem: str | None = None
 
     def to_arrays(self) -> tuple[dict, dict]:
-        opt = self.opt_state if isinstance(self.opt_state, StoredTree) else None
-        opt = StoredTree.of(self.opt_state) if opt is None else opt
+        opt = self.opt_state
+        opt = opt if isinstance(opt, StoredTree) else StoredTree.of(opt)
         arrays = {f"opt_state/{i}": leaf for i, leaf in enumerate(opt.leaves)}
         for which in ("params", "best_params"):
             for name in _GAIN_NAMES:
