@@ -163,9 +163,10 @@ def test_bad_follower_laws_are_refused():
 
 def test_initial_state_is_the_first_row_of_a_rollout():
     for scheme in ("force_position", "position_position"):
+        # (the move of the user-law test above, whose position_position rollout is reused)
         system, scenario = (
             dajax.paper_system(scheme),
-            dajax.paper_scenario(horizon=0.01, motion_time=0.01),
+            dajax.paper_scenario(horizon=0.3, motion_time=0.3),
         )
         start = dajax.initial_state(system, scenario)
         tr = dajax.rollout(system, dajax.paper_gains("critical", scheme), scenario, scheme)

@@ -14,14 +14,14 @@ def test_checkpointed_rollout_and_gradient_equal_plain_ones():
     scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
 
     def loss(g, chunk):
-        return cost(dajax.rollout(system, g, scenario, "force_position", grad_checkpoint=chunk))
+        tr = dajax.rollout(system, g, scenario, "force_position", grad_checkpoint=chunk)
+        return cost(tr), tr
 
-    plain = dajax.rollout(system, gains, scenario, "force_position")
-    chunked = dajax.rollout(system, gains, scenario, "force_position", grad_checkpoint=7)
+    # (the trajectory comes back as aux: one compiled program per chunking gives all three)
+    (v0, plain), g0 = jax.value_and_grad(loss, has_aux=True)(gains, None)
+    (v1, chunked), g1 = jax.value_and_grad(loss, has_aux=True)(gains, 7)
     for field, a, b in zip(dajax.Trajectory._fields, plain, chunked):
         np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=field)
-    v0, g0 = jax.value_and_grad(loss)(gains, None)
-    v1, g1 = jax.value_and_grad(loss)(gains, 7)
     assert float(v0) == float(v1)
     for a, b in zip(jax.tree.leaves(g0), jax.tree.leaves(g1)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=0)

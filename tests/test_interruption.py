@@ -3,8 +3,8 @@
 Each test signals a run once it has written its first checkpoint, checks that it exits
 cleanly (status, one line saying how to resume, nothing half-written), then resumes it while
 an uninterrupted twin runs alongside, and compares every result file with the twin's, byte
-for byte. The processes share a persistent compilation cache (in the test's temporary
-folder), so the second and third compile less; it changes no result.
+for byte. The processes share a persistent compilation cache (the suite's, else one in the
+test's temporary folder), so the second and third compile less; it changes no result.
 """
 
 import json
@@ -25,9 +25,10 @@ SWEEP = "sweep --horizon 0.2 --n-omega 20 --n-zeta 20 --chunk-size 2"
 
 
 def _start(args: str, *extra, cache):
+    # (the suite's cache when conftest set one: test_cli.py compiles this tune problem too)
     env = dict(
         os.environ,
-        JAX_COMPILATION_CACHE_DIR=str(cache),
+        JAX_COMPILATION_CACHE_DIR=os.environ.get("JAX_COMPILATION_CACHE_DIR", str(cache)),
         JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS="0",
         JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES="0",
     )

@@ -59,20 +59,21 @@ def test_risk_measures():
 
 
 def test_robust_tuning_lowers_the_mean_cost_over_the_plants_it_evaluates_consistently():
+    # (notebook 04's quick problem, a 0.5 s move on 2 plants: its compiled step is reused)
     nominal = dajax.paper_system()
-    scenario = dajax.paper_scenario(horizon=0.1, motion_time=0.1)
-    plants = sample_systems(nominal, jax.random.key(3), 4, SPREAD)
+    scenario = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
+    plants = sample_systems(nominal, jax.random.key(3), 2, SPREAD)
     start = dajax.paper_gains("critical")
     before = evaluate_on_plants(plants, start, scenario, "force_position", model=nominal)
     # Each plant's cost equals a plain rollout of that plant with the nominal model.
-    for i in range(4):
+    for i in range(2):
         plant = jax.tree.map(lambda x, i=i: x[i], plants)
         tr = dajax.rollout(plant, start, scenario, "force_position", model=nominal)
         np.testing.assert_allclose(before.cost[i], float(cost(tr, w_d=scenario.w_d)), rtol=1e-10)
     result = robust_tune(plants, start, scenario, "force_position", model=nominal, steps=6)
     np.testing.assert_allclose(result.initial_cost, before.mean, rtol=1e-10)
     after = evaluate_on_plants(plants, result.gains, scenario, "force_position", model=nominal)
-    assert after.mean < 0.8 * before.mean  # 6 L-BFGS steps on a 0.1 s move: measured 0.753
+    assert after.mean < 0.3 * before.mean  # 6 L-BFGS steps on a 0.5 s move: measured 0.193
     np.testing.assert_allclose(result.final_cost, after.mean, rtol=1e-10)
 
 

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax import CostWeights, cost, cost_terms, damping_grid, stack_gains, sweep, tune
+from dajax import CostWeights, cost, cost_terms, damping_grid, stack_gains, sweep, tune, tuning
 
 # (also the quick scenario of notebooks/02_gradient_tuning.ipynb, which shares its compiled step)
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
@@ -193,7 +193,9 @@ def test_adam_tuner_lowers_the_cost_at_every_step():
 
 
 def test_tune_minimises_a_plain_function_of_the_gains():
-    """Any differentiable function works; here the distance to known gains in log space."""
+    """Any differentiable function works; here the distance to known gains in log space. The
+    step compiles once for the whole run (a fresh optimiser state typed unlike the step's output
+    once compiled it twice)."""
     target = dajax.Gains.from_damping((7.0, 0.8), (33.0, 0.4))
 
     def distance(g):
@@ -202,7 +204,9 @@ def test_tune_minimises_a_plain_function_of_the_gains():
             for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(target))
         )
 
+    compiled = tuning._tune_step._cache_size()
     result = tune(distance, dajax.paper_gains("critical"), steps=30)
+    assert tuning._tune_step._cache_size() == compiled + 1
     assert result.final_cost < 1e-10 and result.converged
     for a, b in zip(jax.tree.leaves(result.gains), jax.tree.leaves(target)):
         np.testing.assert_allclose(a, b, rtol=1e-5)
@@ -219,7 +223,9 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     tune(objective, start, steps=2, **common, on_step=lambda ck: dajax.save_checkpoint(path, ck))
     loaded = dajax.load_checkpoint(path, dajax.TuneCheckpoint)
     assert loaded.step == 2
+    compiled = tuning._tune_step._cache_size()
     resumed = tune(objective, start, steps=4, **common, resume=loaded)
+    assert tuning._tune_step._cache_size() == compiled  # a loaded state is typed like a live one
     for name in ("K_pb", "K_db", "K_pf", "K_df"):
         np.testing.assert_array_equal(getattr(full.gains, name), getattr(resumed.gains, name))
     for key, values in full.history.items():

@@ -291,7 +291,9 @@ def tune(
         return float(value), (float(aux["divergence"]) if "divergence" in aux else None)
 
     start = _log_gains(init_gains)
-    fresh_state = tx.init(start)
+    # (with strong types: the step returns strongly typed scalars, and a weakly typed fresh
+    # state would compile the step a second time at step 2)
+    fresh_state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), tx.init(start))
     if resume is None:
         resume = TuneCheckpoint(
             0, start, fresh_state, {k: [] for k in names}, start, np.inf, 0, 0, problem
@@ -404,7 +406,12 @@ def _checked_resume(resume, problem: str | None, fresh_state, names) -> TuneChec
             f"resume: the checkpoint's history has columns {sorted(resume.history)}, this "
             f"objective's are {sorted(names)}"
         )
-    return resume._replace(opt_state=state)
+    # (as device arrays, like a live run's, so that the compiled step is reused as it is)
+    return resume._replace(
+        params=jax.tree.map(jnp.asarray, resume.params),
+        opt_state=jax.tree.map(jnp.asarray, state),
+        best_params=jax.tree.map(jnp.asarray, resume.best_params),
+    )
 
 
 def _linesearch_steps(opt_state) -> int:
