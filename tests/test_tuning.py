@@ -177,18 +177,18 @@ def test_lbfgs_tuner_lowers_the_cost_from_a_diverging_start():
 
 
 def test_adam_tuner_lowers_the_cost_at_every_step():
-    scenario = dajax.paper_scenario(horizon=0.2, motion_time=0.2)
-    scheme = "position_position"
+    # (the problem of the CLI's adam tune in test_cli.py and test_interruption.py: its
+    # compiled step is reused)
+    scenario = dajax.paper_scenario(horizon=0.1, motion_time=0.1)
     result = tune(
-        dajax.objective(dajax.paper_system(scheme), scenario, scheme),
-        dajax.paper_gains("overdamped", scheme),
+        dajax.objective(dajax.paper_system(), scenario, "force_position"),
+        dajax.paper_gains("overdamped"),
         steps=5,
         optimizer="adam",
-        learning_rate=0.1,
     )
     history = result.history["cost"]
     assert len(history) == 5 and np.all(np.diff(history) < 0), history
-    assert result.final_cost < 0.8 * result.initial_cost  # measured: about 0.55
+    assert result.final_cost < 0.85 * result.initial_cost  # measured: 0.79
     assert list(result.history["evaluations"]) == [1, 2, 3, 4, 5]
 
 
