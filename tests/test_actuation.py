@@ -46,20 +46,48 @@ def draws(key, scenario):
     return np.asarray(noise_draws(key, scenario.n_steps), float)
 
 
-def test_saturate_is_bounded_smooth_and_the_identity_without_a_limit():
-    tau = jnp.array([-400.0, 3.0, 250.0])
+def test_saturate_is_exact_below_the_knee_bounded_and_the_identity_without_a_limit():
     limit = jnp.array([50.0, 50.0, jnp.inf])
-    out = saturate(tau, limit)
-    np.testing.assert_allclose(out[:2], 50.0 * np.tanh(np.array([-8.0, 0.06])), rtol=1e-15)
-    assert float(out[2]) == 250.0
-    np.testing.assert_allclose(reference.saturate(tau, limit), np.asarray(out), rtol=1e-15)
+    # Exactly the command up to the knee (0.9 of the limit), on both sides of zero.
+    for t in (0.0, 1e-300, 3.0, 20.0, 44.999, 45.0):
+        for sign in (1.0, -1.0):
+            tau = jnp.array([sign * t, -sign * t, 250.0])
+            assert np.array_equal(np.asarray(saturate(tau, limit)), np.asarray(tau))
+    # Strictly inside the limit beyond the knee, monotone, and as the reference says.
+    tau = np.concatenate([np.linspace(-5e4, 5e4, 2001), np.geomspace(45.0, 5e7, 200)])
+    out = np.asarray(jax.vmap(lambda t: saturate(jnp.array([t, t, t]), limit))(tau))
+    assert np.all(np.abs(out[:, :2]) < 50.0) and np.array_equal(out[:, 2], tau)
+    assert np.all(np.diff(out[:2001, 0]) > 0)
+    for t, row in zip(tau[::50], out[::50]):
+        np.testing.assert_allclose(reference.saturate([t, t, t], limit), row, rtol=1e-14)
+    np.testing.assert_allclose(out[-1, 0], 50.0, rtol=1e-12)  # it approaches the limit
     # Reverse mode through an inf limit: finite, d/dtau = 1 and d/dlimit = 0 there.
+    tau = jnp.array([-400.0, 3.0, 250.0])
     d_tau, d_limit = jax.jacrev(saturate, argnums=(0, 1))(tau, limit)
     assert np.all(np.isfinite(d_tau)) and np.all(np.isfinite(d_limit))
-    np.testing.assert_allclose(np.diag(d_tau), [1 / np.cosh(8.0) ** 2, 1 / np.cosh(0.06) ** 2, 1.0])
-    u = np.array([-8.0, 0.06])
-    np.testing.assert_allclose(np.diag(d_limit)[:2], np.tanh(u) - u / np.cosh(u) ** 2)
-    assert float(d_limit[2, 2]) == 0.0
+    assert float(d_tau[2, 2]) == 1.0 and float(d_limit[2, 2]) == 0.0
+    assert float(d_tau[1, 1]) == 1.0 and float(d_limit[1, 1]) == 0.0  # below the knee
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_saturate_and_its_first_two_derivatives_are_continuous_at_the_knee(sign):
+    """From either side of the knee (45 N m of a 50 N m limit), the value, the slope (1) and
+    the curvature (0) agree, by finite differences of the values and by autodiff: C²."""
+
+    def f(t):  # the applied torque for a command t on the side ``sign`` of zero
+        return sign * saturate(jnp.array([sign * t, 0.0, 0.0]), jnp.full(3, 50.0))[0]
+
+    knee = 45.0
+    for side in (-1.0, 1.0):
+        x, h = knee + side * 1e-3, 1e-5
+        values = np.array([float(f(x - h)), float(f(x)), float(f(x + h))])
+        np.testing.assert_allclose(values[1], knee + side * 1e-3, atol=1e-9)  # value
+        np.testing.assert_allclose((values[2] - values[0]) / (2 * h), 1.0, atol=1e-6)  # slope
+        curvature = (values[2] - 2 * values[1] + values[0]) / h**2
+        assert abs(curvature) < 1e-3, curvature  # exact: 0 below, -1.2e-4 at 1 mN m above
+    grad, hess = jax.grad(f), jax.grad(jax.grad(f))
+    for x in (knee - 1e-9, knee + 1e-9):
+        assert abs(float(grad(x)) - 1.0) < 1e-12 and abs(float(hess(x))) < 1e-9
 
 
 def test_torque_limits_match_the_reference_bound_the_torques_and_vanish_when_huge():
@@ -76,16 +104,9 @@ def test_torque_limits_match_the_reference_bound_the_torques_and_vanish_when_hug
         commanded = np.max(np.abs(np.asarray(getattr(free, name))), axis=0)
         assert np.all(peak[finite] < limit[finite]), name
         assert np.all(commanded[finite] > limit[finite]), name  # the limits do bite
+    # Limits that no torque reaches 0.9 of change nothing: the run is the free one exactly.
     huge = dataclasses.replace(system, tau_max_a=1e9, tau_max_b=1e9)
-    tr_huge = dajax.rollout(huge, gains, SCENARIO, "force_position")
-    # tanh(u) = u (1 - u^2/3 + ...): at |u| < 1e-7 the saturation changes a torque by less
-    # than 1e-14 relative, so only rounding (measured: 2e-15 of the size) separates the runs.
-    for name, a, b in zip(dajax.Trajectory._fields, tr_huge, free):
-        b = np.asarray(b, float)
-        scale = max(1.0, float(np.max(np.abs(b))))
-        np.testing.assert_allclose(
-            np.asarray(a, float), b, rtol=0, atol=1e-13 * scale, err_msg=name
-        )
+    assert_equal(dajax.rollout(huge, gains, SCENARIO, "force_position"), free)
 
 
 def test_noise_matches_the_reference_and_is_reproducible_by_key():

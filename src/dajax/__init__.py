@@ -40,6 +40,7 @@ from .robust import (
 from .runs import load_checkpoint, save_checkpoint
 from .scenario import Scenario, paper_scenario
 from .simulation import (
+    SATURATION_KNEE,
     InitialState,
     Trajectory,
     closed_loop_field,
@@ -111,6 +112,7 @@ __all__ = [
     "sample_systems",
     "save_checkpoint",
     "saturate",
+    "SATURATION_KNEE",
     "stack_gains",
     "sweep",
     "total_energy",

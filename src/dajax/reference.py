@@ -698,14 +698,23 @@ def _state_derivative(plant: _System, x: np.ndarray, pt: _Terms, tau_a, tau_b) -
 
 
 def saturate(tau, tau_max) -> np.ndarray:
-    """Torque (3,) N m that motors with limits ``tau_max`` (3,) deliver for a command ``tau``:
-    ``tau_max tanh(tau / tau_max)`` for each joint with a finite limit, ``tau`` where it is inf.
-    """
+    """Torque (3,) N m that motors with limits ``tau_max`` (3,) deliver for a command ``tau``.
+
+    Per joint with a finite limit L: commands up to 0.9 L in magnitude pass as they are; a
+    larger one, e = |tau| - 0.9 L beyond the knee, gives 0.9 L + e / sqrt(1 + (e / (0.1 L))^2)
+    with the command's sign (slope 1 and no curvature at the knee, never reaching L). A joint
+    whose limit is inf passes its command."""
     out = _f64(tau).copy()
     tau_max = _f64(tau_max)
     for j in range(3):
-        if math.isfinite(tau_max[j]):
-            out[j] = tau_max[j] * math.tanh(out[j] / tau_max[j])
+        limit = tau_max[j]
+        if not math.isfinite(limit):
+            continue
+        excess = abs(out[j]) - 0.9 * limit
+        if excess > 0:
+            out[j] = math.copysign(
+                0.9 * limit + excess / math.sqrt(1.0 + (excess / (0.1 * limit)) ** 2), out[j]
+            )
     return out
 
 

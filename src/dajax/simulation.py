@@ -215,13 +215,26 @@ def _plant_rates(system: DualArm, x: jax.Array, tau_a, tau_b, contact) -> jax.Ar
     return jnp.concatenate([qd_a, qdd_a, qd_b, qdd_b])
 
 
+#: Knee of the actuator saturation, as a fraction of the limit: torques up to
+#: ``SATURATION_KNEE * tau_max`` in magnitude pass unchanged.
+SATURATION_KNEE = 0.9
+
+
 def saturate(tau: jax.Array, tau_max: jax.Array) -> jax.Array:
-    """Smooth actuator saturation ``tau_max tanh(tau / tau_max)`` [N m], elementwise (3,);
-    the identity where ``tau_max`` is inf, and then inf never enters the arithmetic, so
-    values and gradients stay finite."""
+    """Actuator saturation [N m], elementwise (3,). With the knee ``k = 0.9 tau_max``
+    (:data:`SATURATION_KNEE`): the identity for ``|tau| <= k``; beyond it
+    ``sign(tau) (k + w u / sqrt(1 + u^2))`` with ``w = tau_max - k`` and ``u = (|tau| - k) / w``,
+    which meets the identity at the knee in value, slope (1) and curvature (0), so the law is
+    twice continuously differentiable, and stays below ``tau_max``, approaching it as
+    ``tau_max - w / (2 u^2)``. The identity where ``tau_max`` is inf; inf then never enters
+    the arithmetic, so values and gradients stay finite."""
     unlimited = jnp.isinf(tau_max)
     safe = jnp.where(unlimited, 1.0, tau_max)
-    return jnp.where(unlimited, tau, safe * jnp.tanh(tau / safe))
+    knee = SATURATION_KNEE * safe
+    width = safe - knee
+    u = (jnp.abs(tau) - knee) / width
+    beyond = jnp.sign(tau) * (knee + width * u / jnp.sqrt(1.0 + u * u))
+    return jnp.where(unlimited | (u <= 0), tau, beyond)
 
 
 #: Width of one noise draw: the blocks (q_a, qd_a, q_b, qd_b, w, w_rate) of a Measurement.

@@ -89,7 +89,8 @@ class DualArm:
     gravity: magnitude [m/s^2] along -y, scalar (0 is allowed).
     tau_max_a, tau_max_b: the follower's and the leader's per-joint torque limits [N m],
     shape (3,) (a scalar is broadcast), each > 0; inf (the default) is unlimited. The motors
-    deliver ``tau_max tanh(tau / tau_max)`` of a commanded ``tau``. Only the plant's limits
+    deliver a commanded ``tau`` exactly up to 0.9 ``tau_max`` in magnitude and saturate
+    smoothly (C², below ``tau_max``) beyond (``dajax.simulation.saturate``). Only the plant's limits
     act; a controller model's are ignored (the controllers do not know them).
     """
 
