@@ -5,7 +5,14 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dajax.kinematics import end_pose, inverse_kinematics, pose_jacobian, pose_jdot_qdot, solve_pose
+from dajax.kinematics import (
+    end_pose,
+    inverse_kinematics,
+    joint_positions,
+    pose_jacobian,
+    pose_jdot_qdot,
+    solve_pose,
+)
 
 LENGTHS = jnp.array([1.0, 0.8, 0.5])
 BASE = jnp.array([0.3, -0.2])
@@ -19,6 +26,19 @@ def test_jacobian_and_jdot_match_autodiff():
         np.testing.assert_allclose(pose_jacobian(LENGTHS, q), J_auto, atol=1e-14)
         jdot = jax.jvp(lambda x: pose_jacobian(LENGTHS, x), (q,), (qd,))[1] @ qd
         np.testing.assert_allclose(pose_jdot_qdot(LENGTHS, q, qd), jdot, atol=1e-13)
+
+
+def test_joint_positions_are_the_ends_of_the_partial_chains():
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        q = jnp.asarray(rng.uniform(-3, 3, 3))
+        points = joint_positions(LENGTHS, BASE, q)
+        assert points.shape == (4, 2)
+        np.testing.assert_array_equal(points[0], BASE)
+        for j in range(1, 4):  # joint j + 1 (the tip for j = 3) ends the first j links
+            np.testing.assert_allclose(
+                points[j], end_pose(LENGTHS[:j], BASE, q[:j])[:2], rtol=0, atol=1e-15
+            )
 
 
 @pytest.mark.parametrize("reach_right", [True, False])

@@ -23,7 +23,7 @@ from .gains import (
     implied_damping,
     paper_gains,
 )
-from .kinematics import pose_jacobian, pose_jdot_qdot
+from .kinematics import joint_positions, pose_jacobian, pose_jdot_qdot
 from .metrics import trajectory_metrics
 from .objectives import Evaluation, Objective, objective
 from .robust import (
@@ -96,6 +96,7 @@ __all__ = [
     "force_position_threshold",
     "implied_damping",
     "initial_state",
+    "joint_positions",
     "leader_dynamics",
     "load_checkpoint",
     "noise_draws",

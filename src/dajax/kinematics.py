@@ -22,6 +22,15 @@ def end_pose(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Array:
     return jnp.concatenate([p, theta[-1:]])
 
 
+def joint_positions(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Array:
+    """Positions [m] of the chain's base, of each joint after it and of its end point, in
+    order along the chain, shape (n + 1, 2): for a 3R arm the base (joint 1), joints 2
+    and 3, and the tip. The last row is the position part of :func:`end_pose`."""
+    theta = jnp.cumsum(q)
+    links = lengths[:, None] * jnp.stack([jnp.cos(theta), jnp.sin(theta)], axis=1)
+    return base + jnp.concatenate([jnp.zeros_like(links[:1]), jnp.cumsum(links, axis=0)])
+
+
 def pose_jacobian(lengths: jax.Array, q: jax.Array) -> jax.Array:
     """d(end pose)/dq, shape (3, n); column k sums the links from k outwards."""
     theta = jnp.cumsum(q)

@@ -3,7 +3,8 @@
 Every function takes plain arrays or :class:`~dajax.Trajectory` objects (JAX or NumPy,
 float32 or float64) and returns a :class:`matplotlib.figure.Figure`. Figures are built with
 the object-oriented API only: no pyplot, no backend selection, nothing is shown. Use
-:func:`save_figure` to write one to PNG.
+:func:`save_figure` to write one to PNG. :func:`animate` and :func:`save_animation` (from
+:mod:`dajax.animation`) make and write an animation of the arms (GIF or MP4).
 
 matplotlib is imported when the first figure is made, so ``import dajax.plot`` is cheap.
 """
@@ -17,6 +18,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .animation import ArmsAnimation, animate, save_animation
 from .runs import atomic_write_bytes
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -25,8 +27,11 @@ if TYPE_CHECKING:  # pragma: no cover
     from .simulation import Trajectory
 
 __all__ = [
+    "ArmsAnimation",
+    "animate",
     "before_after_figure",
     "damping_comparison_figure",
+    "save_animation",
     "save_figure",
     "sweep_heatmap",
     "trajectory_figure",

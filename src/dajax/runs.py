@@ -8,6 +8,7 @@ document; object arrays are refused when read, so loading a run folder executes 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import dataclasses
 import io
@@ -30,20 +31,29 @@ def atomic_write_text(path, text: str) -> Path:
 def atomic_write_bytes(path, data: bytes) -> Path:
     """Write ``data`` to ``path`` through a temporary file and ``os.replace``: a reader sees
     the old file or the new one, never a part."""
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return Path(path)
+
+
+@contextlib.contextmanager
+def atomic_path(path, suffix: str = ".tmp"):
+    """A temporary path beside ``path`` (its name ends with ``suffix``) for a writer that
+    wants a file name. When the block ends, the file is synced and moved onto ``path`` with
+    ``os.replace``; if the block raises, it is removed and ``path`` is left as it was."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
     try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
+        yield Path(tmp)
+        with open(tmp, "r+b") as f:  # (a writer may have closed it unsynced)
             os.fsync(f.fileno())
         os.chmod(tmp, 0o644)  # (mkstemp makes it private)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return path
 
 
 def to_jsonable(obj):
