@@ -1,36 +1,33 @@
-"""A minimal progress bar on stderr (no dependency); silent when disabled."""
+"""Progress bars: ``tqdm.auto``, so a notebook gets a widget and a terminal a text bar."""
 
 from __future__ import annotations
 
-import sys
-import time
-
 
 class Progress:
-    """``with Progress(total, "sweep") as bar: bar.update(n)``; prints to stderr."""
+    """``with Progress(total, "sweep") as bar: bar.update(n, note)``: a tqdm bar of ``total``
+    steps labelled ``label``, on ``stream`` (default stderr), with the latest ``note`` after
+    the counts; nothing at all when not ``enabled``."""
 
     def __init__(self, total: int, label: str, enabled: bool = True, stream=None):
-        self.total, self.label, self.enabled = max(int(total), 1), label, enabled
-        self.done, self.start = 0, time.perf_counter()
-        self.stream = sys.stderr if stream is None else stream
+        self.bar = None
+        if enabled:
+            # (imported here: in Jupyter its import picks the widget, or warns that
+            # ipywidgets is missing, and a silent run need not hear that)
+            from tqdm.auto import tqdm
+
+            self.bar = tqdm(total=max(int(total), 1), desc=label, file=stream)
 
     def update(self, n: int = 1, note: str = "") -> None:
-        self.done = min(self.done + n, self.total)
-        if not self.enabled:
+        if self.bar is None:
             return
-        frac = self.done / self.total
-        bar = "#" * int(30 * frac)
-        elapsed = time.perf_counter() - self.start
-        self.stream.write(
-            f"\r{self.label} [{bar:<30}] {self.done}/{self.total} {elapsed:6.1f}s {note}"
-        )
-        self.stream.flush()
+        if note:
+            self.bar.set_postfix_str(note, refresh=False)
+        self.bar.update(n)
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc):
-        if self.enabled:
-            self.stream.write("\n")
-            self.stream.flush()
+        if self.bar is not None:
+            self.bar.close()
         return False
