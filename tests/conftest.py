@@ -9,6 +9,7 @@ compile.
 
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import pytest
@@ -49,6 +50,29 @@ def random_system():
         K_pp=(800.0, 1200.0, 80.0),
         gravity=9.0,
     )
+
+
+class Completed(NamedTuple):
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """``run_cli(*args)``: ``dajax args`` run in-process (``main(argv)``), its exit status and
+    its captured stdout and stderr."""
+    from dajax.cli import main
+
+    def run(*args):
+        try:
+            code = main([str(a) for a in args])
+        except SystemExit as stop:  # argparse's own errors
+            code = stop.code
+        out = capsys.readouterr()
+        return Completed(code, out.out, out.err)
+
+    return run
 
 
 def pytest_collection_modifyitems(items):

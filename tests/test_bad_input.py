@@ -27,6 +27,7 @@ import numpy as np
 import pytest
 
 import dajax
+from dajax import plot
 from dajax.cli import main
 
 ARM = dict(lengths=(1.0, 1.0, 0.5), masses=(2.0, 2.0, 1.0), inertias=(0.2, 0.2, 0.1), base=(0, 0))
@@ -62,6 +63,8 @@ NS = dict(
     FP="force_position",
     OBJ=dajax.objective(SYSTEM, SC, "force_position"),
     PLANTS=dajax.sample_systems(SYSTEM, jax.random.key(0), 2),
+    plot=plot,
+    TR=dajax.rollout(SYSTEM, G, SC, "force_position"),
 )
 
 
@@ -260,6 +263,19 @@ API = [
     ("evaluate_on_plants keys for 1 of 2 plants", "dajax.evaluate_on_plants(PLANTS, G, SC, FP, keys=jax.random.split(jax.random.key(0), 1))", ValueError, r"keys must hold one key per plant \(2\), got shape \(1,\)"),
     ("robust_tune of one system", "dajax.robust_tune(SYSTEM, G, SC, FP)", ValueError, r"plants must be a batched DualArm .*, got leading sizes"),
     ("robust_tune unknown risk", "dajax.robust_tune(PLANTS, G, SC, FP, risk='max')", ValueError, r"unknown risk measure 'max'; valid: mean, cvar, worst"),
+    # animations (TR: a rollout of SYSTEM over SC)
+    ("animate a trajectory of another payload", "plot.animate(replace(SYSTEM, payload=Payload(length=0.3, mass=0.5, inertia=0.04)), TR)", ValueError, r"trajectory 'rollout' is not a rollout of this system: at sample 0, its x_obj \(the object centre\) is 83 mm from what the system's kinematics give for its joint angles \(tolerance 0.1 mm\)"),
+    ("animate a trajectory of another stiffness", "plot.animate(replace(SYSTEM, K_pp=(500.0, 500.0, 50.0)), TR)", ValueError, r"trajectory 'rollout' is not a rollout of this system: at sample 0, its wrench / K_pp \(the contact deflection\) is 14.14 mm from"),
+    ("animate a trajectory without samples", "plot.animate(SYSTEM, jax.tree.map(lambda x: x[:0] if x.ndim else x, TR))", ValueError, r"trajectory 'rollout' has no samples \(t has shape \(0,\)\): there is no frame to draw"),
+    ("animate a batch of rollouts", "plot.animate(SYSTEM, jax.tree.map(lambda x: x[None], TR))", ValueError, r"trajectory 'rollout': t must be 1-D \(one rollout\), got shape \(1, 51\)"),
+    ("animate rollouts sampled apart", "plot.animate(SYSTEM, [TR, TR._replace(t=2 * TR.t)])", ValueError, r"trajectory 'rollout 2' is sampled at other times than 'rollout 1' \(51 samples to 0.1 s, against 51 to 0.05 s\): overlaid rollouts need the same scenario"),
+    ("animate a string", "plot.animate(SYSTEM, 'TR')", ValueError, r"trajectory must be a Trajectory or a non-empty sequence of them, got str 'TR'"),
+    ("animate no trajectories", "plot.animate(SYSTEM, [])", ValueError, r"trajectory must be a Trajectory or a non-empty sequence of them, got list \[\]"),
+    ("animate one label for two", "plot.animate(SYSTEM, [TR, TR], labels=['tuned'])", ValueError, r"labels must be 2 string\(s\), one per trajectory, got \['tuned'\]"),
+    ("animate fps 0", "plot.animate(SYSTEM, TR, fps=0)", ValueError, r"fps must be a finite number > 0, got 0"),
+    ("animate system a string", "plot.animate('s', TR)", ValueError, r"system must be a DualArm, got str"),
+    ("save_animation to .png", "plot.save_animation(plot.animate(SYSTEM, TR), 'a.png')", ValueError, r"a.png: an animation is written as .gif or .mp4, by the file's suffix"),
+    ("save_animation of a figure", "plot.save_animation(plot.trajectory_figure(TR), 'a.gif')", ValueError, r"animation must be an ArmsAnimation \(from animate\), got Figure"),
     # checkpoint files (FILES)
     ("load_checkpoint: no such file", "dajax.load_checkpoint('missing.npz', TuneCheckpoint)", ValueError, r"no checkpoint at missing.npz"),
     ("load_checkpoint: truncated", "dajax.load_checkpoint('truncated.npz', TuneCheckpoint)", ValueError, r"corrupt checkpoint truncated.npz: truncated or damaged \(File is not a zip file\)"),
@@ -445,6 +461,14 @@ CLI = [
     ("tune --resume: checkpoint of another problem", "run: checkpoint of another problem", "tune --resume run --quiet", r"dajax tune: error: run/checkpoint_force_position-critical.npz: resume: the checkpoint belongs to another problem: the objective's fingerprint differs \(for dajax.objective: the system, scenario, model, weights, cost, scheme or noise key\) or the optimiser does; delete it to restart force_position-critical from its preset"),
     ("tune --resume: truncated result", "run: truncated result", "tune --resume run --quiet", r"dajax tune: error: corrupt run/result_force_position-critical.json \(Unterminated string .*\); delete it to redo force_position-critical"),
     ("tune --resume: result without costs", "run: result without costs", "tune --resume run --quiet", r"dajax tune: error: corrupt run/result_force_position-critical.json \(not an object with run, initial_cost, final_cost, before, after\); delete it to redo"),
+    ("animate: not a run folder", "none", "animate run", r"dajax animate: error: run: not a run folder \(no config.json\)"),
+    ("animate: a file as the run", "run: a file", "animate run", r"dajax animate: error: run: not a run folder \(no config.json\)"),
+    ("animate: a sweep run", "run: a sweep", "animate run", r"dajax animate: error: run: dajax animate takes a tune or a simulate run; this one's config.json's command is 'sweep'"),
+    ("animate: a tune run without gains yet", "sweep run: a tune", "animate run", r"dajax animate: error: run: the run has written no gains_\*.json yet"),
+    ("animate: a tune run of scheme 'hybrid'", "run: scheme 'hybrid'", "animate run", r"dajax animate: error: run: config.json's schemes must be a list of force_position, .*, got \['hybrid'\]"),
+    ("animate a run with a setting", "none", "animate run --horizon 1 --scheme position_position", r"dajax animate: error: run: a run is animated with its own settings \(its config.json\); drop --horizon --scheme"),
+    ("animate --fps 0", "none", "animate --fps 0", r"dajax animate: error: argument --fps: must be > 0, got 0"),
+    ("animate --gains: no such file", "none", "animate --gains gains.json", r"dajax animate: error: --gains gains.json: no such file"),
     ("sweep --resume: no run", "none", "sweep --resume run", r"dajax sweep: error: --resume run: not a sweep run folder \(no config.json\)"),
     ("sweep --resume: a tune run", "sweep run: a tune", "sweep --resume run", r"dajax sweep: error: --resume run: not a sweep run \(its config.json's command is 'tune'\)"),
     ("sweep --resume: an old sweep", "sweep run: no chunk_size", "sweep --resume run", r"dajax sweep: error: --resume run: config.json has no 'chunk_size'"),

@@ -2,30 +2,10 @@
 output captured); tests/test_interruption.py runs it in real subprocesses, for signals."""
 
 import json
-from typing import NamedTuple
 
 import pytest
 
-from dajax.cli import main
-
-
-class Completed(NamedTuple):
-    returncode: int
-    stdout: str
-    stderr: str
-
-
-@pytest.fixture
-def run_cli(capsys):
-    def run(*args):
-        try:
-            code = main([str(a) for a in args])
-        except SystemExit as stop:  # argparse's own errors
-            code = stop.code
-        out = capsys.readouterr()
-        return Completed(code, out.out, out.err)
-
-    return run
+# (run_cli, the fixture that runs the command line in-process, is in tests/conftest.py)
 
 
 def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
@@ -33,6 +13,7 @@ def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
     assert proc.returncode == 0, proc.stderr
     assert "[critical]" in proc.stdout and "tracking_rms" in proc.stdout
     assert (tmp_path / "trajectory_critical.png").stat().st_size > 1000
+    assert (tmp_path / "animation.gif").read_bytes()[:6] == b"GIF89a"  # (tests/test_animate.py)
     assert json.loads((tmp_path / "metrics.json").read_text())["critical"]["diverged"] is False
 
 
@@ -112,6 +93,7 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
     config = json.loads((out / "config.json").read_text())
     assert config["steps"] == 2 and "optax" in config["versions"]
     assert (out / "before_after_force_position-critical.png").stat().st_size > 1000
+    assert (out / "animation_force_position-critical.gif").read_bytes()[:6] == b"GIF89a"
     # A finished run resumes to the same table without tuning again.
     again = run_cli("tune", "--resume", str(out), "--quiet")
     assert again.returncode == 0, again.stderr

@@ -226,14 +226,15 @@ class ArmsAnimation:
         world, near = self.panels
         world.set_xlim(low[0], high[0])
         world.set_ylim(low[1], high[1])
-        peak = max(float(np.max(np.linalg.norm(g.force, axis=1))) for g in geometry)
-        key = _nice(peak) if peak > 0 else 1.0  # [N], the scale bars' length
-        # The peak force is drawn 12 % of the workspace wide, and 35 % of the close-up's
-        # half-width (so that it stays in the close-up, from the object's far end).
+        # Force scales [N]: in the workspace the largest force (the preload, say) is drawn
+        # 12 % of the panel wide; in the close-up the 90th percentile is drawn 17.5 % wide,
+        # so that the small forces of regulation show (larger ones run out of the panel).
+        force = np.concatenate([np.linalg.norm(g.force, axis=1) for g in geometry])
+        scales = (force.max(), np.percentile(force, 90))
         panels = ((world, 0.12, high[0] - low[0]), (near, 0.175, 2 * close_up))  # [m] wide
         self.artists = tuple(
-            self._panel(ax, peak / (share * width), key, share * key / peak)
-            for ax, share, width in panels
+            self._panel(ax, scale if scale > 0 else 1.0, share, width)
+            for (ax, share, width), scale in zip(panels, scales)
         )
         for name, chain in (
             ("leader (b)", geometry[0].leader),
@@ -267,9 +268,10 @@ class ArmsAnimation:
         self.figure.suptitle(title or "Cooperating arms: leader (b) holds the object")
         self.draw(int(self.samples[0]))
 
-    def _panel(self, ax, newtons_per_metre, key, key_share) -> tuple[FrameArtists, ...]:
-        """Empty artists of every trajectory in ``ax``, the force drawn at ``newtons_per_metre``
-        [N/m], and a scale bar of ``key`` newtons (``key_share`` of the panel's width)."""
+    def _panel(self, ax, scale: float, share: float, width: float) -> tuple[FrameArtists, ...]:
+        """Empty artists of every trajectory in ``ax`` (``width`` [m] wide), a force of
+        ``scale`` [N] drawn ``share`` of it long, and a scale bar of a round number of N."""
+        newtons_per_metre, key = scale / (share * width), _nice(scale)
         artists = []
         for i, label in enumerate(self.labels):
             colour, ls = f"C{i % 10}", ("-", "--", ":", "-.")[i % 4]
@@ -296,7 +298,7 @@ class ArmsAnimation:
             )
             artists.append(FrameArtists(leader, follower, payload, reference, force))
         ax.quiverkey(  # (its arrow ends at X)
-            artists[0].force, 0.03 + key_share, 0.06, key, f"{key:g} N force on the object",
+            artists[0].force, 0.03 + share * key / scale, 0.06, key, f"{key:g} N force on the object",
             labelpos="E", coordinates="axes", fontproperties={"size": "small"},
         )  # fmt: skip
         return tuple(artists)
@@ -380,7 +382,10 @@ def save_animation(animation: ArmsAnimation, path, *, dpi: float = DPI) -> Path:
     """
     from matplotlib import animation as mpl_animation
 
-    check_type("animation", animation, ArmsAnimation)
+    if not isinstance(animation, ArmsAnimation):
+        raise ValueError(
+            f"animation must be an ArmsAnimation (from animate), got {type(animation).__name__}"
+        )
     path = Path(path)
     writer = WRITERS.get(path.suffix.lower())
     if writer is None:

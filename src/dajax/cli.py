@@ -17,6 +17,7 @@ import sys
 import threading
 from pathlib import Path
 
+from .animation import FPS
 from .gains import DAMPING_CASES
 from .system import SCHEMES
 from .tuning import OPTIMIZERS
@@ -116,6 +117,8 @@ def _simulate(args) -> int:
             damping_comparison_figure(trajectories, title=f"{args.scheme}: damping cases"),
             folder / "damping_comparison.png",
         )
+    if not args.no_animation:
+        _animation(folder / "animation", system, trajectories, _cases_title(args.scheme, cases))
     write_json(
         folder / "config.json",
         {
@@ -138,6 +141,102 @@ def _figures(args) -> int:
     for path in make_figures(args.out, tune_steps=args.tune_steps, progress=not args.quiet):
         print(path)
     return 0
+
+
+def _animation(stem: Path, system, trajectories: dict, title: str, fps=FPS) -> list[Path]:
+    """Write the animation of ``trajectories`` (label -> Trajectory, overlaid) to
+    ``stem``.gif, and to ``stem``.mp4 when ffmpeg is installed; returns the paths."""
+    from matplotlib.animation import writers
+
+    from .animation import animate, save_animation
+
+    anim = animate(
+        system, list(trajectories.values()), labels=list(trajectories), fps=fps, title=title
+    )
+    suffixes = (".gif", ".mp4") if writers.is_available("ffmpeg") else (".gif",)
+    return [save_animation(anim, stem.with_name(stem.name + s)) for s in suffixes]
+
+
+def _cases_title(scheme: str, cases) -> str:
+    """The title of ``dajax simulate``'s animation of ``cases`` (names of gain sets)."""
+    return f"{scheme}: {', '.join(cases)} gains"
+
+
+def _animate(args) -> int:
+    from .gains import paper_gains
+    from .simulation import rollout
+    from .system import paper_system
+
+    if args.run_folder:
+        out, jobs = Path(args.out or args.run_folder), _run_animations(args)
+    else:
+        scenario = _paper_scenario(args.horizon, args.dt)
+        cases = {f"{args.preset} preset": paper_gains(args.preset, args.scheme)}
+        name = f"animation_{args.scheme}-{args.preset}"
+        if args.gains:
+            cases[Path(args.gains).name] = _load_gains(args.gains)
+            name += f"-vs-{Path(args.gains).stem}"
+        title = f"{args.scheme}: " + " vs ".join(cases)
+        out, jobs = Path(args.out or "."), [(name, args.scheme, scenario, cases, title)]
+    for name, scheme, scenario, cases, title in jobs:
+        system = paper_system(scheme)
+        trajectories = {label: rollout(system, g, scenario, scheme) for label, g in cases.items()}
+        for path in _animation(out / name, system, trajectories, title, args.fps):
+            print(path)
+    return 0
+
+
+def _run_animations(args) -> list[tuple]:
+    """(file stem, scheme, scenario, {label: gains}, title) of each animation that ``dajax
+    tune`` or ``dajax simulate`` wrote into the run folder ``args.run_folder``, for its final
+    gains."""
+    from .gains import paper_gains
+
+    folder = Path(args.run_folder)
+    extra = sorted(args.given & {"--scheme", "--preset", "--gains", "--horizon", "--dt"})
+    if extra:
+        raise ValueError(
+            f"{folder}: a run is animated with its own settings (its config.json); "
+            f"drop {' '.join(extra)}"
+        )
+    path = folder / "config.json"
+    if not path.is_file():
+        raise ValueError(f"{folder}: not a run folder (no config.json)")
+    config = _read_json(path, "it is not a run folder dajax animate can read", ("command",))
+    command = config["command"]
+    if command == "tune":
+        _check_config(str(folder), config, _TUNE_SPEC)
+        scenario = _paper_scenario(float(config["horizon"]), float(config["dt"]))
+        jobs = []
+        for scheme in config["schemes"]:
+            for case in config["presets"]:
+                label = f"{scheme}-{case}"
+                gains = folder / f"gains_{label}.json"
+                if gains.exists():  # (an interrupted run has not finished every label)
+                    cases = {
+                        f"{case} preset": paper_gains(case, scheme),
+                        "tuned": _load_gains(gains),
+                    }
+                    jobs.append((f"animation_{label}", scheme, scenario, cases, label))
+    elif command == "simulate":
+        _check_config(str(folder), config, _SIMULATE_SPEC)
+        scheme, sc = config["scheme"], config["scenario"]
+        order = {case: i for i, case in enumerate(DAMPING_CASES)}
+        files = sorted(
+            folder.glob("gains_*.json"), key=lambda p: (order.get(p.stem[6:], 3), p.name)
+        )
+        cases = {p.stem[6:]: _load_gains(p) for p in files}
+        scenario = _paper_scenario(sc["horizon"], sc["dt"])
+        jobs = [("animation", scheme, scenario, cases, _cases_title(scheme, cases))]
+        jobs = jobs if cases else []
+    else:
+        raise ValueError(
+            f"{folder}: dajax animate takes a tune or a simulate run; this one's config.json's "
+            f"command is {command!r}"
+        )
+    if not jobs:
+        raise ValueError(f"{folder}: the run has written no gains_*.json yet")
+    return jobs
 
 
 def _scenario(args):
@@ -188,12 +287,23 @@ def _list_of(test):
     return lambda v: isinstance(v, list) and len(v) > 0 and all(test(x) for x in v)
 
 
+def _check_config(where: str, config: dict, spec: dict) -> None:
+    """Raise ``ValueError`` (starting with ``where``) unless ``config`` has every setting
+    ``spec`` names, each passing its test: ``spec[key] = (test, what it must be)``."""
+    for key, (test, what) in spec.items():
+        if key not in config and not test(None):  # a setting that may be null may be absent
+            raise ValueError(f"{where}: config.json has no {key!r}")
+        if not test(config.get(key)):
+            raise ValueError(f"{where}: config.json's {key} must be {what}, got {config[key]!r}")
+
+
 def _resumed_config(args, command: str, spec: dict) -> tuple[Path, dict]:
     """(folder, config) of ``--resume RUN``, with every setting ``spec`` names checked:
-    ``spec[key] = (test, what it must be)``. Options besides ``--resume``, ``--quiet`` and a
-    ``--float32`` that matches the run are refused: the settings come from its config.json."""
+    ``spec[key] = (test, what it must be)``. Options besides ``--resume``, ``--quiet``,
+    ``--no-animation`` and a ``--float32`` that matches the run are refused: the settings come
+    from its config.json."""
     folder = Path(args.resume)
-    extra = sorted(args.given - {"--resume", "--quiet", "--float32"})
+    extra = sorted(args.given - {"--resume", "--quiet", "--float32", "--no-animation"})
     if extra:
         raise ValueError(
             f"--resume {folder} takes the run's settings from its config.json; "
@@ -212,13 +322,7 @@ def _resumed_config(args, command: str, spec: dict) -> tuple[Path, dict]:
         raise ValueError(
             f"--resume {folder}: not a {command} run (its config.json's command is {found!r})"
         )
-    for key, (test, what) in spec.items():
-        if key not in config and not test(None):  # a setting that may be null may be absent
-            raise ValueError(f"--resume {folder}: config.json has no {key!r}")
-        if not test(config.get(key)):
-            raise ValueError(
-                f"--resume {folder}: config.json's {key} must be {what}, got {config[key]!r}"
-            )
+    _check_config(f"--resume {folder}", config, spec)
     if config.get("float32", False) != args.float32:
         flag = "--float32 " if config.get("float32", False) else ""
         raise ValueError(
@@ -235,20 +339,33 @@ _RUN_SPEC = {
 }
 
 
+#: What a tune run's config.json must hold, to be resumed or animated.
+_TUNE_SPEC = {
+    **_RUN_SPEC,
+    "schemes": (_list_of(_one_of(SCHEMES)), f"a list of {', '.join(SCHEMES)}"),
+    "presets": (_list_of(_one_of(DAMPING_CASES)), f"a list of {', '.join(DAMPING_CASES)}"),
+    "steps": (_positive_int, "an integer > 0"),
+    "optimizer": (_one_of(OPTIMIZERS), " or ".join(OPTIMIZERS)),
+    "grad_checkpoint": (lambda v: v is None or _positive_int(v), "null or an integer > 0"),
+}
+#: What a simulate run's config.json must hold, to be animated.
+_SIMULATE_SPEC = {
+    "scheme": (_one_of(SCHEMES), f"one of {', '.join(SCHEMES)}"),
+    "scenario": (
+        lambda v: (
+            isinstance(v, dict) and all(_positive_number(v.get(k)) for k in ("horizon", "dt"))
+        ),
+        "an object with a horizon and a dt > 0",
+    ),
+}
+
+
 def _tune_config(args) -> tuple:
     """(folder, config) of a new run, or of the run named by ``--resume``."""
     from .runs import versions, write_json
 
     if args.resume:
-        spec = {
-            **_RUN_SPEC,
-            "schemes": (_list_of(_one_of(SCHEMES)), f"a list of {', '.join(SCHEMES)}"),
-            "presets": (_list_of(_one_of(DAMPING_CASES)), f"a list of {', '.join(DAMPING_CASES)}"),
-            "steps": (_positive_int, "an integer > 0"),
-            "optimizer": (_one_of(OPTIMIZERS), " or ".join(OPTIMIZERS)),
-            "grad_checkpoint": (lambda v: v is None or _positive_int(v), "null or an integer > 0"),
-        }
-        return _resumed_config(args, "tune", spec)
+        return _resumed_config(args, "tune", _TUNE_SPEC)
     from .costs import CostWeights
     from .system import paper_system
 
@@ -366,6 +483,11 @@ def _tune(args) -> int:
                 ),
                 folder / f"history_{label}.png",
             )
+            if not args.no_animation:
+                labels = (f"{case} preset", "tuned")
+                _animation(
+                    folder / f"animation_{label}", system, dict(zip(labels, (before, after))), label
+                )
             row = {
                 "run": label,
                 "initial_cost": result.initial_cost,
@@ -544,6 +666,8 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--out", help="run folder for the plots (default runs/<name>)")
     sim.add_argument("--name", help="run name under runs/")
     sim.set_defaults(run=_simulate)
+    no_animation = dict(action="store_true", help="write no animation (GIF) of the arms")
+    sim.add_argument("--no-animation", **no_animation)
 
     for name, help_ in (
         ("tune", "tune the gains from the paper's presets"),
@@ -573,6 +697,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="STEPS",
         help="rematerialise the gradient in chunks of STEPS steps (long horizons; same result)",
     )
+    tune_p.add_argument("--no-animation", **no_animation)
     tune_p.set_defaults(run=_tune)
     sweep_p.add_argument("--scheme", choices=SCHEMES, default="force_position")
     sweep_p.add_argument("--omega-min", type=_positive(float), default=10.0)
@@ -583,6 +708,18 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_p.add_argument("--n-zeta", type=_positive(int), default=16)
     sweep_p.add_argument("--chunk-size", type=_positive(int), default=256)
     sweep_p.set_defaults(run=_sweep)
+    anim_p = add("animate", "write a GIF (and an MP4, with ffmpeg) of the arms moving")
+    anim_p.add_argument(
+        "run_folder", nargs="?", metavar="RUN", help="a tune or simulate run: its final gains"
+    )
+    anim_p.add_argument("--scheme", choices=SCHEMES, default="force_position")
+    anim_p.add_argument("--preset", choices=DAMPING_CASES, default="critical")
+    anim_p.add_argument("--gains", metavar="JSON", help="also these gains, overlaid")
+    anim_p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
+    anim_p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
+    anim_p.add_argument("--fps", type=_positive(float), default=FPS, help="frames per second")
+    anim_p.add_argument("--out", help="folder for the files (default RUN, or the current folder)")
+    anim_p.set_defaults(run=_animate)
     fig_p = add("figures", "regenerate every figure the README shows")
     fig_p.add_argument("--out", default="docs/figures", help="folder for the PNGs")
     fig_p.add_argument("--tune-steps", type=_positive(int), default=20, help="L-BFGS steps")

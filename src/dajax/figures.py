@@ -1,5 +1,6 @@
 """The figure set of the README: the paper's Figs. 2-4 for both schemes, a paper-style
-rollout, (omega, zeta) sweeps with the stability boundary, and tuning before and after.
+rollout, (omega, zeta) sweeps with the stability boundary, tuning before and after, and one
+frame of the animation of the arms.
 
 ``dajax figures --out DIR`` calls :func:`make_figures`; the notebooks call the smaller
 functions here, so the README, the notebooks and the CLI draw the same data the same way.
@@ -100,12 +101,34 @@ def mean_follower_damping(gains: Gains, scheme: str) -> tuple[float, float]:
     return tuple(float(np.exp(np.mean(np.log(d[k])))) for k in ("follower_omega", "follower_zeta"))
 
 
+#: The time [s] of the animation frame the README shows: the preset's object is 20 mm off
+#: its reference there, the tuned one's on it.
+STILL_TIME = 0.3
+
+
+def animation_still(scheme: str, before: Trajectory, after: Trajectory, t: float = STILL_TIME):
+    """The frame at ``t`` [s] of the animation of ``before`` (the critical preset) and
+    ``after`` (tuned) overlaid (:func:`dajax.plot.animate`); returns its Figure."""
+    from .plot import animate
+
+    anim = animate(
+        paper_system(scheme),
+        [before, after],
+        labels=["critical preset", "L-BFGS tuned"],
+        title=f"{scheme}: the critical preset against L-BFGS tuned gains",
+    )
+    anim.draw(int(np.searchsorted(np.asarray(before.t), t)))
+    return anim.figure
+
+
 def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = False) -> list[Path]:
     """Write every README figure into ``out`` and return their paths (about 2-3 min on 2 cores).
 
     damping_<scheme>.png: the three presets side by side (the paper's Figs. 2-4);
     trajectory_<scheme>.png: the critical preset, paper-style; tuned_<scheme>.png and
     history_<scheme>.png: L-BFGS from the critical preset (``tune_steps`` steps);
+    animation_frame.png: for force_position, that preset and the tuned gains overlaid in the
+    frame of :func:`dajax.plot.animate` at ``STILL_TIME``;
     sweep_<scheme>.png: follower (omega, zeta) cost maps with the tuned gains' mean implied
     damping starred, and for force_position the decoupled variant's divergence region as the
     boundary line. Schemes: force_position and position_position."""
@@ -150,6 +173,8 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
             ),
             f"history_{scheme}.png",
         )
+        if scheme == "force_position":
+            save(animation_still(scheme, before, after), "animation_frame.png")
         sw = follower_sweep(scheme, progress=progress)
         w, z = mean_follower_damping(result.gains, scheme)
         boundary = None
