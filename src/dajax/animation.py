@@ -11,7 +11,8 @@ writes a GIF or an MP4, atomically. The geometry is :func:`dajax.joint_positions
 
 Frames are taken every ``1 / fps`` seconds of simulated time (25 per second by default) and
 play in real time. A 3 s rollout of the paper's scenario gives 76 frames; its GIF, at the
-default 80 dpi, is about 0.7 MB (one rollout) to 0.9 MB (two overlaid).
+default 80 dpi (775 x 356 pixels), is 0.73 MB for one rollout and 1.0 MB for two or three
+overlaid (measured), and takes 8-12 s to draw on 2 cores.
 
 matplotlib is imported when the first animation is made.
 """
