@@ -182,14 +182,19 @@ def test_mp4_is_written_with_ffmpeg_and_refused_clearly_without(tmp_path, rollou
         assert not path.exists()
 
 
+def _written(gif) -> list[str]:
+    """What the command line says it wrote: the GIF, and its MP4 where ffmpeg is installed."""
+    mp4 = [str(gif.with_suffix(".mp4"))] if mpl_animation.writers.is_available("ffmpeg") else []
+    return [str(gif), *mp4]
+
+
 def test_dajax_animate_writes_a_preset_and_gains_against_it(tmp_path, run_cli):
     gains = tmp_path / "mine.json"
     gains.write_text(json.dumps(dajax.paper_gains("underdamped", SCHEME).to_dict()))
     proc = run_cli("animate", "--horizon", 0.3, "--gains", gains, "--out", tmp_path / "out")
     assert proc.returncode == 0, proc.stderr
-    (path,) = (tmp_path / "out").glob("*.gif")
-    assert path.name == "animation_force_position-critical-vs-mine.gif"
-    assert proc.stdout.splitlines()[0] == str(path)
+    path = tmp_path / "out" / "animation_force_position-critical-vs-mine.gif"
+    assert proc.stdout.splitlines() == _written(path)
     assert _frames(path) == len(FRAMES)
 
 
@@ -201,7 +206,7 @@ def test_simulate_animates_unless_told_not_to_and_animate_remakes_it(tmp_path, r
     assert not list((tmp_path / "b").glob("animation*"))
     proc = run_cli("animate", tmp_path / "b")
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout == f"{tmp_path / 'b' / 'animation.gif'}\n"
+    assert proc.stdout.splitlines() == _written(tmp_path / "b" / "animation.gif")
     # what `dajax animate RUN` draws is what the run drew
     assert (tmp_path / "b" / "animation.gif").read_bytes() == (
         tmp_path / "a" / "animation.gif"
@@ -220,5 +225,5 @@ def test_animate_of_a_tune_run_overlays_the_preset_and_the_tuned_gains(tmp_path,
     proc = run_cli("animate", out, "--out", tmp_path / "anim")
     assert proc.returncode == 0, proc.stderr
     path = tmp_path / "anim" / "animation_force_position-critical.gif"
-    assert proc.stdout == f"{path}\n"
+    assert proc.stdout.splitlines() == _written(path)
     assert _frames(path) == 4  # 0.1 s: samples 0, 40, 80 and the last, 100
