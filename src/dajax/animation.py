@@ -358,7 +358,9 @@ def animate(
     dashed), one frame every ``1 / fps`` s of simulated time, playing in real time.
 
     ``labels`` name the trajectories in the legend; ``close_up`` [m] is the half-width of
-    the close-up panel. Raises ``ValueError`` naming the bad value: not a trajectory, no
+    the close-up panel. Forces are drawn to scale in each panel, with a scale bar in N: in
+    the workspace the largest is 12 % of its width long, in the close-up the 90th
+    percentile of the force is 17.5 % (larger ones run out of it). Raises ``ValueError`` naming the bad value: not a trajectory, no
     samples, overlaid trajectories sampled at other times, or a trajectory whose object pose
     or wrench does not fit ``system``'s kinematics (a rollout of another system). Write it
     with :func:`save_animation`.
