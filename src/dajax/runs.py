@@ -36,6 +36,13 @@ def atomic_write_bytes(path, data: bytes) -> Path:
     return Path(path)
 
 
+def _umask() -> int:
+    """The process's file-mode creation mask (read by setting it and setting it back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path, suffix: str = ".tmp"):
     """A temporary path beside ``path`` (its name ends with ``suffix``) for a writer that
@@ -49,7 +56,7 @@ def atomic_path(path, suffix: str = ".tmp"):
         yield Path(tmp)
         with open(tmp, "r+b") as f:  # (a writer may have closed it unsynced)
             os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)  # (mkstemp makes it private)
+        os.chmod(tmp, 0o666 & ~_umask())  # as open() would (mkstemp makes it private)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
