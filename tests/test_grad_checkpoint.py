@@ -26,6 +26,12 @@ def test_checkpointed_rollout_and_gradient_equal_plain_ones():
     for a, b in zip(jax.tree.leaves(g0), jax.tree.leaves(g1)):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=0)
     assert all(np.all(np.asarray(g) != 0) for g in (g0.K_pb, g0.K_pf))
+    # ... and so are rollouts outside autodiff (a program of its own, fused differently, so
+    # compared with the plain forward rollout rather than with the above).
+    forward = dajax.rollout(system, gains, scenario, "force_position")
+    chunked_forward = dajax.rollout(system, gains, scenario, "force_position", grad_checkpoint=7)
+    for field, a, b in zip(dajax.Trajectory._fields, forward, chunked_forward):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=field)
 
 
 @pytest.mark.parametrize("bad", [0, -3, 2.5, "10", True])

@@ -183,13 +183,13 @@ def test_adam_tuner_lowers_the_cost_at_every_step():
     result = tune(
         dajax.objective(dajax.paper_system(), scenario, "force_position"),
         dajax.paper_gains("overdamped"),
-        steps=5,
+        steps=8,
         optimizer="adam",
     )
     history = result.history["cost"]
-    assert len(history) == 5 and np.all(np.diff(history) < 0), history
-    assert result.final_cost < 0.85 * result.initial_cost  # measured: 0.79
-    assert list(result.history["evaluations"]) == [1, 2, 3, 4, 5]
+    assert len(history) == 8 and np.all(np.diff(history) < 0), history
+    assert result.final_cost < 0.8 * result.initial_cost  # measured: 0.70
+    assert list(result.history["evaluations"]) == list(range(1, 9))
 
 
 def test_tune_minimises_a_plain_function_of_the_gains():
