@@ -144,9 +144,8 @@ def test_a_user_law_equal_to_a_built_in_one_gives_its_trajectory():
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9 * scale, err_msg=field)
     # ... and it tunes like any scheme.
     objective = dajax.objective(system, scenario, my_position_law)
-    value, _ = objective(gains)
+    value, grad = jax.jit(jax.value_and_grad(lambda g: objective(g)[0]))(gains)
     np.testing.assert_allclose(value, dajax.cost(built_in, w_d=scenario.w_d), rtol=1e-9)
-    grad = jax.grad(lambda g: objective(g)[0])(gains)
     assert all(np.all(np.isfinite(x)) for x in jax.tree.leaves(grad))
 
 

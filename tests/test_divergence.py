@@ -38,7 +38,7 @@ def test_gradient_through_a_diverged_rollout_is_finite():
         tr = dajax.rollout(system, gains, scenario, "force_position")
         return jnp.mean(tr.wrench**2) + jnp.mean((tr.x_obj - tr.x_obj_ref) ** 2)
 
-    value, grad = jax.value_and_grad(loss)(SLOW_FORCE_LOOP)
+    value, grad = jax.jit(jax.value_and_grad(loss))(SLOW_FORCE_LOOP)
     assert np.isfinite(float(value)) and _all_finite(grad)
     assert any(float(jnp.max(jnp.abs(g))) > 0 for g in jax.tree_util.tree_leaves(grad))
 

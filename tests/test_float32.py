@@ -1,10 +1,16 @@
-"""float32: the package works with x64 off (JAX's default), checked in a fresh interpreter."""
+"""float32: the package works with x64 off (JAX's default), checked in a fresh interpreter.
+
+The float32 rollouts are compared with float64 ones of this (x64) process, which
+tests/test_parity.py holds to the NumPy reference within 1e-8 (relative to each field's size),
+far inside the float32 bound."""
 
 import json
 import os
 import subprocess
 import sys
 import textwrap
+
+import numpy as np
 
 import dajax
 
@@ -15,25 +21,20 @@ FLOAT32_REL = 2e-3
 
 SCRIPT = textwrap.dedent(
     """
-    import json, numpy as np, jax, jax.numpy as jnp, dajax
-    from dajax import reference
+    import json, sys, numpy as np, jax, jax.numpy as jnp, dajax
     assert not jax.config.jax_enable_x64
-    out = {}
+    out, arrays = {}, {}
     for scheme in dajax.SCHEMES:
         system, scenario = dajax.paper_system(scheme), dajax.paper_scenario()
-        gains = dajax.paper_gains("critical", scheme)
-        tr = dajax.rollout(system, gains, scenario, scheme)
-        ref = reference.rollout(system, gains, scenario, scheme)
-        errs = {}
-        for f in dajax.Trajectory._fields:
-            a, b = np.asarray(getattr(tr, f), float), np.asarray(getattr(ref, f), float)
-            errs[f] = float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
-        out[scheme] = {"dtype": str(tr.q_a.dtype), "errors": errs}
+        tr = dajax.rollout(system, dajax.paper_gains("critical", scheme), scenario, scheme)
+        out[scheme] = {"dtype": str(tr.q_a.dtype)}
+        arrays.update({f"{scheme}/{f}": np.asarray(v) for f, v in zip(tr._fields, tr)})
+    np.savez(sys.argv[1], **arrays)
     slow = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))
     def loss(g):
         tr = dajax.rollout(dajax.paper_system(), g, dajax.paper_scenario(), "force_position")
         return jnp.mean(tr.wrench ** 2), tr.diverged
-    (value, diverged), grad = jax.value_and_grad(loss, has_aux=True)(slow)
+    (value, diverged), grad = jax.jit(jax.value_and_grad(loss, has_aux=True))(slow)
     finite = bool(np.isfinite(value)) and all(
         bool(np.all(np.isfinite(g))) for g in jax.tree_util.tree_leaves(grad))
     out["divergence"] = {"diverged": bool(diverged), "finite": finite}
@@ -42,15 +43,27 @@ SCRIPT = textwrap.dedent(
 )
 
 
-def test_float32_rollouts_match_reference_within_stated_bound():
+def test_float32_rollouts_match_float64_within_stated_bound(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    saved = tmp_path / "float32.npz"
     proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, timeout=900
+        [sys.executable, "-c", SCRIPT, str(saved)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
     )
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["divergence"] == {"diverged": True, "finite": True}
+    float32 = np.load(saved)
     for scheme in dajax.SCHEMES:
         assert out[scheme]["dtype"] == "float32"
-        worst = max(out[scheme]["errors"].values())
-        assert worst <= FLOAT32_REL, (scheme, out[scheme]["errors"])
+        system, scenario = dajax.paper_system(scheme), dajax.paper_scenario()
+        tr = dajax.rollout(system, dajax.paper_gains("critical", scheme), scenario, scheme)
+        assert tr.q_a.dtype == np.float64
+        errors = {}
+        for f, b in zip(tr._fields, tr):
+            a, b = float32[f"{scheme}/{f}"].astype(float), np.asarray(b, float)
+            errors[f] = float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
+        assert max(errors.values()) <= FLOAT32_REL, (scheme, errors)

@@ -46,16 +46,27 @@ def test_gain_gradients_match_reference_finite_differences(scheme):
     def loss(g):
         return objective(dajax.rollout(system, g, SCENARIO, scheme))
 
-    reverse = jax.grad(loss)(gains)
-    for d in DIRECTIONS:
-        # (built as a pytree: a tangent has negative entries, which a Gains refuses)
-        parts = [np.asarray(getattr(gains, n)) * dn for n, dn in zip(GAIN_NAMES, d.reshape(4, 3))]
-        tangent = jax.tree.unflatten(jax.tree.structure(gains), parts)
+    # (built as pytrees: a tangent has negative entries, which a Gains refuses)
+    tangents = jax.tree.unflatten(
+        jax.tree.structure(gains),
+        [
+            np.asarray(getattr(gains, n))[None] * DIRECTIONS[:, 3 * i : 3 * i + 3]
+            for i, n in enumerate(GAIN_NAMES)
+        ],
+    )
+
+    @jax.jit  # (one program for both modes: reverse, and forward along the three directions)
+    def derivatives(g, ts):
+        return jax.grad(loss)(g), jax.vmap(lambda t: jax.jvp(loss, (g,), (t,))[1])(ts)
+
+    reverse, forward = derivatives(gains, tangents)
+    for i, d in enumerate(DIRECTIONS):
+        tangent = jax.tree.map(lambda t, i=i: t[i], tangents)
         rev = sum(
             float(jnp.vdot(a, b))
             for a, b in zip(jax.tree.leaves(reverse), jax.tree.leaves(tangent))
         )
-        fwd = float(jax.jvp(loss, (gains,), (tangent,))[1])  # forward mode, one tangent
+        fwd = float(forward[i])
 
         def ref_loss(t, d=d):
             return objective(reference.rollout(system, _along(gains, d, t), SCENARIO, scheme), np)
@@ -82,8 +93,10 @@ def test_gradients_in_plant_and_model_parameters():
         return objective(tr)
 
     m0 = 0.5
-    rev = jax.grad(loss, argnums=(0, 1))(m0, m0)
-    fwd = jax.jacfwd(loss, argnums=(0, 1))(m0, m0)
+    # (one program for both modes)
+    rev, fwd = jax.jit(
+        lambda a, b: (jax.grad(loss, argnums=(0, 1))(a, b), jax.jacfwd(loss, argnums=(0, 1))(a, b))
+    )(m0, m0)
     for arg in (0, 1):
 
         def ref_loss(m, a=arg):

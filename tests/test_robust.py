@@ -86,18 +86,23 @@ def test_robust_objective_gradient_is_that_of_the_risk_over_per_plant_objectives
     plants = sample_systems(nominal, jax.random.key(5), 3, SPREAD)
     gains = dajax.paper_gains("underdamped")
     robust = dajax.robust_objective(plants, scenario, "force_position", model=nominal, risk=risk)
-    singles = [
-        dajax.objective(
-            jax.tree.map(lambda x, i=i: x[i], plants), scenario, "force_position", model=nominal
-        )
-        for i in range(3)
-    ]
 
-    def combined(g):
-        return risk_measure(jnp.stack([o(g)[0] for o in singles]), risk)
+    @jax.jit  # (one program serves every plant: the plant is an argument)
+    def single(g, plant):
+        return jax.value_and_grad(
+            lambda g: dajax.objective(plant, scenario, "force_position", model=nominal)(g)[0]
+        )(g)
 
-    value, grad = jax.value_and_grad(lambda g: robust(g)[0])(gains)
-    value_ref, grad_ref = jax.value_and_grad(combined)(gains)
+    singles = [single(gains, jax.tree.map(lambda x, i=i: x[i], plants)) for i in range(3)]
+    values = jnp.stack([v for v, _ in singles])
+    # The risk's value, and its gradient by the chain rule: the mean's is the mean of the
+    # plants' gradients, the worst's that of the worst plant.
+    value_ref = risk_measure(values, risk)
+    weights = np.full(3, 1 / 3) if risk == "mean" else np.eye(3)[int(jnp.argmax(values))]
+    grad_ref = jax.tree.map(
+        lambda *gs: sum(w * g for w, g in zip(weights, gs)), *[g for _, g in singles]
+    )
+    value, grad = jax.jit(jax.value_and_grad(lambda g: robust(g)[0]))(gains)
     np.testing.assert_allclose(value, value_ref, rtol=1e-12)
     for a, b in zip(jax.tree.leaves(grad), jax.tree.leaves(grad_ref)):
         np.testing.assert_allclose(a, b, rtol=1e-9, atol=0)
