@@ -6,7 +6,7 @@ the modules hold the implementation and are named for what they hold.
 
 from ._version import __version__
 from .controllers import FOLLOWER_LAWS, Measurement, follower_law
-from .costs import TERMS, CostWeights, cost, cost_terms, weighted_sum
+from .costs import TERMS, CostWeights, RunningCost, cost, cost_terms, weighted_sum
 from .dynamics import (
     contact_jacobian,
     contact_offset,
@@ -26,6 +26,7 @@ from .gains import (
 from .kinematics import joint_positions, pose_jacobian, pose_jdot_qdot
 from .metrics import trajectory_metrics
 from .objectives import Evaluation, Objective, objective
+from .reductions import Every, Reduced, Sample, reduce_rollout
 from .robust import (
     RISKS,
     SPREAD_GROUPS,
@@ -68,13 +69,17 @@ __all__ = [
     "CostWeights",
     "DualArm",
     "Evaluation",
+    "Every",
     "Gains",
     "InitialState",
     "Measurement",
     "Objective",
     "Payload",
     "PlantReport",
+    "Reduced",
     "RobustObjective",
+    "RunningCost",
+    "Sample",
     "Scenario",
     "SweepCheckpoint",
     "SweepResult",
@@ -106,6 +111,7 @@ __all__ = [
     "paper_system",
     "pose_jacobian",
     "pose_jdot_qdot",
+    "reduce_rollout",
     "risk_measure",
     "robust_objective",
     "robust_tune",

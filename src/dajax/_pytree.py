@@ -9,8 +9,10 @@ object, never when JAX rebuilds one from tracers, ``None`` or ``in_axes`` marker
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import jax
+import numpy as np
 
 
 def pytree_dataclass(cls=None, *, static: tuple[str, ...] = ()):
@@ -42,3 +44,30 @@ def pytree_dataclass(cls=None, *, static: tuple[str, ...] = ()):
 def set_field(obj, name: str, value) -> None:
     """Assign a field of a frozen dataclass from inside its ``__post_init__``."""
     object.__setattr__(obj, name, value)
+
+
+def _is_array(leaf) -> bool:
+    return isinstance(leaf, jax.Array | np.ndarray | np.generic | float | int | complex)
+
+
+class Static(NamedTuple):
+    """The hashable part of a pytree: its structure and its non-array leaves."""
+
+    treedef: object
+    others: tuple
+
+
+def partition(tree) -> tuple[list, Static]:
+    """Split ``tree`` into its array leaves (to be traced by jit) and the rest (static, a
+    hashable :class:`Static`): a pytree of arrays and functions then recompiles only when its
+    structure or its non-array parts change; a plain function is static as a whole."""
+    leaves, treedef = jax.tree_util.tree_flatten(tree)
+    arrays = [leaf if _is_array(leaf) else None for leaf in leaves]
+    others = tuple(None if _is_array(leaf) else leaf for leaf in leaves)
+    return arrays, Static(treedef, others)
+
+
+def combine(arrays, static: Static):
+    """The inverse of :func:`partition`."""
+    leaves = [a if o is None else o for a, o in zip(arrays, static.others)]
+    return jax.tree_util.tree_unflatten(static.treedef, leaves)

@@ -63,6 +63,43 @@ def lost_fraction(trajectory) -> jax.Array:
     return lost.astype(trajectory.t.dtype)
 
 
+def _squared_errors(row, w_d) -> dict[str, jax.Array]:
+    """The squared errors of a row, or of stacked rows (leading axes kept), before any
+    average or scale: ``position`` |p_obj - p_ref|^2, ``orientation`` (phi - phi_ref)^2,
+    ``force`` |(fx, fy) - (fx, fy)_d|^2, ``moment`` (m - m_d)^2, ``effort`` |tau_fb_a|^2 +
+    |tau_fb_b|^2. ``row``: anything with a Trajectory's fields."""
+    dp = row.x_obj[..., :2] - row.x_obj_ref[..., :2]
+    dw = row.wrench if w_d is None else row.wrench - w_d
+    return {
+        "position": jnp.sum(dp**2, axis=-1),
+        "orientation": (row.x_obj[..., 2] - row.x_obj_ref[..., 2]) ** 2,
+        "force": jnp.sum(dw[..., :2] ** 2, axis=-1),
+        "moment": dw[..., 2] ** 2,
+        "effort": jnp.sum(row.tau_fb_a**2 + row.tau_fb_b**2, axis=-1),
+    }
+
+
+def _feedback(row) -> jax.Array:
+    """Both arms' feedback torques (..., 6) [N m] of a row or of stacked rows."""
+    return jnp.concatenate([row.tau_fb_a, row.tau_fb_b], axis=-1)
+
+
+def _terms_from_sums(sums, rate_sum, lost, n_rows: int, dt, weights: CostWeights) -> dict:
+    """The terms of :func:`cost_terms` from the sums over the ``n_rows`` rows of
+    :func:`_squared_errors`, the sum ``rate_sum`` over the ``n_rows - 1`` intervals of
+    |d tau_fb|^2 [N^2 m^2], and the fraction ``lost`` of the horizon."""
+    w, n = weights, n_rows
+    return {
+        "tracking": sums["position"] / n / w.position_scale**2
+        + sums["orientation"] / n / w.orientation_scale**2,
+        "force": sums["force"] / n / w.force_scale**2,
+        "moment": sums["moment"] / n / w.moment_scale**2,
+        "effort": sums["effort"] / n / w.torque_scale**2,
+        "torque_rate": rate_sum / dt**2 / (n - 1) / w.torque_rate_scale**2,
+        "divergence": lost,
+    }
+
+
 def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict[str, jax.Array]:
     """Each unweighted term of the cost, as a dict of scalars (see :data:`TERMS`).
 
@@ -73,25 +110,49 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
     torque_rate: mean |d tau_fb / dt|^2 / torque_rate_scale^2 over both arms (forward
     differences between samples): what a motor's bandwidth pays for fast feedback.
     divergence: the fraction of the horizon lost to divergence (0 for a clean run).
-    ``w_d`` is the desired wrench (3,), default zero.
+    ``w_d`` is the desired wrench (3,), default zero. :class:`RunningCost` computes the same
+    terms inside the rollout's scan, without storing the trajectory.
     """
     weights = CostWeights() if weights is None else weights
     tr = trajectory
-    dp = tr.x_obj[:, :2] - tr.x_obj_ref[:, :2]
-    dphi = tr.x_obj[:, 2] - tr.x_obj_ref[:, 2]
-    dw = tr.wrench if w_d is None else tr.wrench - w_d
-    fb = jnp.concatenate([tr.tau_fb_a, tr.tau_fb_b], axis=1)
-    fb_rate = jnp.diff(fb, axis=0) / (tr.t[1] - tr.t[0])
-    return {
-        "tracking": jnp.mean(jnp.sum(dp**2, axis=1)) / weights.position_scale**2
-        + jnp.mean(dphi**2) / weights.orientation_scale**2,
-        "force": jnp.mean(jnp.sum(dw[:, :2] ** 2, axis=1)) / weights.force_scale**2,
-        "moment": jnp.mean(dw[:, 2] ** 2) / weights.moment_scale**2,
-        "effort": jnp.mean(jnp.sum(tr.tau_fb_a**2 + tr.tau_fb_b**2, axis=1))
-        / weights.torque_scale**2,
-        "torque_rate": jnp.mean(jnp.sum(fb_rate**2, axis=1)) / weights.torque_rate_scale**2,
-        "divergence": lost_fraction(tr),
-    }
+    sums = {name: jnp.sum(e) for name, e in _squared_errors(tr, w_d).items()}
+    rate_sum = jnp.sum(jnp.diff(_feedback(tr), axis=0) ** 2)
+    return _terms_from_sums(
+        sums, rate_sum, lost_fraction(tr), tr.t.shape[0], tr.t[1] - tr.t[0], weights
+    )
+
+
+@pytree_dataclass
+class RunningCost:
+    """A reduction (see :func:`~dajax.reduce_rollout`): the terms of :func:`cost_terms`,
+    accumulated row by row in the rollout's scan, so that no trajectory is stored. Equal to
+    ``cost_terms`` of the full trajectory to rounding (sums taken in another order).
+    ``weights`` (its scales), ``w_d`` the desired wrench (3,) or None, ``dt`` [s] the
+    scenario's step. Its result: the dict of terms."""
+
+    weights: CostWeights
+    w_d: jax.Array | None
+    dt: float
+
+    def init(self, template, n_rows: int) -> dict:
+        zero = jnp.zeros((), template.t.dtype)
+        sums = {name: zero for name in _squared_errors(template, self.w_d)}
+        return {"sums": sums, "rate": zero, "lost": zero, "previous": _feedback(template)}
+
+    def update(self, acc: dict, row) -> dict:
+        errors = _squared_errors(row, self.w_d)
+        fb = _feedback(row)
+        rate = jnp.where(row.k > 0, jnp.sum((fb - acc["previous"]) ** 2), 0.0)
+        return {
+            "sums": {name: acc["sums"][name] + e for name, e in errors.items()},
+            "rate": acc["rate"] + rate,
+            "lost": acc["lost"] + row.lost,
+            "previous": fb,
+        }
+
+    def finish(self, acc: dict, n_rows: int) -> dict:
+        lost = acc["lost"] / n_rows
+        return _terms_from_sums(acc["sums"], acc["rate"], lost, n_rows, self.dt, self.weights)
 
 
 def weighted_sum(terms: dict[str, jax.Array], weights: CostWeights) -> jax.Array:

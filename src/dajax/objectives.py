@@ -4,7 +4,9 @@
 :func:`objective` builds the standard one, the cost of one rollout: the weighted
 :func:`~dajax.cost` by default, or any ``cost(trajectory)`` of the user's. It is a pytree
 (its arrays are leaves, the scheme and the cost function static), so a tuner compiled for
-one objective is reused for another that differs only in values.
+one objective is reused for another that differs only in values. The standard cost is
+accumulated inside the rollout's scan (:class:`~dajax.RunningCost`): no trajectory is
+stored; a custom ``cost(trajectory)`` gets the stacked trajectory.
 """
 
 from __future__ import annotations
@@ -15,11 +17,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._pytree import pytree_dataclass
+from ._pytree import partition, pytree_dataclass
 from ._validate import check_type
 from .controllers import follower_law
-from .costs import CostWeights, check_weights, cost_terms, lost_fraction, weighted_sum
+from .costs import CostWeights, RunningCost, check_weights, lost_fraction, weighted_sum
 from .gains import Gains
+from .reductions import _reduce
 from .runs import fingerprint
 from .scenario import Scenario
 from .simulation import (
@@ -79,20 +82,16 @@ class Objective:
     cost: Callable | None = None
 
     def evaluate(self, gains: Gains) -> Evaluation:
-        tr = _rollout(
-            self.system,
-            gains,
-            self.scenario,
-            self.model,
-            self.scheme,
-            self.grad_checkpoint,
-            self.key,
-        )
+        problem = (self.system, gains, self.scenario, self.model, self.scheme)
         if self.cost is None:
-            terms = cost_terms(tr, self.weights, self.scenario.w_d)
-            value = weighted_sum(terms, self.weights)
-        else:
-            value, terms = _custom_cost(self.cost, tr)
+            # (the terms as running sums in the scan: no trajectory is stored)
+            running = RunningCost(self.weights, self.scenario.w_d, self.scenario.dt)
+            arrays, static = partition(running)
+            out = _reduce(*problem, self.grad_checkpoint, self.key, arrays, static=static)
+            value = weighted_sum(out.value, self.weights)
+            return Evaluation(value, out.value, out.diverged, out.diverged_step)
+        tr = _rollout(*problem, self.grad_checkpoint, self.key)
+        value, terms = _custom_cost(self.cost, tr)
         return Evaluation(value, terms, tr.diverged, tr.diverged_step)
 
     def __call__(self, gains: Gains):

@@ -396,15 +396,28 @@ def check_grad_checkpoint(grad_checkpoint) -> int | None:
     return int(grad_checkpoint)
 
 
+def _counted(step):
+    """``step(carry, k)`` as a scan body over ``(carry, k)`` that counts ``k`` itself."""
+
+    def body(carry_k, _):
+        carry, k = carry_k
+        carry, y = step(carry, k)
+        return (carry, k + 1), y
+
+    return body
+
+
 def _scan_steps(step, init, n_steps: int, grad_checkpoint: int | None):
-    """``lax.scan(step, init, arange(n_steps))``, or, with ``grad_checkpoint = c``, a scan over
-    chunks of ``c`` steps, each under ``jax.checkpoint``: reverse mode then stores one carry
-    per chunk and recomputes a chunk's residuals when it needs them, instead of storing
-    every step's. A last partial chunk is padded with steps that leave the carry unchanged
-    and whose outputs are dropped, so that only one chunk is compiled."""
-    ks = jnp.arange(n_steps)
+    """``lax.scan`` of ``step(carry, k)`` over ``k = 0 .. n_steps - 1`` (``k`` counted in the
+    carry, so that nothing of size ``n_steps`` is scanned over), or, with ``grad_checkpoint
+    = c``, a scan over chunks of ``c`` steps, each under ``jax.checkpoint``: reverse mode then
+    stores one carry per chunk and recomputes a chunk's residuals when it needs them, instead
+    of storing every step's. A last partial chunk is padded with steps that leave the carry
+    unchanged and whose outputs are dropped, so that only one chunk is compiled."""
+    k0 = jnp.zeros((), jax.dtypes.canonicalize_dtype(jnp.int64))
     if grad_checkpoint is None:
-        return jax.lax.scan(step, init, ks)
+        (carry, _), ys = jax.lax.scan(_counted(step), (init, k0), None, length=n_steps)
+        return carry, ys
     c = min(grad_checkpoint, n_steps)
     n_chunks = -(-n_steps // c)
 
@@ -413,11 +426,13 @@ def _scan_steps(step, init, n_steps: int, grad_checkpoint: int | None):
         keep = k < n_steps
         return jax.tree.map(lambda a, b: jnp.where(keep, a, b), new_carry, carry), y
 
-    @partial(jax.checkpoint, prevent_cse=False)
-    def chunk(carry, chunk_ks):
-        return jax.lax.scan(masked_step if n_chunks * c > n_steps else step, carry, chunk_ks)
+    inner = _counted(masked_step if n_chunks * c > n_steps else step)
 
-    carry, ys = jax.lax.scan(chunk, init, jnp.arange(n_chunks * c).reshape(n_chunks, c))
+    @partial(jax.checkpoint, prevent_cse=False)
+    def chunk(carry_k, _):
+        return jax.lax.scan(inner, carry_k, None, length=c)
+
+    (carry, _), ys = jax.lax.scan(chunk, (init, k0), None, length=n_chunks)
     return carry, jax.tree.map(lambda y: y.reshape(n_chunks * c, *y.shape[2:])[:n_steps], ys)
 
 
@@ -511,44 +526,90 @@ def sampled_stepper(
     return Stepper(advance, last, lambda x0: (jnp.zeros_like(x0[:3]),) * 4)
 
 
+def _frozen(lost, outputs, last):
+    """The outputs of a row: the stepper's, or, once the rollout is ``lost`` (diverged), the
+    state-dependent ones (all but the reference) of the last accepted row, ``last``."""
+    return (*(jnp.where(lost, b, a) for a, b in zip(outputs[:5], last[:5])), outputs[5])
+
+
 def _guarded(stepper: Stepper, accepted, x0: jax.Array, dt: float):
-    """The scan body ``step(carry, k) -> (carry, (x_k, outputs_k))`` around a stepper, with
-    the divergence freeze: a step whose new state is not ``accepted`` is rejected, and from
-    then on the state stays at the last accepted one. Carry: ``(x, diverged,
-    diverged_step, held)``."""
+    """The scan body ``step(carry, k) -> (carry, (x_k, outputs_k, lost_k))`` around a stepper,
+    with the divergence freeze: a step whose new state is not ``accepted`` is rejected, and
+    from then on the state stays at the last accepted one and the state-dependent outputs at
+    those of the last accepted row. Carry: ``(x, diverged, diverged_step, held, outputs)``."""
 
     def step(carry, k):
-        x, diverged, diverged_step, held = carry
+        x, diverged, diverged_step, held, last = carry
         t = k.astype(x.dtype) * dt
         # Once diverged, integrate from the (sane) start instead and discard the result,
         # so that no non-finite value enters the backward pass; a digital controller then
         # resamples at every step, so that the discarded step uses torques computed at x0.
         x_new, out, held = stepper.advance(t, k, jnp.where(diverged, x0, x), held, diverged)
+        # (row 0 keeps its own outputs, also when the start itself is invalid)
+        out = _frozen(diverged & (k > 0), out, last)
         ok = accepted(x_new) & ~diverged
         diverged_step = jnp.where(diverged | ok, diverged_step, k + 1)
-        return (jnp.where(ok, x_new, x), ~ok, diverged_step, held), (x, out)
+        return (jnp.where(ok, x_new, x), ~ok, diverged_step, held, out), (x, out, diverged)
 
     return step
 
 
+class _Loop(NamedTuple):
+    """A closed loop ready to scan: the body ``step``, its ``init`` carry, ``last(carry)``:
+    the final row's outputs (frozen if diverged), and the number of steps ``n``."""
+
+    step: Callable
+    init: tuple
+    last: Callable
+    n: int
+
+
+def _loop(system, gains, scenario, model, scheme, key) -> _Loop:
+    """The scan of a rollout, shared by :func:`rollout` and :func:`reduce_rollout`."""
+    # ``model=None`` is part of the cache key; the plant then doubles as the model, and
+    # XLA shares the dynamics that the controllers and the plant both evaluate. So is
+    # ``key=None``: no noise is drawn at all.
+    model = system if model is None else model
+    start = _start(system, model, scenario)
+    dt, n, p = scenario.dt, scenario.n_steps, scenario.control_period_steps
+    dtype = start.x0.dtype
+    scale = _noise_scale(scenario)
+
+    def noise(k):
+        """The measurement noise (18,) of sample ``k``, or None without a key."""
+        return None if key is None else scale * _draw(key, k, dtype)
+
+    law = follower_law(scheme)
+    control = _controller(system, model, gains, scenario, law, start.qr0, start.qrf)
+    if p == 0:
+        stepper = continuous_stepper(system, control, noise, dt, n)
+    else:
+        reference = lambda t: leader_reference(start.qr0, start.qrf, scenario.motion_time, t).q  # noqa: E731
+        stepper = sampled_stepper(system, control, noise, reference, dt, n, p)
+    step = _guarded(stepper, lambda x: _accepted(system, scenario, x), start.x0, dt)
+    zero = jnp.zeros_like(start.x0[:3])
+    held0 = stepper.held0(start.x0)
+    init = (start.x0, ~start.ok, jnp.where(start.ok, -1, 0), held0, (zero,) * 6)
+
+    def last(carry):
+        x, diverged, _, held, outputs = carry
+        out = stepper.last(jnp.asarray(n * dt, dtype), x, held)
+        return _frozen(diverged & (n > 0), out, outputs)
+
+    return _Loop(step, init, last, n)
+
+
 def _trajectory(system, scenario, carry, xs, outs, out_last) -> Trajectory:
-    """Stack the scan's rows and the final one into a Trajectory, with the state-dependent
-    outputs frozen from the first rejected sample on."""
-    x_last, diverged, diverged_step, _ = carry
+    """Stack the scan's rows (already frozen past divergence) and the final one."""
+    x_last, diverged, diverged_step, _, _ = carry
     dtype = x_last.dtype
     xs = jnp.concatenate([xs, x_last[None]])
     w, tau_a, tau_b, fb_a, fb_b, q_ref = (
         jnp.concatenate([o, ol[None]]) for o, ol in zip(outs, out_last)
     )
-    rows = jnp.arange(scenario.n_steps + 1)
-    last_good = jnp.maximum(diverged_step - 1, 0)
-    frozen = diverged & (rows >= diverged_step)
-    w, tau_a, tau_b, fb_a, fb_b = (
-        jnp.where(frozen[:, None], a[last_good], a) for a in (w, tau_a, tau_b, fb_a, fb_b)
-    )
     q_b = xs[:, 6:9]
     return Trajectory(
-        t=rows.astype(dtype) * scenario.dt,
+        t=jnp.arange(scenario.n_steps + 1).astype(dtype) * scenario.dt,
         q_a=xs[:, 0:3],
         qd_a=xs[:, 3:6],
         q_b=q_b,
@@ -576,31 +637,9 @@ def _rollout(
     grad_checkpoint: int | None = None,
     key: jax.Array | None = None,
 ):
-    # ``model=None`` is part of the cache key; the plant then doubles as the model, and
-    # XLA shares the dynamics that the controllers and the plant both evaluate. So is
-    # ``key=None``: no noise is drawn at all.
-    model = system if model is None else model
-    start = _start(system, model, scenario)
-    dt, n, p = scenario.dt, scenario.n_steps, scenario.control_period_steps
-    dtype = start.x0.dtype
-    scale = _noise_scale(scenario)
-
-    def noise(k):
-        """The measurement noise (18,) of sample ``k``, or None without a key."""
-        return None if key is None else scale * _draw(key, k, dtype)
-
-    law = follower_law(scheme)
-    control = _controller(system, model, gains, scenario, law, start.qr0, start.qrf)
-    if p == 0:
-        stepper = continuous_stepper(system, control, noise, dt, n)
-    else:
-        reference = lambda t: leader_reference(start.qr0, start.qrf, scenario.motion_time, t).q  # noqa: E731
-        stepper = sampled_stepper(system, control, noise, reference, dt, n, p)
-    step = _guarded(stepper, lambda x: _accepted(system, scenario, x), start.x0, dt)
-    init = (start.x0, ~start.ok, jnp.where(start.ok, -1, 0), stepper.held0(start.x0))
-    carry, (xs, outs) = _scan_steps(step, init, n, grad_checkpoint)
-    out_last = stepper.last(jnp.asarray(n * dt, dtype), carry[0], carry[3])
-    return _trajectory(system, scenario, carry, xs, outs, out_last)
+    loop = _loop(system, gains, scenario, model, scheme, key)
+    carry, (xs, outs, _) = _scan_steps(loop.step, loop.init, loop.n, grad_checkpoint)
+    return _trajectory(system, scenario, carry, xs, outs, loop.last(carry))
 
 
 def rollout(
@@ -635,6 +674,15 @@ def rollout(
     ``sigma_*`` concretely zero the key is unused and the run is exactly the noise-free one;
     with traced zero ``sigma_*`` (under a transform) it agrees to rounding only.
     """
+    grad_checkpoint, key = check_rollout_inputs(
+        system, gains, scenario, scheme, model, grad_checkpoint, key
+    )
+    return _rollout(system, gains, scenario, model, scheme, grad_checkpoint, key)
+
+
+def check_rollout_inputs(system, gains, scenario, scheme, model, grad_checkpoint, key):
+    """The checks of :func:`rollout` (``ValueError`` for bad input); returns the checked
+    ``(grad_checkpoint, key)``, the key None when no noise is drawn."""
     follower_law(scheme)
     for name, value, cls in (
         ("system", system, DualArm),
@@ -649,4 +697,4 @@ def rollout(
     grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
     key = noise_key(scenario, check_key(key))
     check_start(system, scenario, model)
-    return _rollout(system, gains, scenario, model, scheme, grad_checkpoint, key)
+    return grad_checkpoint, key

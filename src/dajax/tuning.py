@@ -14,6 +14,7 @@ import numpy as np
 import optax
 
 from ._progress import Progress
+from ._pytree import combine, partition
 from ._validate import check_number
 from .costs import TERMS
 from .gains import Gains, check_gain_set
@@ -148,32 +149,6 @@ def _optimizer(name_or_tx, learning_rate: float, max_step: float):
     raise AssertionError(name_or_tx)  # tune checked it
 
 
-def _is_array(leaf) -> bool:
-    return isinstance(leaf, jax.Array | np.ndarray | np.generic | float | int | complex)
-
-
-class _Static(NamedTuple):
-    """The hashable part of an objective: its tree structure and its non-array leaves."""
-
-    treedef: object
-    others: tuple
-
-
-def _partition(objective) -> tuple[list, _Static]:
-    """Split ``objective`` into its array leaves (traced by jit) and the rest (static): a
-    pytree objective recompiles only when its structure or static fields change; a plain
-    function is static as a whole."""
-    leaves, treedef = jax.tree_util.tree_flatten(objective)
-    arrays = [leaf if _is_array(leaf) else None for leaf in leaves]
-    others = tuple(None if _is_array(leaf) else leaf for leaf in leaves)
-    return arrays, _Static(treedef, others)
-
-
-def _combine(arrays, static: _Static):
-    leaves = [a if o is None else o for a, o in zip(arrays, static.others)]
-    return jax.tree_util.tree_unflatten(static.treedef, leaves)
-
-
 def _value_and_aux(objective, gains):
     """``(value, aux dict)`` of an objective returning a scalar or ``(scalar, aux)``; an aux
     that is not a dict of scalars is not recorded."""
@@ -190,8 +165,8 @@ def _all_finite(tree) -> jax.Array:
 
 @partial(jax.jit, static_argnames=("static", "tx", "needs_value_fn"))
 def _tune_step(params, opt_state, arrays, *, static, tx, needs_value_fn):
-    """One guarded optimiser step on log-gains of the objective ``_combine(arrays, static)``."""
-    objective = _combine(arrays, static)
+    """One guarded optimiser step on log-gains of the objective ``combine(arrays, static)``."""
+    objective = combine(arrays, static)
 
     def f(p):
         return _value_and_aux(objective, _exp_gains(p))
@@ -214,7 +189,7 @@ def _tune_step(params, opt_state, arrays, *, static, tx, needs_value_fn):
 
 @partial(jax.jit, static_argnames=("static",))
 def _tune_value(params, arrays, *, static):
-    return _value_and_aux(_combine(arrays, static), _exp_gains(params))
+    return _value_and_aux(combine(arrays, static), _exp_gains(params))
 
 
 def _aux_names(objective, init_gains) -> tuple[str, ...]:
@@ -275,7 +250,7 @@ def tune(
         )
     tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
     names = ("cost", *_aux_names(objective, init_gains), *BOOKKEEPING)
-    arrays, static = _partition(objective)
+    arrays, static = partition(objective)
     own = getattr(objective, "fingerprint", None)
     problem = None
     if own is not None:

@@ -1,0 +1,158 @@
+"""What a rollout keeps: a reduction folded over its rows inside the scan, instead of the
+stacked trajectory (compare diffrax's ``SaveAt``).
+
+A *reduction* is any object (best a pytree: its arrays are then traced, not baked in) with
+
+- ``init(template, n_rows) -> acc``: the empty accumulator; ``template`` is a :class:`Sample`
+  of zeros with a row's shapes and dtypes, ``n_rows = N + 1`` the number of rows;
+- ``update(acc, row) -> acc``: fold in one :class:`Sample`, called for rows k = 0 .. N in order;
+- ``finish(acc, n_rows) -> result``: what :func:`reduce_rollout` returns as ``value``.
+
+Only the accumulator lives in the scan's carry, so forward memory does not grow with the
+horizon. Built in: :class:`~dajax.RunningCost` (the cost's terms as running sums, what
+:func:`~dajax.objective` and :func:`~dajax.sweep` use by default) and :class:`Every` (every
+k-th row).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ._pytree import combine, partition, pytree_dataclass
+from .dynamics import object_pose
+from .gains import Gains
+from .scenario import Scenario
+from .simulation import _loop, _scan_steps, check_rollout_inputs
+from .system import DualArm
+
+
+class Sample(NamedTuple):
+    """Row ``k`` of a rollout (no batch axis): the fields of a :class:`~dajax.Trajectory` row,
+    with ``k`` (int) and ``lost`` (bool), True from the first rejected sample on (the state
+    and its outputs are then frozen at the last accepted row; see :func:`~dajax.rollout`)."""
+
+    k: jax.Array
+    t: jax.Array
+    q_a: jax.Array
+    qd_a: jax.Array
+    q_b: jax.Array
+    qd_b: jax.Array
+    q_ref: jax.Array
+    wrench: jax.Array
+    tau_a: jax.Array
+    tau_b: jax.Array
+    tau_fb_a: jax.Array
+    tau_fb_b: jax.Array
+    x_obj: jax.Array
+    x_obj_ref: jax.Array
+    lost: jax.Array
+
+
+class Reduced(NamedTuple):
+    """The result of :func:`reduce_rollout`: ``value`` (the reduction's result), ``x_final``
+    (12,) the final state ``(q_a, qd_a, q_b, qd_b)``, ``diverged`` (bool) and ``diverged_step``
+    (int, -1 if not), as in a Trajectory."""
+
+    value: object
+    x_final: jax.Array
+    diverged: jax.Array
+    diverged_step: jax.Array
+
+
+@pytree_dataclass(static=("stride",))
+class Every:
+    """A reduction that keeps rows 0, k, 2k, ... (``stride = k``): its result is a
+    :class:`Sample` of stacked rows, equal to ``trajectory[::k]`` field by field."""
+
+    stride: int
+
+    def __post_init__(self):
+        if isinstance(self.stride, bool) or not isinstance(self.stride, int) or self.stride < 1:
+            raise ValueError(f"Every.stride must be a positive int, got {self.stride!r}")
+
+    def _kept(self, n_rows: int) -> int:
+        return (n_rows - 1) // self.stride + 1
+
+    def init(self, template: Sample, n_rows: int) -> Sample:
+        # (one spare row at the end takes the writes of the rows not kept)
+        return jax.tree.map(
+            lambda a: jnp.zeros((self._kept(n_rows) + 1, *a.shape), a.dtype), template
+        )
+
+    def update(self, acc: Sample, row: Sample) -> Sample:
+        spare = acc.k.shape[0] - 1
+        slot = jnp.where(row.k % self.stride == 0, row.k // self.stride, spare)
+        return jax.tree.map(
+            lambda b, a: jax.lax.dynamic_update_index_in_dim(b, a, slot, 0), acc, row
+        )
+
+    def finish(self, acc: Sample, n_rows: int) -> Sample:
+        return jax.tree.map(lambda b: b[:-1], acc)
+
+
+def _sample(system, scenario, k, x, outputs, lost) -> Sample:
+    w, tau_a, tau_b, fb_a, fb_b, q_ref = outputs
+    t = k.astype(x.dtype) * scenario.dt
+    return Sample(
+        k, t, x[0:3], x[3:6], x[6:9], x[9:12], q_ref, w, tau_a, tau_b, fb_a, fb_b,
+        object_pose(system, x[6:9]), object_pose(system, q_ref), lost,
+    )  # fmt: skip
+
+
+@partial(jax.jit, static_argnames=("scheme", "grad_checkpoint", "static"))
+def _reduce(system, gains, scenario, model, scheme, grad_checkpoint, key, arrays, *, static):
+    reduction = combine(arrays, static)
+    loop = _loop(system, gains, scenario, model, scheme, key)
+    n_rows = loop.n + 1
+    x0 = loop.init[0]
+    zeros = jnp.zeros_like(x0[:3])
+    template = _sample(system, scenario, jnp.asarray(0), x0, (zeros,) * 6, jnp.asarray(False))
+    template = jax.tree.map(jnp.zeros_like, template)
+
+    def step(carry, k):
+        state, acc = carry
+        state, (x, outputs, lost) = loop.step(state, k)
+        return (state, reduction.update(acc, _sample(system, scenario, k, x, outputs, lost))), None
+
+    init = (loop.init, reduction.init(template, n_rows))
+    (state, acc), _ = _scan_steps(step, init, loop.n, grad_checkpoint)
+    x, diverged, diverged_step = state[0], state[1], state[2]
+    last = _sample(system, scenario, jnp.asarray(loop.n), x, loop.last(state), diverged)
+    value = reduction.finish(reduction.update(acc, last), n_rows)
+    return Reduced(value, x, diverged, diverged_step)
+
+
+def reduce_rollout(
+    system: DualArm,
+    gains: Gains,
+    scenario: Scenario,
+    scheme,
+    reduction,
+    *,
+    model: DualArm | None = None,
+    grad_checkpoint: int | None = None,
+    key: jax.Array | None = None,
+) -> Reduced:
+    """:func:`~dajax.rollout`, keeping only what ``reduction`` folds from its rows (see the
+    module docstring) and the final state. The same simulation, row for row: every
+    ``Sample`` equals the trajectory's row (to rounding in ``x_obj``, ``x_obj_ref``).
+    Arguments and checks as in :func:`~dajax.rollout`; pure, jitted and differentiable.
+    ``reduce_rollout(..., dajax.RunningCost(weights, scenario.w_d, scenario.dt))`` gives the
+    cost's terms without storing the trajectory."""
+    for name in ("init", "update", "finish"):
+        if not callable(getattr(reduction, name, None)):
+            raise ValueError(
+                f"reduction must have init, update and finish methods, got {type(reduction).__name__} "
+                f"without a callable {name}"
+            )
+    grad_checkpoint, key = check_rollout_inputs(
+        system, gains, scenario, scheme, model, grad_checkpoint, key
+    )
+    arrays, static = partition(reduction)
+    return _reduce(
+        system, gains, scenario, model, scheme, grad_checkpoint, key, arrays, static=static
+    )
