@@ -28,6 +28,10 @@ SCRIPT = textwrap.dedent(
         system, scenario = dajax.paper_system(scheme), dajax.paper_scenario()
         tr = dajax.rollout(system, dajax.paper_gains("critical", scheme), scenario, scheme)
         out[scheme] = {"dtype": str(tr.q_a.dtype)}
+        if scheme == "force_position":  # the objective's running cost against the stacked one
+            running = dajax.objective(system, scenario, scheme)(dajax.paper_gains("critical"))[0]
+            stacked = dajax.cost(tr, w_d=scenario.w_d)
+            out["running_cost"] = [str(running.dtype), float(running), float(stacked)]
         arrays.update({f"{scheme}/{f}": np.asarray(v) for f, v in zip(tr._fields, tr)})
     np.savez(sys.argv[1], **arrays)
     slow = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))
@@ -56,6 +60,8 @@ def test_float32_rollouts_match_float64_within_stated_bound(tmp_path):
     assert proc.returncode == 0, proc.stderr
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["divergence"] == {"diverged": True, "finite": True}
+    dtype, running, stacked = out["running_cost"]
+    assert dtype == "float32" and abs(running - stacked) <= 1e-5 * abs(stacked)
     float32 = np.load(saved)
     for scheme in dajax.SCHEMES:
         assert out[scheme]["dtype"] == "float32"
