@@ -6,7 +6,15 @@ the modules hold the implementation and are named for what they hold.
 
 from ._version import __version__
 from .controllers import FOLLOWER_LAWS, Measurement, follower_law
-from .costs import TERMS, CostWeights, RunningCost, cost, cost_terms, weighted_sum
+from .costs import (
+    TERMS,
+    CostWeights,
+    RunningCost,
+    cost,
+    cost_residuals,
+    cost_terms,
+    weighted_sum,
+)
 from .dynamics import (
     contact_jacobian,
     contact_offset,
@@ -92,6 +100,7 @@ __all__ = [
     "contact_offset",
     "contact_wrench",
     "cost",
+    "cost_residuals",
     "cost_terms",
     "damping_fields",
     "damping_grid",

@@ -63,25 +63,29 @@ def lost_fraction(trajectory) -> jax.Array:
     return lost.astype(trajectory.t.dtype)
 
 
-def _squared_errors(row, w_d) -> dict[str, jax.Array]:
-    """The squared errors of a row, or of stacked rows (leading axes kept), before any
-    average or scale: ``position`` |p_obj - p_ref|^2, ``orientation`` (phi - phi_ref)^2,
-    ``force`` |(fx, fy) - (fx, fy)_d|^2, ``moment`` (m - m_d)^2, ``effort`` |tau_fb_a|^2 +
-    |tau_fb_b|^2. ``row``: anything with a Trajectory's fields."""
-    dp = row.x_obj[..., :2] - row.x_obj_ref[..., :2]
-    dw = row.wrench if w_d is None else row.wrench - w_d
-    return {
-        "position": jnp.sum(dp**2, axis=-1),
-        "orientation": (row.x_obj[..., 2] - row.x_obj_ref[..., 2]) ** 2,
-        "force": jnp.sum(dw[..., :2] ** 2, axis=-1),
-        "moment": dw[..., 2] ** 2,
-        "effort": jnp.sum(row.tau_fb_a**2 + row.tau_fb_b**2, axis=-1),
-    }
-
-
 def _feedback(row) -> jax.Array:
     """Both arms' feedback torques (..., 6) [N m] of a row or of stacked rows."""
     return jnp.concatenate([row.tau_fb_a, row.tau_fb_b], axis=-1)
+
+
+def _errors(row, w_d) -> dict[str, jax.Array]:
+    """The signed errors of a row, or of stacked rows (leading axes kept), each (..., c):
+    ``position`` p_obj - p_ref (c = 2) [m], ``orientation`` phi - phi_ref (1) [rad], ``force``
+    (fx, fy) - (fx, fy)_d (2) [N], ``moment`` m - m_d (1) [N m], ``effort`` tau_fb_a and
+    tau_fb_b (6) [N m]. ``row``: anything with a Trajectory's fields."""
+    dw = row.wrench if w_d is None else row.wrench - w_d
+    return {
+        "position": row.x_obj[..., :2] - row.x_obj_ref[..., :2],
+        "orientation": row.x_obj[..., 2:] - row.x_obj_ref[..., 2:],
+        "force": dw[..., :2],
+        "moment": dw[..., 2:],
+        "effort": _feedback(row),
+    }
+
+
+def _squared_errors(row, w_d) -> dict[str, jax.Array]:
+    """|e|^2 (...) of each of :func:`_errors`, before any average or scale."""
+    return {name: jnp.sum(e**2, axis=-1) for name, e in _errors(row, w_d).items()}
 
 
 def _terms_from_sums(sums, rate_sum, lost, n_rows: int, dt, weights: CostWeights) -> dict:
@@ -120,6 +124,38 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
     return _terms_from_sums(
         sums, rate_sum, lost_fraction(tr), tr.t.shape[0], tr.t[1] - tr.t[0], weights
     )
+
+
+#: The scale of each error of :func:`_errors`, as a CostWeights field, and the term it is in.
+_SCALES = {
+    "position": ("position_scale", "tracking"),
+    "orientation": ("orientation_scale", "tracking"),
+    "force": ("force_scale", "force"),
+    "moment": ("moment_scale", "moment"),
+    "effort": ("torque_scale", "effort"),
+}
+
+
+def cost_residuals(trajectory, weights: CostWeights | None = None, w_d=None) -> jax.Array:
+    """The residuals ``r`` (m,) of the cost: ``sum(r**2)`` equals :func:`cost` to rounding, for
+    any weights. Each is a sample's scaled error times ``sqrt(weight / samples)``: per row the
+    position (2), orientation, force (2), moment and feedback torques (6), per interval the
+    torque rates (6), and ``sqrt(divergence weight * lost fraction)``; m = 18 N + 13 for
+    N + 1 rows. What a least-squares tuner differentiates (``optimizer="lm"``)."""
+    weights = CostWeights() if weights is None else weights
+    tr = trajectory
+    n = tr.t.shape[0]
+    parts = []
+    for name, e in _errors(tr, w_d).items():
+        scale, term = _SCALES[name]
+        parts.append(jnp.sqrt(getattr(weights, term) / n) * e.ravel() / getattr(weights, scale))
+    rate = jnp.diff(_feedback(tr), axis=0) / (tr.t[1] - tr.t[0])
+    parts.append(jnp.sqrt(weights.torque_rate / (n - 1)) * rate.ravel() / weights.torque_rate_scale)
+    lost = weights.divergence * lost_fraction(tr)
+    # (sqrt has no derivative at 0: the lost fraction's own is 0, so use 0 there)
+    safe = jnp.sqrt(jnp.where(lost > 0, lost, 1.0))
+    parts.append(jnp.where(lost > 0, safe, 0.0)[None])
+    return jnp.concatenate(parts)
 
 
 @pytree_dataclass

@@ -20,7 +20,14 @@ import jax.numpy as jnp
 from ._pytree import partition, pytree_dataclass
 from ._validate import check_type
 from .controllers import follower_law
-from .costs import CostWeights, RunningCost, check_weights, lost_fraction, weighted_sum
+from .costs import (
+    CostWeights,
+    RunningCost,
+    check_weights,
+    cost_residuals,
+    lost_fraction,
+    weighted_sum,
+)
 from .gains import Gains
 from .reductions import _reduce
 from .runs import fingerprint
@@ -65,12 +72,13 @@ def _scheme_name(scheme) -> str:
     return scheme if isinstance(scheme, str) else f"{scheme.__module__}.{scheme.__qualname__}"
 
 
-@pytree_dataclass(static=("scheme", "grad_checkpoint", "cost"))
+@pytree_dataclass(static=("scheme", "grad_checkpoint", "cost", "residuals_fn"))
 class Objective:
     """``objective(gains) -> (cost, terms)``: the cost of one rollout of ``scheme`` on
     ``system`` over ``scenario``, the controllers believing ``model``, with noise ``key``.
-    Build it with :func:`objective`. ``evaluate(gains)`` returns the :class:`Evaluation`.
-    ``fingerprint``: a hash of everything it depends on (for checkpoints)."""
+    Build it with :func:`objective`. ``evaluate(gains)`` returns the :class:`Evaluation`;
+    ``residuals(gains)`` the vector whose sum of squares is the cost (for a least-squares
+    tuner). ``fingerprint``: a hash of everything it depends on (for checkpoints)."""
 
     system: DualArm
     scenario: Scenario
@@ -80,6 +88,7 @@ class Objective:
     scheme: object
     grad_checkpoint: int | None = None
     cost: Callable | None = None
+    residuals_fn: Callable | None = None
 
     def evaluate(self, gains: Gains) -> Evaluation:
         problem = (self.system, gains, self.scenario, self.model, self.scheme)
@@ -97,6 +106,22 @@ class Objective:
     def __call__(self, gains: Gains):
         e = self.evaluate(gains)
         return e.cost, e.terms
+
+    def residuals(self, gains: Gains) -> jax.Array:
+        """The residuals (m,) of the cost at ``gains``: :func:`~dajax.cost_residuals` of the
+        rollout, or the custom cost's ``residuals(trajectory)``."""
+        if self.cost is not None and self.residuals_fn is None:
+            raise ValueError(
+                "this objective's custom cost has no residuals: pass objective(..., "
+                "residuals=f) with f(trajectory) -> vector whose sum of squares is the cost"
+            )
+        tr = _rollout(
+            self.system, gains, self.scenario, self.model, self.scheme,
+            self.grad_checkpoint, self.key,
+        )  # fmt: skip
+        if self.residuals_fn is None:
+            return cost_residuals(tr, self.weights, self.scenario.w_d)
+        return jnp.ravel(self.residuals_fn(tr))
 
     @property
     def fingerprint(self) -> str:
@@ -130,6 +155,7 @@ def objective(
     *,
     weights: CostWeights | None = None,
     cost: Callable | None = None,
+    residuals: Callable | None = None,
     model: DualArm | None = None,
     key: jax.Array | None = None,
     grad_checkpoint: int | None = None,
@@ -141,10 +167,19 @@ def objective(
     :func:`~dajax.cost` (default ones). ``cost``: instead, any differentiable
     ``cost(trajectory) -> scalar`` or ``-> (scalar, dict of scalars)``; a module-level
     function is best, since a tuner compiled for it is reused while it is the same object.
-    ``model``, ``key`` (measurement noise) and ``grad_checkpoint`` as in :func:`~dajax.rollout`.
-    Bad arguments raise ``ValueError``.
+    ``residuals``: with a custom ``cost``, optionally ``residuals(trajectory) -> vector``
+    whose sum of squares is that cost, for ``tune(..., optimizer="lm")`` (the standard cost
+    has its own, :func:`~dajax.cost_residuals`). ``model``, ``key`` (measurement noise) and
+    ``grad_checkpoint`` as in :func:`~dajax.rollout`. Bad arguments raise ``ValueError``.
     """
+    if residuals is not None and (cost is None or not callable(residuals)):
+        raise ValueError(
+            "residuals= goes with a custom cost= and must be a callable residuals(trajectory), "
+            f"got {residuals!r}" + (" without a cost" if cost is None else "")
+        )
     weights = check_problem(system, scenario, scheme, model, weights, cost)
     key = noise_key(scenario, check_key(key))
     grad_checkpoint = check_grad_checkpoint(grad_checkpoint)
-    return Objective(system, scenario, model, weights, key, scheme, grad_checkpoint, cost)
+    return Objective(
+        system, scenario, model, weights, key, scheme, grad_checkpoint, cost, residuals
+    )  # fmt: skip

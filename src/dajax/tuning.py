@@ -12,16 +12,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
+from jax.flatten_util import ravel_pytree
 
 from ._progress import Progress
 from ._pytree import combine, partition
 from ._validate import check_number
 from .costs import TERMS
 from .gains import Gains, check_gain_set
+from .least_squares import lm_init, lm_step
 from .runs import StoredTree, fingerprint
 
 #: The optimisers :func:`tune` knows by name (any optax transformation works too).
-OPTIMIZERS = ("lbfgs", "adam")
+OPTIMIZERS = ("lbfgs", "adam", "lm")
 #: History columns besides the objective's own terms: first "cost", last these two.
 BOOKKEEPING = ("grad_norm", "evaluations")
 _GAIN_NAMES = ("K_pb", "K_db", "K_pf", "K_df")
@@ -32,7 +34,8 @@ class TuneResult(NamedTuple):
 
     gains: the best gains found. history: per step, "cost", each term the objective returns
     in its aux dict (for :func:`~dajax.objective`, every cost term), "grad_norm" and
-    "evaluations" (cumulative value-and-grad evaluations, line searches included), as 1-D
+    "evaluations" (cumulative evaluations: value-and-grads, line searches included; for
+    "lm" the cost's values and Jacobians, a Jacobian counted once), as 1-D
     NumPy arrays; row 0 is the start. initial_cost, final_cost: floats (``inf`` if no finite
     cost was met). converged: whether the stopping test was met. message: what happened, in
     words. skipped: steps whose cost, gradient or new gains were not finite (the run stops at
@@ -146,6 +149,8 @@ def _optimizer(name_or_tx, learning_rate: float, max_step: float):
     if name_or_tx == "lbfgs":
         # The line search needs the objective; the step in log-gains is then clipped.
         return optax.chain(optax.lbfgs(), optax.clip_by_global_norm(max_step)), True
+    if name_or_tx == "lm":
+        return None, False  # (not an optax transformation: see least_squares)
     raise AssertionError(name_or_tx)  # tune checked it
 
 
@@ -187,6 +192,28 @@ def _tune_step(params, opt_state, arrays, *, static, tx, needs_value_fn):
     return new_params, new_state, value, aux, optax.tree.norm(grad), ok
 
 
+@partial(jax.jit, static_argnames=("static", "max_step"))
+def _lm_tune_step(params, state, arrays, *, static, max_step):
+    """One guarded Levenberg-Marquardt step (see :mod:`dajax.least_squares`) on log-gains of
+    the objective ``combine(arrays, static)``, which has ``residuals(gains)``."""
+    objective = combine(arrays, static)
+    x, unravel = ravel_pytree(params)
+
+    def cost(y):
+        return _value_and_aux(objective, _exp_gains(unravel(y)))[0]
+
+    def residuals(y):
+        return objective.residuals(_exp_gains(unravel(y)))
+
+    value, aux = _value_and_aux(objective, _exp_gains(params))
+    x_new, new_state, gnorm = lm_step(x, state, value, cost, residuals, max_step)
+    new_params = unravel(x_new)
+    ok = jnp.isfinite(value) & jnp.isfinite(gnorm) & _all_finite(_exp_gains(new_params))
+    new_params = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_params, params)
+    new_state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_state, state)
+    return new_params, new_state, value, aux, gnorm, ok
+
+
 @partial(jax.jit, static_argnames=("static",))
 def _tune_value(params, arrays, *, static):
     return _value_and_aux(combine(arrays, static), _exp_gains(params))
@@ -206,7 +233,7 @@ def tune(
     optimizer="lbfgs",
     steps: int = 50,
     learning_rate: float = 0.05,
-    max_step: float = 1.0,
+    max_step: float | None = None,
     rtol: float = 1e-5,
     patience: int = 3,
     progress: bool | str = False,
@@ -224,8 +251,12 @@ def tune(
     object. An ``objective.fingerprint`` string, if present, is stored in the checkpoints, and
     ``resume`` refuses a checkpoint of another problem.
 
-    optimizer: "lbfgs" (default; optax.lbfgs with its zoom line search), "adam", or any optax
-    transformation. The step in log-gains is clipped to ``max_step`` (global norm). A
+    optimizer: "lbfgs" (default; optax.lbfgs with its zoom line search), "adam", "lm"
+    (Levenberg-Marquardt on the objective's ``residuals(gains)``, with a forward-mode Jacobian
+    in the 12 log-gains: :mod:`dajax.least_squares`), or any optax transformation. The step
+    in log-gains is clipped to ``max_step`` (global norm; default None: 1.0, and for "lm"
+    no bound, since its damping already sizes its steps and a truncated Gauss-Newton step
+    measured 5x slower; given, an "lm" step is the damped one that fits in the ball). A
     non-finite cost or gradient, or a step to non-finite gains, never reaches the optimiser:
     the run stops there (the step is deterministic, so it would only repeat) and returns the
     best gains met, which are always finite and > 0. Stops after ``steps`` steps or once the
@@ -240,7 +271,10 @@ def tune(
     steps = check_number("steps", steps, low=0, strict=False, integer=True)
     if not callable(learning_rate):  # (an optax schedule is fine too)
         learning_rate = check_number("learning_rate", learning_rate, low=0, strict=True)
-    max_step = check_number("max_step", max_step, low=0, strict=True)
+    if max_step is None:
+        max_step = np.inf if optimizer == "lm" else 1.0
+    else:
+        max_step = check_number("max_step", max_step, low=0, strict=True)
     rtol = check_number("rtol", rtol, low=0, strict=False)
     patience = check_number("patience", patience, low=1, strict=False, integer=True)
     if not (isinstance(optimizer, optax.GradientTransformation) or optimizer in OPTIMIZERS):
@@ -249,6 +283,13 @@ def tune(
             "or an optax.GradientTransformation"
         )
     tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
+    if optimizer == "lm" and not callable(getattr(objective, "residuals", None)):
+        raise ValueError(
+            'optimizer="lm" needs an objective with residuals(gains) -> vector whose sum of '
+            "squares is its value (dajax.objective has them; a custom cost= needs residuals=)"
+        )
+    if optimizer == "lm":
+        jax.eval_shape(objective.residuals, init_gains)  # (its own errors, before compiling)
     names = ("cost", *_aux_names(objective, init_gains), *BOOKKEEPING)
     arrays, static = partition(objective)
     own = getattr(objective, "fingerprint", None)
@@ -257,6 +298,8 @@ def tune(
         problem = fingerprint(str(own), optimizer if isinstance(optimizer, str) else "custom")
 
     def step_fn(params, opt_state):
+        if tx is None:
+            return _lm_tune_step(params, opt_state, arrays, static=static, max_step=max_step)
         return _tune_step(
             params, opt_state, arrays, static=static, tx=tx, needs_value_fn=needs_value_fn
         )
@@ -268,7 +311,9 @@ def tune(
     start = _log_gains(init_gains)
     # (with strong types: the step returns strongly typed scalars, and a weakly typed fresh
     # state would compile the step a second time at step 2)
-    fresh_state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), tx.init(start))
+    dtype = jax.tree.leaves(start)[0].dtype
+    initial_state = lm_init(dtype) if tx is None else tx.init(start)
+    fresh_state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), initial_state)
     if resume is None:
         resume = TuneCheckpoint(
             0, start, fresh_state, {k: [] for k in names}, start, np.inf, 0, 0, problem
@@ -286,7 +331,10 @@ def tune(
                 break
             new_params, new_state, value, aux, gnorm, ok = step_fn(params, opt_state)
             value = float(value)
-            evaluations += 1 + (_linesearch_steps(new_state) if needs_value_fn else 0)
+            if tx is None:  # (the value, the Jacobian, the trials)
+                evaluations += 2 + int(new_state.trials)
+            else:
+                evaluations += 1 + (_linesearch_steps(new_state) if needs_value_fn else 0)
             _record(history, value, aux, float(gnorm), evaluations)
             if value < best_cost:
                 best_cost, best_params = value, params

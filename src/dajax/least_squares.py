@@ -1,0 +1,92 @@
+"""Levenberg-Marquardt on a sum of squares: the step behind ``tune(..., optimizer="lm")``.
+
+The cost is ``f(x) = sum(r(x)**2)``. Each step takes the residuals' Jacobian ``J`` (m, n) by
+forward mode (one ``jax.jvp`` per parameter, vmapped), solves the damped Gauss-Newton system
+``(J^T J + lam D) dx = -J^T r`` with Marquardt's scaling ``D = diag(J^T J)`` and tries
+``x + dx`` (with a bound ``max_step`` on ``|dx|``, the damping is raised until the step
+fits, rather than the step cut); a trial that lowers ``f`` is taken and ``lam`` shrinks (Nielsen's rule, by the
+ratio of actual to predicted decrease), one that does not grows ``lam`` and is solved again,
+up to ``MAX_TRIALS`` times, without a new Jacobian.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+#: Damped solves tried per step before the step gives up (the point then stays put).
+MAX_TRIALS = 10
+
+
+class LMState(NamedTuple):
+    """``damping`` lam and its ``growth`` factor nu (scalars), and ``trials``: how many damped
+    solves the last step tried (each one value of the cost)."""
+
+    damping: jax.Array
+    growth: jax.Array
+    trials: jax.Array
+
+
+def lm_init(dtype) -> LMState:
+    """The starting state: lam = 1e-3, nu = 2."""
+    return LMState(
+        jnp.asarray(1e-3, dtype), jnp.asarray(2.0, dtype), jnp.zeros((), jnp.int32)
+    )  # fmt: skip
+
+
+def residuals_and_jacobian(residuals: Callable, x: jax.Array):
+    """``r(x)`` (m,) and its Jacobian (m, n) by forward mode, one tangent per parameter."""
+    basis = jnp.eye(x.shape[0], dtype=x.dtype)
+    r, columns = jax.vmap(lambda t: jax.jvp(residuals, (x,), (t,)), out_axes=(None, 0))(basis)
+    return r, columns.T
+
+
+def lm_step(
+    x: jax.Array, state: LMState, value, cost: Callable, residuals: Callable, max_step: float
+):
+    """One step from ``x`` (n,), whose cost is ``value``; ``cost(x)`` is ``sum(residuals(x)**2)``
+    (computed as the caller likes). Steps are clipped to norm ``max_step``. Returns ``(x_new,
+    state, grad_norm)``: ``x_new = x`` when no trial lowered the cost; ``grad_norm`` is
+    ``|2 J^T r|``, the cost's gradient norm."""
+    r, J = residuals_and_jacobian(residuals, x)
+    g = J.T @ r
+    A = J.T @ J
+    d = jnp.diag(A)
+    scaling = jnp.maximum(d, 1e-12 * jnp.max(d))  # (floored: a gain that does not matter)
+
+    def damped(lam):
+        return jnp.linalg.solve(A + lam * jnp.diag(scaling), -g)
+
+    def solve(lam):
+        """The step for damping lam, or for the least larger damping (by doublings) whose
+        step fits in ``max_step``: an LM step within the ball, not a truncated one."""
+
+        def too_long(lam_dx):
+            return jnp.linalg.norm(lam_dx[1]) > max_step
+
+        def double(lam_dx):
+            return 2.0 * lam_dx[0], damped(2.0 * lam_dx[0])
+
+        lam, dx = jax.lax.while_loop(too_long, double, (lam, damped(lam)))
+        return lam, dx, -(2.0 * g @ dx + dx @ A @ dx)  # and its predicted decrease
+
+    def trial(carry):
+        lam, nu, n, _, _ = carry
+        lam, dx, predicted = solve(lam)
+        new_value = cost(x + dx)
+        better = jnp.isfinite(new_value) & (new_value < value)
+        rho = (value - new_value) / predicted
+        shrink = jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+        lam = jnp.where(better, lam * shrink, lam * nu)
+        nu = jnp.where(better, 2.0, 2.0 * nu)
+        return lam, nu, n + 1, better, jnp.where(better, x + dx, x)
+
+    def again(carry):
+        return ~carry[3] & (carry[2] < MAX_TRIALS)
+
+    init = (state.damping, state.growth, jnp.zeros((), jnp.int32), jnp.asarray(False), x)
+    lam, nu, n, _, x_new = jax.lax.while_loop(again, trial, init)
+    return x_new, LMState(lam, nu, n), jnp.linalg.norm(2.0 * g)

@@ -1,0 +1,101 @@
+"""The cost as a sum of squares, and the Levenberg-Marquardt tuner that uses it."""
+
+import jax
+import numpy as np
+import pytest
+
+import dajax
+from dajax import tuning
+
+# (the move of tests/test_tuning.py, whose rollouts are reused)
+SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
+SLOW_FORCE_LOOP = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))  # diverges at 0.35 s
+
+
+def _objective(**options):
+    return dajax.objective(dajax.paper_system(), SHORT, "force_position", **options)
+
+
+def test_the_residuals_sum_of_squares_is_the_cost_for_any_weights():
+    system = dajax.paper_system()
+    rng = np.random.default_rng(2)
+    for gains in (dajax.paper_gains("critical"), SLOW_FORCE_LOOP):
+        tr = dajax.rollout(system, gains, SHORT, "force_position")
+        for _ in range(4):
+            weights = dajax.CostWeights(
+                **{name: float(rng.uniform(0.1, 3.0)) for name in dajax.TERMS},
+                position_scale=float(rng.uniform(1e-4, 1e-2)),
+                torque_rate_scale=float(rng.uniform(10.0, 500.0)),
+            )
+            r = dajax.cost_residuals(tr, weights, SHORT.w_d)
+            assert r.shape == (18 * SHORT.n_steps + 13,)
+            total = float(np.sum(np.asarray(r) ** 2))
+            assert total == pytest.approx(float(dajax.cost(tr, weights, SHORT.w_d)), rel=1e-12)
+        assert bool(tr.diverged) == (gains is SLOW_FORCE_LOOP)
+
+
+def test_an_objective_gives_its_residuals_and_a_custom_cost_its_own():
+    gains = dajax.paper_gains("critical")
+    standard = _objective()
+    value, _ = standard(gains)
+    r = standard.residuals(gains)
+    assert float(np.sum(np.asarray(r) ** 2)) == pytest.approx(float(value), rel=1e-12)
+
+    def force_only(tr):
+        return dajax.cost_terms(tr, w_d=SHORT.w_d)["force"]
+
+    def force_residuals(tr):
+        n = tr.t.shape[0]
+        return (tr.wrench[:, :2] - SHORT.w_d[:2]).ravel() / np.sqrt(n)
+
+    custom = _objective(cost=force_only, residuals=force_residuals)
+    value = float(custom(gains)[0])
+    assert float(np.sum(np.asarray(custom.residuals(gains)) ** 2)) == pytest.approx(
+        value, rel=1e-12
+    )
+    with pytest.raises(ValueError, match="has no residuals"):
+        _objective(cost=force_only).residuals(gains)
+    with pytest.raises(ValueError, match="residuals= goes with a custom cost"):
+        _objective(residuals=force_residuals)
+
+
+def test_levenberg_marquardt_lowers_the_cost_at_every_step_and_resumes_exactly(tmp_path):
+    objective, start = _objective(), dajax.paper_gains("overdamped")
+    full = dajax.tune(objective, start, optimizer="lm", steps=6, rtol=0.0)
+    costs = full.history["cost"]
+    assert len(costs) == 6 and np.all(np.diff(costs) < 0), costs
+    assert full.final_cost < 0.1 * full.initial_cost  # measured: 0.029
+    tr = dajax.rollout(dajax.paper_system(), full.gains, SHORT, "force_position")
+    assert full.final_cost == pytest.approx(float(dajax.cost(tr, w_d=SHORT.w_d)), rel=1e-12)
+    steps = np.diff(np.concatenate([[0], full.history["evaluations"]]))
+    assert np.all(steps >= 3), steps  # the value, the Jacobian and at least one trial
+    # Interrupted after 3 steps and resumed: the same run, and no new compile.
+    path = tmp_path / "checkpoint.npz"
+    dajax.tune(
+        objective, start, optimizer="lm", steps=3, rtol=0.0,
+        on_step=lambda ck: dajax.save_checkpoint(path, ck),
+    )  # fmt: skip
+    compiled = tuning._lm_tune_step._cache_size()
+    loaded = dajax.load_checkpoint(path, dajax.TuneCheckpoint)
+    resumed = dajax.tune(objective, start, optimizer="lm", steps=6, rtol=0.0, resume=loaded)
+    assert tuning._lm_tune_step._cache_size() == compiled
+    for a, b in zip(jax.tree.leaves(full.gains), jax.tree.leaves(resumed.gains)):
+        np.testing.assert_array_equal(a, b)
+    for key, values in full.history.items():
+        np.testing.assert_array_equal(values, resumed.history[key], err_msg=key)
+    with pytest.raises(ValueError, match="another problem"):
+        dajax.tune(objective, start, optimizer="lbfgs", steps=6, resume=loaded)
+
+
+def test_levenberg_marquardt_from_a_diverging_start_stays_finite_and_never_raises_the_cost():
+    """(It does not escape divergence as L-BFGS does: see the README's tuning section.)"""
+    result = dajax.tune(_objective(), SLOW_FORCE_LOOP, optimizer="lm", steps=4, rtol=0.0)
+    costs = result.history["cost"]
+    assert np.all(np.isfinite(costs)) and np.all(np.diff(costs) <= 0), costs
+    assert all(np.all(np.isfinite(g)) and np.all(g > 0) for g in jax.tree.leaves(result.gains))
+    assert result.start_diverged is True
+
+
+def test_levenberg_marquardt_needs_residuals():
+    with pytest.raises(ValueError, match='optimizer="lm" needs an objective with residuals'):
+        dajax.tune(lambda g: jax.numpy.sum(g.K_pb), dajax.paper_gains("critical"), optimizer="lm")
