@@ -255,8 +255,8 @@ def tune(
     (Levenberg-Marquardt on the objective's ``residuals(gains)``, with a forward-mode Jacobian
     in the 12 log-gains: :mod:`dajax.least_squares`), or any optax transformation. The step
     in log-gains is clipped to ``max_step`` (global norm; default None: 1.0, and for "lm"
-    no bound, since its damping already sizes its steps and a truncated Gauss-Newton step
-    measured 5x slower; given, an "lm" step is the damped one that fits in the ball). A
+    no bound, since its damping already sizes its steps and a Gauss-Newton step bounded to 1
+    measured 2-5x slower; given, an "lm" step is the damped one that fits in the ball). A
     non-finite cost or gradient, or a step to non-finite gains, never reaches the optimiser:
     the run stops there (the step is deterministic, so it would only repeat) and returns the
     best gains met, which are always finite and > 0. Stops after ``steps`` steps or once the
