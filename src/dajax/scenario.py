@@ -15,11 +15,18 @@ from .system import per_joint_array
 NOISE_FIELDS = ("sigma_q", "sigma_qd", "sigma_w", "sigma_w_rate")
 
 
+#: How far ``horizon / dt`` may be from a whole number of steps (rounding) before a Scenario
+#: is refused: a millionth of a step.
+STEP_TOLERANCE = 1e-6
+
+
 @pytree_dataclass(static=("dt", "horizon", "max_joint_speed", "max_wrench", "control_period_steps"))
 class Scenario:
     """A point-to-point move of the object's centre (paper section 4).
 
-    dt [s], horizon [s]: integration step and simulated time (static: they set shapes).
+    dt [s], horizon [s]: integration step and simulated time (static: they set shapes); the
+    horizon must be a whole number of steps (to :data:`STEP_TOLERANCE` of a step), else
+    ``ValueError``.
     motion_time [s]: duration of the leader's cubic joint-space reference.
     x_start, x_end: object-centre poses (px [m], py [m], phi [rad]), shape (3,).
     w0: initial contact wrench (fx [N], fy [N], m [N m]) set by the follower's start pose.
@@ -80,6 +87,14 @@ class Scenario:
         if self.n_steps < 1:
             raise ValueError(
                 f"Scenario.horizon={self.horizon} is shorter than one step dt={self.dt}"
+            )
+        steps = self.horizon / self.dt
+        if abs(steps - self.n_steps) > STEP_TOLERANCE:
+            near = [n * self.dt for n in (math.floor(steps), math.ceil(steps)) if n >= 1]
+            raise ValueError(
+                f"Scenario.horizon={self.horizon} s is not a whole number of steps dt={self.dt} s "
+                f"({steps:.6g} steps); a rollout would simulate {self.n_steps * self.dt:.6g} s. "
+                f"Use horizon={' or '.join(f'{h:.6g}' for h in near)}, or another dt"
             )
         # (with a float32 margin: motion_time is an array, horizon a Python float)
         if is_concrete(self.motion_time) and float(self.motion_time) > self.horizon * (1 + 1e-6):

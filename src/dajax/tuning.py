@@ -268,7 +268,8 @@ def tune(
     if not callable(objective):
         raise ValueError(f"objective must be a callable objective(gains), got {objective!r}")
     check_gain_set(init_gains, "init_gains", "tune the sets of a batch one at a time")
-    steps = check_number("steps", steps, low=0, strict=False, integer=True)
+    # (>= 1, as the command line's --steps: to score gains without tuning, call the objective)
+    steps = check_number("steps", steps, low=1, strict=False, integer=True)
     if not callable(learning_rate):  # (an optax schedule is fine too)
         learning_rate = check_number("learning_rate", learning_rate, low=0, strict=True)
     if max_step is None:
