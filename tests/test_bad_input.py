@@ -56,6 +56,7 @@ NS = dict(
     SweepCheckpoint=dajax.SweepCheckpoint,
     ARM=ARM,
     ONES=ONES,
+    ONES2=np.ones((2, 3)),
     SYSTEM=SYSTEM,
     G=G,
     SC=SC,
@@ -208,7 +209,9 @@ API = [
     ("stack_gains of numbers", "stack_gains([1, 2])", ValueError, r"stack_gains: item 0 must be a Gains, got int"),
     ("stack_gains of a batch", "stack_gains([G, BATCH])", ValueError, r"stack_gains: item 1 must be one gain set \(leaves of shape \(3,\)\), got shapes \[\(2, 3\)\]"),
     # sweep
-    ("sweep of one gain set", "sweep(SYSTEM, G, SC, FP)", ValueError, r"batched gains need leaves of one shape \(B, 3\), got shapes \[\(3,\)\]"),
+    ("sweep of one gain set", "sweep(SYSTEM, G, SC, FP)", ValueError, r"batched Gains.K_pb must have shape \(B, 3\) with B >= 1, got shape \(3,\)"),
+    ("Gains.batch of batch sizes that differ", "Gains.batch(ONES2, ONES2, np.ones((3, 3)), ONES2)", ValueError, r"batched Gains need the same number of gain sets in every field: K_pf has 3, the others 2"),
+    ("Gains.batch of sizes that all differ", "Gains.batch(np.ones((1, 3)), ONES2, np.ones((3, 3)), np.ones((4, 3)))", ValueError, r"batched Gains need the same number of gain sets in every field: K_pb has 1, K_db has 2, K_pf has 3, K_df has 4$"),
     ("sweep of a dict", "sweep(SYSTEM, {'K_pb': np.ones((2, 3))}, SC, FP)", ValueError, r"gains_batch must be a batched Gains .*, got dict"),
     ("sweep chunk_size 0", "sweep(SYSTEM, BATCH, SC, FP, chunk_size=0)", ValueError, r"chunk_size must be an integer >= 1, got 0"),
     ("sweep chunk_size -1", "sweep(SYSTEM, BATCH, SC, FP, chunk_size=-1)", ValueError, r"chunk_size must be an integer >= 1, got -1"),

@@ -81,6 +81,18 @@ class Gains:
                 raise ValueError(
                     f"Gains.{name} must be finite and > 0; gain set {i} has {value[i].tolist()}"
                 )
+        sizes = {name: np.shape(value)[0] for name, value in fields.items()}
+        if len(set(sizes.values())) > 1:
+            # (the size most fields share is taken as meant; if all differ, all are named)
+            counts = {b: list(sizes.values()).count(b) for b in set(sizes.values())}
+            common = max(counts, key=lambda b: (counts[b], -b))
+            all_differ = max(counts.values()) == 1
+            odd = sizes if all_differ else {n: b for n, b in sizes.items() if b != common}
+            raise ValueError(
+                "batched Gains need the same number of gain sets in every field: "
+                + ", ".join(f"{n} has {b}" for n, b in odd.items())
+                + (f", the others {common}" if len(odd) < len(sizes) else "")
+            )
         gains = object.__new__(cls)  # leaves of shape (B, 3): bypass the (3,) check
         for name, value in fields.items():
             set_field(gains, name, jnp.asarray(value))

@@ -128,9 +128,9 @@ def _check_batch(gains_batch: Gains) -> int:
             f"gains_batch must be a batched Gains (from damping_grid, stack_gains or "
             f"Gains.batch), got {type(gains_batch).__name__}"
         )
-    n = batch_size(gains_batch)
+    # (Gains.batch first: its errors name the field that is wrong)
     Gains.batch(*(getattr(gains_batch, k) for k in ("K_pb", "K_db", "K_pf", "K_df")))
-    return n
+    return batch_size(gains_batch)
 
 
 def sweep(
