@@ -149,3 +149,13 @@ def test_an_old_format_checkpoint_is_never_loaded_and_is_kept(tmp_path, run_cli)
     assert "old-format checkpoint, which this version never loads" in again.stderr
     assert old.read_bytes().startswith(b"cos\nsystem")
     assert (out / "result_force_position-critical.json").exists()
+
+
+def test_float32_goes_before_or_after_the_command():
+    from dajax.cli import build_parser
+
+    parser = build_parser()
+    for command in ("simulate", "tune", "sweep", "animate", "figures"):
+        assert parser.parse_args([command]).float32 is False
+        assert parser.parse_args(["--float32", command]).float32 is True
+        assert parser.parse_args([command, "--float32"]).float32 is True

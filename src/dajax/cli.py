@@ -654,9 +654,16 @@ def build_parser() -> argparse.ArgumentParser:
         allow_abbrev=False,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--float32", action="store_true", help="run in float32 (default float64)")
+    float32 = dict(action="store_true", help="run in float32 (default float64)")
+    parser.add_argument("--float32", **float32)
     sub = parser.add_subparsers(dest="command", required=True)
-    add = lambda name, help_: sub.add_parser(name, help=help_, allow_abbrev=False)  # noqa: E731
+
+    def add(name, help_):
+        command = sub.add_parser(name, help=help_, allow_abbrev=False)
+        # (also after the command; SUPPRESS keeps a --float32 given before it)
+        command.add_argument("--float32", **float32, default=argparse.SUPPRESS)
+        return command
+
     sim = add("simulate", "simulate the paper's presets and print their metrics")
     sim.add_argument("--scheme", choices=SCHEMES, default="force_position")
     sim.add_argument("--case", choices=[*DAMPING_CASES, "all"], default="all")
