@@ -28,6 +28,7 @@ Actuation and sensing, each off by default (and then the rollout is exactly the 
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from functools import partial
 from typing import NamedTuple
@@ -677,7 +678,35 @@ def rollout(
     grad_checkpoint, key = check_rollout_inputs(
         system, gains, scenario, scheme, model, grad_checkpoint, key
     )
+    check_trajectory_memory(scenario)
     return _rollout(system, gains, scenario, model, scheme, grad_checkpoint, key)
+
+
+#: Floats a rollout holds per step: its compiled program's temporaries and output grow by 55
+#: per step (XLA's memory analysis, 0.1 s against 1 s horizons).
+FLOATS_PER_STEP = 55
+
+
+def _physical_memory() -> int | None:
+    """This machine's memory [bytes], or None where the OS does not say."""
+    try:
+        return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (AttributeError, OSError, ValueError):
+        return None
+
+
+def check_trajectory_memory(scenario: Scenario) -> None:
+    """Raise ``ValueError`` when the trajectory of ``scenario`` would not fit in this machine's
+    memory, with the estimate (:data:`FLOATS_PER_STEP` floats of JAX's float type per step)."""
+    memory = _physical_memory()
+    need = (scenario.n_steps + 1) * FLOATS_PER_STEP * jnp.dtype(jnp.result_type(float)).itemsize
+    if memory is not None and need > memory:
+        raise ValueError(
+            f"a rollout of Scenario.horizon={scenario.horizon:g} s at dt={scenario.dt:g} s "
+            f"({scenario.n_steps:.4g} steps) needs about {need / 2**30:.3g} GiB for its "
+            f"trajectory, more than this machine's {memory / 2**30:.3g} GiB; use a shorter "
+            "horizon, or dajax.reduce_rollout, which keeps no trajectory"
+        )
 
 
 def check_rollout_inputs(system, gains, scenario, scheme, model, grad_checkpoint, key):
