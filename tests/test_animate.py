@@ -100,7 +100,9 @@ def test_the_force_arrows_are_to_scale_and_each_panel_has_a_scale_bar(rollouts):
 
 
 def test_a_diverged_rollout_says_so_once_it_has():
-    gains = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))  # diverges at t = 0.353 s
+    gains = dajax.Gains.from_damping(
+        (10.0, 1.0), (20.0, 1.0), scheme="force_position"
+    )  # diverges at t = 0.353 s
     tr = dajax.rollout(SYSTEM, gains, dajax.paper_scenario(), SCHEME)
     step = int(tr.diverged_step)
     assert bool(tr.diverged) and step > 0

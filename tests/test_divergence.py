@@ -6,7 +6,9 @@ import numpy as np
 
 import dajax
 
-SLOW_FORCE_LOOP = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))  # omega_f = 20 rad/s
+SLOW_FORCE_LOOP = dajax.Gains.from_damping(
+    (10.0, 1.0), (20.0, 1.0), scheme="force_position"
+)  # omega_f = 20 rad/s
 
 
 def _all_finite(tree):

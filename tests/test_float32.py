@@ -34,7 +34,7 @@ SCRIPT = textwrap.dedent(
             out["running_cost"] = [str(running.dtype), float(running), float(stacked)]
         arrays.update({f"{scheme}/{f}": np.asarray(v) for f, v in zip(tr._fields, tr)})
     np.savez(sys.argv[1], **arrays)
-    slow = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))
+    slow = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0), scheme="force_position")
     def loss(g):
         tr = dajax.rollout(dajax.paper_system(), g, dajax.paper_scenario(), "force_position")
         return jnp.mean(tr.wrench ** 2), tr.diverged

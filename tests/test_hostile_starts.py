@@ -36,7 +36,7 @@ def _check_gains(gains):
     "start, start_diverges",
     [
         # The coupled force loop at omega_f = 20 rad/s diverges at 0.35 s (test_tuning.py).
-        (dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0)), True),
+        (dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0), scheme="force_position"), True),
         (_uniform(1e8), True),  # K_df dt = 1e5: RK4 blows up in the first step
         (_uniform(1e-8), True),  # no feedback to speak of: the contact drifts off
     ],
@@ -105,7 +105,7 @@ def test_a_step_out_of_the_finite_gains_is_refused(value):
 def test_from_a_diverging_start_the_tuner_escapes_the_divergence():
     """From the coupled force loop's unstable side (omega_f = 20 rad/s), three L-BFGS steps
     reach gains that run clean, at a small fraction of the start's cost."""
-    start = dajax.Gains.from_damping(dajax.LEADER_PRESET, (20.0, 1.0))
+    start = dajax.Gains.from_damping(dajax.LEADER_PRESET, (20.0, 1.0), scheme="force_position")
     result = tune(OBJECTIVE, start, steps=3)
     assert result.start_diverged and not result.diverged
     assert result.final_cost < 0.05 * result.initial_cost

@@ -42,9 +42,13 @@ def test_no_retrace_when_only_gain_values_change(monkeypatch):
     monkeypatch.setattr(simulation, "continuous_stepper", counting)
     user_jit = jax.jit(lambda g: dajax.rollout(system, g, scenario, "force_position").wrench)
     for call in (lambda g: dajax.rollout(system, g, scenario, "force_position").q_a, user_jit):
-        call(dajax.Gains.from_damping(dajax.LEADER_PRESET, (50.0, 1.0))).block_until_ready()
+        call(
+            dajax.Gains.from_damping(dajax.LEADER_PRESET, (50.0, 1.0), scheme="force_position")
+        ).block_until_ready()
         assert len(traces) == 1  # traced once, on the very first call (then cached, also
         after_first_call = len(traces)  # as a trace inside the user's jit)
         for omega in (30.0, 45.0, 60.0, 80.0):
-            call(dajax.Gains.from_damping((12.0, 0.9), (omega, 0.7))).block_until_ready()
+            call(
+                dajax.Gains.from_damping((12.0, 0.9), (omega, 0.7), scheme="force_position")
+            ).block_until_ready()
         assert len(traces) == after_first_call

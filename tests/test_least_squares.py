@@ -9,7 +9,9 @@ from dajax import tuning
 
 # (the move of tests/test_tuning.py, whose rollouts are reused)
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
-SLOW_FORCE_LOOP = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))  # diverges at 0.35 s
+SLOW_FORCE_LOOP = dajax.Gains.from_damping(
+    (10.0, 1.0), (20.0, 1.0), scheme="force_position"
+)  # diverges at 0.35 s
 
 
 def _objective(**options):

@@ -51,7 +51,7 @@ def test_parity_with_model_mismatch_and_other_parameters(random_system):
 
 def test_parity_through_divergence():
     system, scenario = dajax.paper_system(), dajax.paper_scenario()
-    gains = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))
+    gains = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0), scheme="force_position")
     tr = dajax.rollout(system, gains, scenario, "force_position")
     ref = reference.rollout(system, gains, scenario, "force_position")
     assert bool(tr.diverged) and bool(ref.diverged)

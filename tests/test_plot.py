@@ -27,7 +27,7 @@ def rollouts():
 
 @pytest.fixture(scope="module")
 def diverged():
-    gains = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))
+    gains = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0), scheme="force_position")
     tr = dajax.rollout(dajax.paper_system(SCHEME), gains, dajax.paper_scenario(), SCHEME)
     assert bool(tr.diverged) and int(tr.diverged_step) > 0
     return tr

@@ -10,7 +10,9 @@ import dajax
 
 LIMITS = dict(tau_max_a=np.array([40.0, 20.0, 8.0]), tau_max_b=np.array([150.0, 60.0, 15.0]))
 NOISE = dict(sigma_q=np.full(3, 1e-4), sigma_w=np.array([0.5, 0.5, 0.05]))
-SLOW_FORCE_LOOP = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))  # diverges at 0.353 s
+SLOW_FORCE_LOOP = dajax.Gains.from_damping(
+    (10.0, 1.0), (20.0, 1.0), scheme="force_position"
+)  # diverges at 0.353 s
 
 
 def _relative(a, b):

@@ -73,7 +73,10 @@ def test_cost_terms_on_a_hand_computable_trajectory():
 
 def test_sweep_equals_a_loop_of_single_rollouts():
     scheme, system = "force_position", dajax.paper_system()
-    sets = [dajax.Gains.from_damping((10.0, 1.0), (w, z)) for w, z in [(20, 1), (50, 0.3), (80, 2)]]
+    sets = [
+        dajax.Gains.from_damping((10.0, 1.0), (w, z), scheme="force_position")
+        for w, z in [(20, 1), (50, 0.3), (80, 2)]
+    ]
     result = sweep(system, stack_gains(sets), SHORT, scheme, chunk_size=2)
     for i, g in enumerate(sets):
         tr = dajax.rollout(system, g, SHORT, scheme)
@@ -159,7 +162,7 @@ def test_lbfgs_tuner_lowers_the_cost_from_a_diverging_start():
     """force_position at omega_f = 20 rad/s diverges (at 0.35 s); the tuner must stay finite
     and find gains that do not."""
     system = dajax.paper_system()
-    start = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0))
+    start = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0), scheme="force_position")
     assert bool(dajax.rollout(system, start, SHORT, "force_position").diverged)
     result = tune(_objective(), start, steps=8)
     leaves = [
@@ -196,7 +199,7 @@ def test_tune_minimises_a_plain_function_of_the_gains():
     """Any differentiable function works; here the distance to known gains in log space. The
     step compiles once for the whole run (a fresh optimiser state typed unlike the step's output
     once compiled it twice)."""
-    target = dajax.Gains.from_damping((7.0, 0.8), (33.0, 0.4))
+    target = dajax.Gains.from_damping((7.0, 0.8), (33.0, 0.4), scheme="force_position")
 
     def distance(g):
         return sum(

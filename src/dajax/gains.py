@@ -37,14 +37,22 @@ class Gains:
             set_field(self, name, positive_array(f"Gains.{name}", getattr(self, name), (3,)))
 
     @classmethod
-    def from_damping(cls, leader, follower, *, scheme: str = "force_position", K_pp=None) -> Gains:
+    def from_damping(cls, leader, follower, *, scheme: str | None = None, K_pp=None) -> Gains:
         """Gains from ``(omega [rad/s], zeta)`` pairs for each loop (scalars or shape (3,)).
 
         Each loop ``s^2 + k_d s + k_p`` gets ``k_p = omega^2`` and ``k_d = 2 zeta omega``.
         In the position schemes the follower loop is ``K_fp K_pp`` and ``K_fd K_pp``, so
         ``K_pp`` (shape (3,)) is needed; it defaults to :func:`paper_system` for ``scheme``.
-        Raises ``ValueError`` naming the loop ("leader", "follower") for a bad pair.
+        ``scheme`` is required (the same pair means gains a factor ``K_pp`` apart in the two
+        kinds of scheme). Raises ``ValueError`` without it, and naming the loop ("leader",
+        "follower") for a bad pair.
         """
+        if scheme is None:
+            raise ValueError(
+                "Gains.from_damping needs scheme=: the follower's gains for a damping pair "
+                "differ by the factor K_pp between the force schemes and the position schemes "
+                "(scheme='force_position', 'position_position', ...)"
+            )
         checked = []
         for loop, pair in (("leader", leader), ("follower", follower)):
             is_pair = (isinstance(pair, tuple | list) and len(pair) == 2) or (
