@@ -5,6 +5,8 @@ import json
 
 import pytest
 
+import dajax
+
 # (run_cli, the fixture that runs the command line in-process, is in tests/conftest.py)
 
 
@@ -15,6 +17,14 @@ def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
     assert (tmp_path / "trajectory_critical.png").stat().st_size > 1000
     assert (tmp_path / "animation.gif").read_bytes()[:6] == b"GIF89a"  # (tests/test_animate.py)
     assert json.loads((tmp_path / "metrics.json").read_text())["critical"]["diverged"] is False
+    # summary.json, as every run folder has: the case's cost (default weights) and metrics.
+    (row,) = json.loads((tmp_path / "summary.json").read_text())
+    scenario = dajax.paper_scenario(horizon=0.3, motion_time=0.3)
+    tr = dajax.rollout(
+        dajax.paper_system(), dajax.paper_gains("critical"), scenario, "force_position"
+    )
+    assert row["run"] == "critical" and row["metrics"]["diverged"] is False
+    assert row["cost"] == pytest.approx(float(dajax.cost(tr, w_d=scenario.w_d)), rel=1e-12)
 
 
 def test_sweep_writes_a_run_folder(tmp_path, run_cli):

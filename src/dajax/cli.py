@@ -79,6 +79,7 @@ def _load_gains(path):
 
 
 def _simulate(args) -> int:
+    from .costs import cost
     from .gains import paper_gains
     from .metrics import trajectory_metrics
     from .plot import damping_comparison_figure, save_figure, trajectory_figure
@@ -131,6 +132,12 @@ def _simulate(args) -> int:
         },
     )
     write_json(folder / "metrics.json", metrics)
+    # (as tune's: one row per case, with the cost of the default weights)
+    summary = [
+        {"run": case, "cost": float(cost(tr, w_d=scenario.w_d)), "metrics": metrics[case]}
+        for case, tr in trajectories.items()
+    ]
+    write_json(folder / "summary.json", summary)
     print(f"\nrun folder: {folder}")
     return 0
 
