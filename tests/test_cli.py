@@ -3,6 +3,7 @@ output captured); tests/test_interruption.py runs it in real subprocesses, for s
 
 import json
 
+import numpy as np
 import pytest
 
 import dajax
@@ -98,6 +99,13 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
         json.loads((out / "gains_force_position-critical.json").read_text())
     )
     assert gains.K_pf.shape == (3,)
+    # The tuned gains are printed, with the omega and zeta they imply.
+    printed = proc.stdout.split("they imply:")[1].splitlines()
+    d = dajax.implied_damping(gains, "force_position")
+    for loop in ("leader", "follower"):
+        (line,) = [x for x in printed if x.strip().startswith(loop)]
+        omega = [float(v) for v in line.split("omega")[1].split("zeta")[0].split()]
+        np.testing.assert_allclose(omega, d[f"{loop}_omega"], rtol=1e-3)
     history = (out / "history_force_position-critical.csv").read_text().splitlines()
     assert history[0].startswith("step,cost,") and len(history) == 3
     config = json.loads((out / "config.json").read_text())

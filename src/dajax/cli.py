@@ -434,7 +434,7 @@ def _load_run_checkpoint(path: Path, kind, what: str):
 
 def _tune(args) -> int:
     from .costs import TERMS, CostWeights
-    from .gains import Gains, paper_gains
+    from .gains import Gains, implied_damping, paper_gains
     from .metrics import trajectory_metrics
     from .objectives import objective
     from .plot import before_after_figure, save_figure, tuning_history_figure
@@ -472,7 +472,7 @@ def _tune(args) -> int:
                 start,
                 steps=int(config["steps"]),
                 optimizer=config["optimizer"],
-                progress=False if args.quiet else f"tune {scheme}",
+                progress=False if args.quiet else f"tune {label}",
                 resume=resume,
                 on_step=lambda ck, path=checkpoint: save_checkpoint(path, ck),
             )
@@ -518,8 +518,22 @@ def _tune(args) -> int:
             f"{mb['force_settling']:>6.3g} -> {ma['force_settling']:<6.3g}"
         )
     write_json(folder / "summary.json", rows)
+    print("\ntuned gains per joint (1, 2, 3), and the omega [rad/s] and zeta they imply:")
+    for r in rows:
+        scheme = r["run"].rsplit("-", 1)[0]
+        gains = _load_gains(folder / f"gains_{r['run']}.json")
+        d = implied_damping(gains, scheme)
+        print(f"{r['run']}")
+        print("  " + "   ".join(f"{k} {_row3(v)}" for k, v in gains.to_dict().items()))
+        for loop in ("leader", "follower"):
+            omega, zeta = _row3(d[f"{loop}_omega"]), _row3(d[f"{loop}_zeta"])
+            print(f"  {loop:<8} omega {omega}   zeta {zeta}")
     print(f"\nrun folder: {folder}")
     return 0
+
+
+def _row3(values) -> str:
+    return " ".join(f"{float(v):.4g}" for v in values)
 
 
 def _resuming(checkpoint: Path, what: str, run):
