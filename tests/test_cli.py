@@ -177,3 +177,18 @@ def test_float32_goes_before_or_after_the_command():
         assert parser.parse_args([command]).float32 is False
         assert parser.parse_args(["--float32", command]).float32 is True
         assert parser.parse_args([command, "--float32"]).float32 is True
+
+
+def test_every_help_shows_every_default():
+    import argparse
+
+    from dajax.cli import build_parser
+
+    (commands,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    for name, parser in commands.choices.items():
+        text = " ".join(parser.format_help().split())
+        for action in parser._actions:
+            if action.option_strings and action.default not in (None, False, argparse.SUPPRESS):
+                shown = action.default
+                shown = " ".join(shown) if isinstance(shown, list) else shown
+                assert f"(default: {shown})" in text, (name, action.option_strings)

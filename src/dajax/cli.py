@@ -667,6 +667,20 @@ def _positive(kind):
     return parse
 
 
+class _HelpWithDefaults(argparse.HelpFormatter):
+    """Help that shows each option's default, where it has one worth showing."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        shown = action.default not in (None, False, argparse.SUPPRESS)
+        if shown and action.option_strings and "%(default)" not in text:
+            listed = isinstance(action.default, list)
+            text += (
+                f" (default: {' '.join(action.default)})" if listed else " (default: %(default)s)"
+            )
+        return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     # No abbreviated options: ``--resume`` checks which options were given by their names.
     parser = _Parser(
@@ -680,14 +694,21 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def add(name, help_):
-        command = sub.add_parser(name, help=help_, allow_abbrev=False)
+        command = sub.add_parser(
+            name,
+            help=help_,
+            allow_abbrev=False,
+            formatter_class=_HelpWithDefaults,
+        )
         # (also after the command; SUPPRESS keeps a --float32 given before it)
         command.add_argument("--float32", **float32, default=argparse.SUPPRESS)
         return command
 
     sim = add("simulate", "simulate the paper's presets and print their metrics")
-    sim.add_argument("--scheme", choices=SCHEMES, default="force_position")
-    sim.add_argument("--case", choices=[*DAMPING_CASES, "all"], default="all")
+    sim.add_argument("--scheme", choices=SCHEMES, default="force_position", help="control scheme")
+    sim.add_argument(
+        "--case", choices=[*DAMPING_CASES, "all"], default="all", help="preset gains to simulate"
+    )
     sim.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
     sim.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
     sim.add_argument("--gains", metavar="JSON", help="simulate these gains instead of the presets")
@@ -714,11 +735,22 @@ def build_parser() -> argparse.ArgumentParser:
         )
     tune_p, sweep_p = sub.choices["tune"], sub.choices["sweep"]
     tune_p.add_argument(
-        "--schemes", nargs="+", choices=SCHEMES, default=["force_position", "position_position"]
+        "--schemes",
+        nargs="+",
+        choices=SCHEMES,
+        default=["force_position", "position_position"],
+        help="control schemes to tune",
     )
-    tune_p.add_argument("--preset", choices=[*DAMPING_CASES, "all"], default="all")
-    tune_p.add_argument("--steps", type=_positive(int), default=30)
-    tune_p.add_argument("--optimizer", choices=OPTIMIZERS, default="lbfgs")
+    tune_p.add_argument(
+        "--preset", choices=[*DAMPING_CASES, "all"], default="all", help="preset to start from"
+    )
+    tune_p.add_argument("--steps", type=_positive(int), default=30, help="tuner steps per run")
+    tune_p.add_argument(
+        "--optimizer",
+        choices=OPTIMIZERS,
+        default="lbfgs",
+        help="L-BFGS, Adam or Levenberg-Marquardt (lm)",
+    )
     tune_p.add_argument(
         "--grad-checkpoint",
         type=_positive(int),
@@ -727,21 +759,35 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune_p.add_argument("--no-animation", **no_animation)
     tune_p.set_defaults(run=_tune)
-    sweep_p.add_argument("--scheme", choices=SCHEMES, default="force_position")
-    sweep_p.add_argument("--omega-min", type=_positive(float), default=10.0)
-    sweep_p.add_argument("--omega-max", type=_positive(float), default=300.0)
-    sweep_p.add_argument("--zeta-min", type=_positive(float), default=0.1)
-    sweep_p.add_argument("--zeta-max", type=_positive(float), default=5.0)
-    sweep_p.add_argument("--n-omega", type=_positive(int), default=24)
-    sweep_p.add_argument("--n-zeta", type=_positive(int), default=16)
-    sweep_p.add_argument("--chunk-size", type=_positive(int), default=256)
+    sweep_p.add_argument(
+        "--scheme", choices=SCHEMES, default="force_position", help="control scheme"
+    )
+    sweep_p.add_argument(
+        "--omega-min", type=_positive(float), default=10.0, help="lowest follower omega [rad/s]"
+    )
+    sweep_p.add_argument(
+        "--omega-max", type=_positive(float), default=300.0, help="highest follower omega [rad/s]"
+    )
+    sweep_p.add_argument(
+        "--zeta-min", type=_positive(float), default=0.1, help="follower zeta grid"
+    )
+    sweep_p.add_argument(
+        "--zeta-max", type=_positive(float), default=5.0, help="highest follower zeta"
+    )
+    sweep_p.add_argument("--n-omega", type=_positive(int), default=24, help="grid points in omega")
+    sweep_p.add_argument("--n-zeta", type=_positive(int), default=16, help="grid points in zeta")
+    sweep_p.add_argument(
+        "--chunk-size", type=_positive(int), default=256, help="gain sets per compiled call"
+    )
     sweep_p.set_defaults(run=_sweep)
     anim_p = add("animate", "write a GIF (and an MP4, with ffmpeg) of the arms moving")
     anim_p.add_argument(
         "run_folder", nargs="?", metavar="RUN", help="a tune or simulate run: its final gains"
     )
-    anim_p.add_argument("--scheme", choices=SCHEMES, default="force_position")
-    anim_p.add_argument("--preset", choices=DAMPING_CASES, default="critical")
+    anim_p.add_argument(
+        "--scheme", choices=SCHEMES, default="force_position", help="control scheme"
+    )
+    anim_p.add_argument("--preset", choices=DAMPING_CASES, default="critical", help="preset gains")
     anim_p.add_argument("--gains", metavar="JSON", help="also these gains, overlaid")
     anim_p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
     anim_p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
