@@ -150,6 +150,36 @@ def test_bad_gains_file_is_a_clear_error(tmp_path, gains, message, run_cli):
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
 
+def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_path, run_cli):
+    from dajax.runs import fingerprint, gains_record
+
+    scenario = dajax.paper_scenario(horizon=0.1, motion_time=0.1)
+    system, gains = dajax.paper_system(), dajax.paper_gains("critical")
+    record = gains_record(gains, "force_position", system, scenario)
+    assert record["scheme"] == "force_position"
+    assert record["fingerprint"] == fingerprint(system, scenario)
+    path = tmp_path / "gains.json"
+    path.write_text(json.dumps(record))
+    assert dajax.Gains.from_dict(record).to_dict() == gains.to_dict()
+    # Another scheme's gains are refused, unless --force.
+    other = ("simulate", "--scheme", "position_position", "--gains", path, "--horizon", 0.1)
+    proc = run_cli(*other, "--out", tmp_path / "refused")
+    assert proc.returncode == 2 and "these gains are for force_position" in proc.stderr
+    assert not (tmp_path / "refused").exists()  # (refused before anything was written)
+    proc = run_cli(*other, "--force", "--out", tmp_path / "forced", "--no-animation")
+    assert proc.returncode == 0, proc.stderr
+    # What simulate writes records its scheme too.
+    written = json.loads((tmp_path / "forced" / "gains_custom.json").read_text())
+    assert written["scheme"] == "position_position"
+    # An older file, without the record, is used, with a one-line notice.
+    old = tmp_path / "old.json"
+    old.write_text(json.dumps(gains.to_dict()))
+    args = ("simulate", "--gains", old, "--horizon", 0.1, "--no-animation")
+    proc = run_cli(*args, "--out", tmp_path / "old")
+    assert proc.returncode == 0, proc.stderr
+    assert "does not say which scheme its gains are for" in proc.stderr
+
+
 def test_an_old_format_checkpoint_is_never_loaded_and_is_kept(tmp_path, run_cli):
     """A run folder from an older dajax holds checkpoint_<label>.pkl: resuming says it will not
     read it (such files can run code when loaded), starts that part afresh and keeps the file."""

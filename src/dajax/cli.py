@@ -60,9 +60,38 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _load_gains(path):
-    """Gains from a JSON file written by ``dajax tune`` (``Gains.to_dict`` layout)."""
+def _load_gains(path, scheme: str, force: bool = False):
+    """Gains from a JSON file written by ``dajax tune`` or ``simulate`` (``Gains.to_dict``
+    layout, plus the record of :func:`dajax.runs.gains_record`), for ``scheme``: gains
+    recorded for another scheme are refused unless ``force``; a file without the record (an
+    older one) is used with a one-line notice on stderr."""
+    data = _read_gains_file(path)
+    recorded = data.get("scheme") if isinstance(data, dict) else None
+    if recorded is None:
+        print(
+            f"dajax: note: {path} does not say which scheme its gains are for (an older file); "
+            f"using them as {scheme} gains",
+            file=sys.stderr,
+        )
+    elif recorded != scheme and not force:
+        raise ValueError(
+            f"--gains {path}: these gains are for {recorded}, and this run is {scheme} (the "
+            f"follower's gains mean other things in other schemes); use --scheme {recorded}, "
+            "or --force to run them anyway"
+        )
+    return _gains_of(path, data)
+
+
+def _gains_of(path, data):
     from .gains import Gains
+
+    try:
+        return Gains.from_dict(data)
+    except ValueError as err:
+        raise ValueError(f"--gains {path}: {err}") from None
+
+
+def _read_gains_file(path):
 
     try:
         data = json.loads(Path(path).read_text())
@@ -72,10 +101,7 @@ def _load_gains(path):
         raise ValueError(f"--gains {path}: cannot read it ({err.strerror})") from None
     except ValueError as err:  # not JSON, or not text
         raise ValueError(f"--gains {path}: not JSON ({err})") from None
-    try:
-        return Gains.from_dict(data)
-    except ValueError as err:
-        raise ValueError(f"--gains {path}: {err}") from None
+    return data
 
 
 def _simulate(args) -> int:
@@ -83,13 +109,13 @@ def _simulate(args) -> int:
     from .gains import paper_gains
     from .metrics import trajectory_metrics
     from .plot import damping_comparison_figure, save_figure, trajectory_figure
-    from .runs import versions, write_json
+    from .runs import gains_record, versions, write_json
     from .simulation import rollout
     from .system import paper_system
 
     scenario, system = _scenario(args), paper_system(args.scheme)
     if args.gains:
-        cases = {"custom": _load_gains(args.gains)}
+        cases = {"custom": _load_gains(args.gains, args.scheme, args.force)}
     else:
         cases = {
             c: paper_gains(c, args.scheme)
@@ -112,7 +138,9 @@ def _simulate(args) -> int:
             trajectory_figure(tr, title=f"{args.scheme}, {case} gains"),
             folder / f"trajectory_{case}.png",
         )
-        write_json(folder / f"gains_{case}.json", gains.to_dict())
+        write_json(
+            folder / f"gains_{case}.json", gains_record(gains, args.scheme, system, scenario)
+        )
     if len(trajectories) > 1:
         save_figure(
             damping_comparison_figure(trajectories, title=f"{args.scheme}: damping cases"),
@@ -181,7 +209,7 @@ def _animate(args) -> int:
         cases = {f"{args.preset} preset": paper_gains(args.preset, args.scheme)}
         name = f"animation_{args.scheme}-{args.preset}"
         if args.gains:
-            cases[Path(args.gains).name] = _load_gains(args.gains)
+            cases[Path(args.gains).name] = _load_gains(args.gains, args.scheme, args.force)
             name += f"-vs-{Path(args.gains).stem}"
         title = f"{args.scheme}: " + " vs ".join(cases)
         out, jobs = Path(args.out or "."), [(name, args.scheme, scenario, cases, title)]
@@ -222,7 +250,7 @@ def _run_animations(args) -> list[tuple]:
                 if gains.exists():  # (an interrupted run has not finished every label)
                     cases = {
                         f"{case} preset": paper_gains(case, scheme),
-                        "tuned": _load_gains(gains),
+                        "tuned": _load_gains(gains, scheme),
                     }
                     jobs.append((f"animation_{label}", scheme, scenario, cases, label))
     elif command == "simulate":
@@ -232,7 +260,7 @@ def _run_animations(args) -> list[tuple]:
         files = sorted(
             folder.glob("gains_*.json"), key=lambda p: (order.get(p.stem[6:], 3), p.name)
         )
-        cases = {p.stem[6:]: _load_gains(p) for p in files}
+        cases = {p.stem[6:]: _load_gains(p, scheme) for p in files}
         scenario = _paper_scenario(sc["horizon"], sc["dt"])
         jobs = [("animation", scheme, scenario, cases, _cases_title(scheme, cases))]
         jobs = jobs if cases else []
@@ -438,7 +466,7 @@ def _tune(args) -> int:
     from .metrics import trajectory_metrics
     from .objectives import objective
     from .plot import before_after_figure, save_figure, tuning_history_figure
-    from .runs import save_checkpoint, write_history_csv, write_json
+    from .runs import gains_record, save_checkpoint, write_history_csv, write_json
     from .simulation import rollout
     from .system import paper_system
     from .tuning import TuneCheckpoint, tune
@@ -476,7 +504,8 @@ def _tune(args) -> int:
                 resume=resume,
                 on_step=lambda ck, path=checkpoint: save_checkpoint(path, ck),
             )
-            write_json(folder / f"gains_{label}.json", result.gains.to_dict())
+            record = gains_record(result.gains, scheme, system, scenario)
+            write_json(folder / f"gains_{label}.json", record)
             write_history_csv(folder / f"history_{label}.csv", result.history)
             before = rollout(system, start, scenario, scheme)
             after = rollout(system, Gains.from_dict(result.gains.to_dict()), scenario, scheme)
@@ -521,7 +550,7 @@ def _tune(args) -> int:
     print("\ntuned gains per joint (1, 2, 3), and the omega [rad/s] and zeta they imply:")
     for r in rows:
         scheme = r["run"].rsplit("-", 1)[0]
-        gains = _load_gains(folder / f"gains_{r['run']}.json")
+        gains = _load_gains(folder / f"gains_{r['run']}.json", scheme)
         d = implied_damping(gains, scheme)
         print(f"{r['run']}")
         print("  " + "   ".join(f"{k} {_row3(v)}" for k, v in gains.to_dict().items()))
@@ -712,6 +741,9 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
     sim.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
     sim.add_argument("--gains", metavar="JSON", help="simulate these gains instead of the presets")
+    sim.add_argument(
+        "--force", action="store_true", help="run --gains recorded for another scheme anyway"
+    )
     sim.add_argument("--out", help="run folder for the plots (default runs/<name>)")
     sim.add_argument("--name", help="run name under runs/")
     sim.set_defaults(run=_simulate)
@@ -789,6 +821,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     anim_p.add_argument("--preset", choices=DAMPING_CASES, default="critical", help="preset gains")
     anim_p.add_argument("--gains", metavar="JSON", help="also these gains, overlaid")
+    anim_p.add_argument(
+        "--force", action="store_true", help="run --gains recorded for another scheme anyway"
+    )
     anim_p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
     anim_p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
     anim_p.add_argument("--fps", type=_positive(float), default=FPS, help="frames per second")

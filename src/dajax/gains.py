@@ -18,6 +18,11 @@ FORCE_OMEGA = 50.0
 POSITION_OMEGA = 20.0
 
 
+#: What a run folder's gains file records beside the gains: the scheme they were tuned or
+#: chosen for, and a fingerprint of the system and scenario (:func:`dajax.runs.gains_record`).
+GAINS_RECORD = ("scheme", "fingerprint")
+
+
 @pytree_dataclass
 class Gains:
     """Diagonals of the four gain matrices, each shape (3,), all > 0.
@@ -112,12 +117,13 @@ class Gains:
 
     @classmethod
     def from_dict(cls, data: dict) -> Gains:
-        """Inverse of :meth:`to_dict`; raises ``ValueError`` on missing or extra keys."""
+        """Inverse of :meth:`to_dict`; raises ``ValueError`` on missing or extra keys. The
+        record a gains file of a run folder adds (:data:`GAINS_RECORD`) is ignored."""
         keys = {"K_pb", "K_db", "K_pf", "K_df"}
-        if not isinstance(data, dict) or set(data) != keys:
+        if not isinstance(data, dict) or set(data) - set(GAINS_RECORD) != keys:
             got = sorted(data, key=str) if isinstance(data, dict) else type(data).__name__
             raise ValueError(f"gains need exactly the keys {sorted(keys)}, got {got}")
-        return cls(**data)
+        return cls(**{k: data[k] for k in sorted(keys)})
 
 
 def check_gain_set(gains, name: str = "gains", hint: str = "") -> Gains:

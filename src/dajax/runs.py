@@ -119,6 +119,13 @@ def fingerprint(*trees) -> str:
     return digest.hexdigest()
 
 
+def gains_record(gains, scheme: str, system, scenario) -> dict:
+    """What a run folder's gains file holds: ``gains.to_dict()`` plus the ``scheme`` they are
+    for and the :func:`fingerprint` of ``system`` and ``scenario`` (``Gains.from_dict`` reads
+    it back)."""
+    return {**gains.to_dict(), "scheme": scheme, "fingerprint": fingerprint(system, scenario)}
+
+
 #: The name of the JSON document inside a checkpoint file.
 _META = "__meta__.json"
 
