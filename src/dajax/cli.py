@@ -66,7 +66,8 @@ def _load_gains(path, scheme: str, force: bool = False):
     recorded for another scheme are refused unless ``force``; a file without the record (an
     older one) is used with a one-line notice on stderr."""
     data = _read_gains_file(path)
-    recorded = data.get("scheme") if isinstance(data, dict) else None
+    gains = _gains_of(path, data)  # (a bad file: its one error, and no notice)
+    recorded = data.get("scheme")
     if recorded is None:
         print(
             f"dajax: note: {path} does not say which scheme its gains are for (an older file); "
@@ -79,7 +80,7 @@ def _load_gains(path, scheme: str, force: bool = False):
             f"follower's gains mean other things in other schemes); use --scheme {recorded}, "
             "or --force to run them anyway"
         )
-    return _gains_of(path, data)
+    return gains
 
 
 def _gains_of(path, data):
