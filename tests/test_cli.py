@@ -180,6 +180,14 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
     assert "does not say which scheme its gains are for" in proc.stderr
 
 
+def test_a_run_that_cannot_write_its_folder_fails_before_computing(tmp_path, run_cli):
+    (tmp_path / "a-file").write_text("")
+    for command in ("simulate", "tune", "sweep"):
+        proc = run_cli(command, "--horizon", 0.1, "--out", tmp_path / "a-file" / "run")
+        assert proc.returncode == 2, (command, proc.stderr)
+        assert "cannot write to" in proc.stderr and proc.stdout.count("\n") <= 1, proc.stdout
+
+
 def test_an_old_format_checkpoint_is_never_loaded_and_is_kept(tmp_path, run_cli):
     """A run folder from an older dajax holds checkpoint_<label>.pkl: resuming says it will not
     read it (such files can run code when loaded), starts that part afresh and keeps the file."""

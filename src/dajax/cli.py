@@ -14,6 +14,7 @@ import math
 import shlex
 import signal
 import sys
+import tempfile
 import threading
 from pathlib import Path
 
@@ -304,6 +305,12 @@ def _new_run_folder(args, command: str) -> Path:
     if (folder / "config.json").exists():
         hint = f"resume it with --resume {folder} or " if command in ("tune", "sweep") else ""
         raise ValueError(f"{flag}: {folder} already holds a run; {hint}choose another folder")
+    try:  # (before any computing: a run that cannot write its results fails now)
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as err:
+        raise ValueError(f"{flag}: cannot write to {folder} ({err.strerror})") from None
     return folder
 
 
