@@ -1,0 +1,120 @@
+"""Derivatives and reductions against one rollout, measured in one run (issue 16's rows).
+
+    python benchmarks/derivatives.py           # about 2 min on 2 cores
+
+The paper's 3 s case, ``force_position``, float64, critical preset. Ratios are median wall
+times over the jitted forward objective (the running cost, no trajectory stored), after
+warm-up: ``value_and_grad``, ``jax.vmap`` of 12 forwards, ``jax.jacfwd`` over the 12
+log-gains of the cost and of the residuals (what ``tune(optimizer="lm")`` takes). Then a
+sweep of 1024 sets accumulating (default) against stacking (``cost=`` of the trajectory),
+and the compiled programs' memory (XLA's analysis: temporaries plus output) against the
+horizon, for the reduced and the stacked rollout.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+# One XLA host device per core, before JAX starts, so that the sweep's sharding uses every core.
+os.environ.setdefault("XLA_FLAGS", f"--xla_force_host_platform_device_count={os.cpu_count() or 1}")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+from jax.flatten_util import ravel_pytree  # noqa: E402
+
+import dajax  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_time  # noqa: E402
+
+SCHEME = "force_position"
+
+
+def derivative_ratios(system, scenario, gains) -> dict:
+    objective = dajax.objective(system, scenario, SCHEME)
+    x, unravel = ravel_pytree(jax.tree.map(jnp.log, gains))
+
+    def cost(y):
+        return objective(jax.tree.map(jnp.exp, unravel(y)))[0]
+
+    def residuals(y):
+        return objective.residuals(jax.tree.map(jnp.exp, unravel(y)))
+
+    batch = x[None] + 0.01 * jnp.arange(12.0)[:, None]
+    timed = {
+        "forward": (jax.jit(cost), x),
+        "value_and_grad": (jax.jit(jax.value_and_grad(cost)), x),
+        "vmap of 12 forwards": (jax.jit(jax.vmap(cost)), batch),
+        "jacfwd of the cost (12)": (jax.jit(jax.jacfwd(cost)), x),
+        "jacfwd of the residuals (12)": (jax.jit(jax.jacfwd(residuals)), x),
+    }
+    times = {name: median_time(lambda f=f, a=a: f(a)) for name, (f, a) in timed.items()}
+    return {"forward [ms]": 1e3 * times["forward"]} | {
+        f"{name} / forward": t / times["forward"] for name, t in times.items() if name != "forward"
+    }
+
+
+def sweep_rates(system, scenario, n: int = 1024) -> dict:
+    rng = np.random.default_rng(0)
+    batch = dajax.stack_gains(
+        [
+            dajax.Gains.from_damping(
+                (rng.uniform(5, 30), 1.0), (rng.uniform(30, 80), 1.0), scheme=SCHEME
+            )
+            for _ in range(n)
+        ]
+    )
+
+    def stacked(tr):
+        return dajax.cost(tr, w_d=scenario.w_d)
+
+    rates = {}
+    for label, cost in (("accumulating", None), ("stacking", stacked)):
+        warm = jax.tree.map(lambda a: a[:256], batch)
+        dajax.sweep(system, warm, scenario, SCHEME, cost=cost)
+        t0 = time.perf_counter()
+        dajax.sweep(system, batch, scenario, SCHEME, cost=cost)
+        rates[f"sweep {label} [steps/s]"] = n * scenario.n_steps / (time.perf_counter() - t0)
+    return rates
+
+
+def memory_against_horizon(system, gains) -> dict:
+    running = dajax.RunningCost(dajax.CostWeights(), np.zeros(3), 1e-3)
+    out = {}
+    for horizon in (0.1, 1.0, 10.0):
+        scenario = dajax.paper_scenario(horizon=horizon, motion_time=0.1)
+
+        def reduced(g, scenario=scenario):
+            return dajax.reduce_rollout(system, g, scenario, SCHEME, running).value
+
+        def stacked(g, scenario=scenario):
+            return dajax.rollout(system, g, scenario, SCHEME)
+
+        for label, f in (("reduced", reduced), ("stacked", stacked)):
+            m = jax.jit(f).lower(gains).compile().memory_analysis()
+            out[f"{label} rollout, {horizon:g} s [KiB]"] = (
+                m.temp_size_in_bytes + m.output_size_in_bytes
+            ) / 1024
+    return out
+
+
+def main() -> None:
+    system, scenario = dajax.paper_system(SCHEME), dajax.paper_scenario()
+    gains = dajax.paper_gains("critical", SCHEME)
+    rows = derivative_ratios(system, scenario, gains)
+    rows |= sweep_rates(system, scenario)
+    rows |= memory_against_horizon(system, gains)
+    print(f"dajax {dajax.__version__}, jax {jax.__version__}, {time.strftime('%Y-%m-%d')}")
+    for name, value in rows.items():
+        print(f"{name:<45} {value:.3g}")
+
+
+if __name__ == "__main__":
+    main()
