@@ -66,8 +66,13 @@ def _load_gains(path, scheme: str, force: bool = False):
     layout, plus the record of :func:`dajax.runs.gains_record`), for ``scheme``: gains
     recorded for another scheme are refused unless ``force``; a file without the record (an
     older one) is used with a one-line notice on stderr."""
+    from .gains import Gains
+
     data = _read_gains_file(path)
-    gains = _gains_of(path, data)  # (a bad file: its one error, and no notice)
+    try:  # (a bad file: its one error, and no notice)
+        gains = Gains.from_dict(data)
+    except ValueError as err:
+        raise ValueError(f"--gains {path}: {err}") from None
     recorded = data.get("scheme")
     if recorded is None:
         print(
@@ -82,15 +87,6 @@ def _load_gains(path, scheme: str, force: bool = False):
             "or --force to run them anyway"
         )
     return gains
-
-
-def _gains_of(path, data):
-    from .gains import Gains
-
-    try:
-        return Gains.from_dict(data)
-    except ValueError as err:
-        raise ValueError(f"--gains {path}: {err}") from None
 
 
 def _read_gains_file(path):
@@ -809,7 +805,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--omega-max", type=_positive(float), default=300.0, help="highest follower omega [rad/s]"
     )
     sweep_p.add_argument(
-        "--zeta-min", type=_positive(float), default=0.1, help="follower zeta grid"
+        "--zeta-min", type=_positive(float), default=0.1, help="lowest follower zeta"
     )
     sweep_p.add_argument(
         "--zeta-max", type=_positive(float), default=5.0, help="highest follower zeta"

@@ -3,10 +3,10 @@
 The cost is ``f(x) = sum(r(x)**2)``. Each step takes the residuals' Jacobian ``J`` (m, n) by
 forward mode (one ``jax.jvp`` per parameter, vmapped), solves the damped Gauss-Newton system
 ``(J^T J + lam D) dx = -J^T r`` with Marquardt's scaling ``D = diag(J^T J)`` and tries
-``x + dx`` (with a bound ``max_step`` on ``|dx|``, the damping is raised until the step
-fits, rather than the step cut); a trial that lowers ``f`` is taken and ``lam`` shrinks (Nielsen's rule, by the
-ratio of actual to predicted decrease), one that does not grows ``lam`` and is solved again,
-up to ``MAX_TRIALS`` times, without a new Jacobian.
+``x + dx``. With a bound ``max_step`` on ``|dx|``, the damping is raised until the step fits,
+rather than the step cut. A trial that lowers ``f`` is taken and ``lam`` shrinks (Nielsen's
+rule, by the ratio of actual to predicted decrease); one that does not grows ``lam`` and is
+solved again, up to ``MAX_TRIALS`` times, without a new Jacobian.
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def lm_step(
     x: jax.Array, state: LMState, value, cost: Callable, residuals: Callable, max_step: float
 ):
     """One step from ``x`` (n,), whose cost is ``value``; ``cost(x)`` is ``sum(residuals(x)**2)``
-    (computed as the caller likes). Steps are clipped to norm ``max_step``. Returns ``(x_new,
+    (computed as the caller likes). Steps fit in norm ``max_step`` (by more damping). Returns ``(x_new,
     state, grad_norm)``: ``x_new = x`` when no trial lowered the cost; ``grad_norm`` is
     ``|2 J^T r|``, the cost's gradient norm."""
     r, J = residuals_and_jacobian(residuals, x)

@@ -26,30 +26,19 @@ from ._pytree import combine, partition, pytree_dataclass
 from .dynamics import object_pose
 from .gains import Gains
 from .scenario import Scenario
-from .simulation import _loop, _scan_steps, check_rollout_inputs
+from .simulation import Trajectory, _loop, _scan_steps, check_rollout_inputs
 from .system import DualArm
 
+#: A Sample's fields: a Trajectory's per-row ones between the row index and the lost flag.
+_SAMPLE_FIELDS = ("k", *(f for f in Trajectory._fields if f not in ("diverged", "diverged_step")), "lost")
 
-class Sample(NamedTuple):
+
+class Sample(NamedTuple("_Sample", [(name, jax.Array) for name in _SAMPLE_FIELDS])):
     """Row ``k`` of a rollout (no batch axis): the fields of a :class:`~dajax.Trajectory` row,
     with ``k`` (int) and ``lost`` (bool), True from the first rejected sample on (the state
     and its outputs are then frozen at the last accepted row; see :func:`~dajax.rollout`)."""
 
-    k: jax.Array
-    t: jax.Array
-    q_a: jax.Array
-    qd_a: jax.Array
-    q_b: jax.Array
-    qd_b: jax.Array
-    q_ref: jax.Array
-    wrench: jax.Array
-    tau_a: jax.Array
-    tau_b: jax.Array
-    tau_fb_a: jax.Array
-    tau_fb_b: jax.Array
-    x_obj: jax.Array
-    x_obj_ref: jax.Array
-    lost: jax.Array
+    __slots__ = ()
 
 
 class Reduced(NamedTuple):
@@ -120,7 +109,7 @@ def _reduce(system, gains, scenario, model, scheme, grad_checkpoint, key, arrays
 
     init = (loop.init, reduction.init(template, n_rows))
     (state, acc), _ = _scan_steps(step, init, loop.n, grad_checkpoint)
-    x, diverged, diverged_step = state[0], state[1], state[2]
+    x, diverged, diverged_step, *_ = state
     last = _sample(system, scenario, jnp.asarray(loop.n), x, loop.last(state), diverged)
     value = reduction.finish(reduction.update(acc, last), n_rows)
     return Reduced(value, x, diverged, diverged_step)
