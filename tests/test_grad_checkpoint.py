@@ -13,9 +13,13 @@ def test_checkpointed_rollout_and_gradient_equal_plain_ones():
     system, gains = dajax.paper_system(), dajax.paper_gains("underdamped")
     scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
 
+    # (the cost jitted: one program of its own, shared by both chunkings, instead of each of
+    # its operations compiled one by one under the eager value_and_grad)
+    jit_cost = jax.jit(cost)
+
     def loss(g, chunk):
         tr = dajax.rollout(system, g, scenario, "force_position", grad_checkpoint=chunk)
-        return cost(tr), tr
+        return jit_cost(tr), tr
 
     # (the trajectory comes back as aux: one compiled program per chunking gives all three)
     (v0, plain), g0 = jax.value_and_grad(loss, has_aux=True)(gains, None)

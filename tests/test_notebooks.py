@@ -2,8 +2,9 @@
 outputs (so that what is committed is what the code produces when run).
 
 The notebooks run here in their quick mode (``DAJAX_NOTEBOOK_QUICK=1``, read in each notebook's
-first cell): fewer tuning steps, smaller grids and batches, shorter moves. That checks that every
-cell runs and draws; the numbers quoted in the notebooks' text are from a full run (run them
+first cell): fewer tuning steps, smaller grids and batches, shorter moves, and Adam in place of
+L-BFGS in notebook 04 and in notebook 02's own-cost cell (Adam's step compiles in about half
+the time; L-BFGS is tested in tests/test_tuning.py). That checks that every cell runs and draws; the numbers quoted in the notebooks' text are from a full run (run them
 without the variable set, e.g. ``jupyter execute notebooks/02_gradient_tuning.ipynb``)."""
 
 from pathlib import Path

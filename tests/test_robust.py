@@ -59,7 +59,7 @@ def test_risk_measures():
 
 
 def test_robust_tuning_lowers_the_mean_cost_over_the_plants_it_evaluates_consistently():
-    # (notebook 04's quick problem, a 0.5 s move on 2 plants: its compiled step is reused)
+    # (a 0.5 s move on 2 plants, as in notebook 04's quick mode)
     nominal = dajax.paper_system()
     scenario = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
     plants = sample_systems(nominal, jax.random.key(3), 2, SPREAD)
@@ -77,15 +77,19 @@ def test_robust_tuning_lowers_the_mean_cost_over_the_plants_it_evaluates_consist
     np.testing.assert_allclose(result.final_cost, after.mean, rtol=1e-10)
 
 
-@pytest.mark.parametrize("risk", ["mean", "worst"])
-def test_robust_objective_gradient_is_that_of_the_risk_over_per_plant_objectives(risk):
+def test_robust_objective_gradient_is_that_of_the_risk_over_per_plant_objectives():
     """The batched objective is exactly the risk measure of the single-plant objectives, in
-    value and gradient: what the tuner follows is the robust problem's own gradient."""
+    value and gradient, for the mean and the worst case: what the tuner follows is the robust
+    problem's own gradient."""
     nominal = dajax.paper_system()
     scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
     plants = sample_systems(nominal, jax.random.key(5), 3, SPREAD)
     gains = dajax.paper_gains("underdamped")
-    robust = dajax.robust_objective(plants, scenario, "force_position", model=nominal, risk=risk)
+    risks = ("mean", "worst")
+    robust = {
+        risk: dajax.robust_objective(plants, scenario, "force_position", model=nominal, risk=risk)
+        for risk in risks
+    }
 
     @jax.jit  # (one program serves every plant: the plant is an argument)
     def single(g, plant):
@@ -95,17 +99,22 @@ def test_robust_objective_gradient_is_that_of_the_risk_over_per_plant_objectives
 
     singles = [single(gains, jax.tree.map(lambda x, i=i: x[i], plants)) for i in range(3)]
     values = jnp.stack([v for v, _ in singles])
-    # The risk's value, and its gradient by the chain rule: the mean's is the mean of the
-    # plants' gradients, the worst's that of the worst plant.
-    value_ref = risk_measure(values, risk)
-    weights = np.full(3, 1 / 3) if risk == "mean" else np.eye(3)[int(jnp.argmax(values))]
-    grad_ref = jax.tree.map(
-        lambda *gs: sum(w * g for w, g in zip(weights, gs)), *[g for _, g in singles]
-    )
-    value, grad = jax.jit(jax.value_and_grad(lambda g: robust(g)[0]))(gains)
-    np.testing.assert_allclose(value, value_ref, rtol=1e-12)
-    for a, b in zip(jax.tree.leaves(grad), jax.tree.leaves(grad_ref)):
-        np.testing.assert_allclose(a, b, rtol=1e-9, atol=0)
+    # (one program for both risk measures)
+    both = jax.jit(
+        lambda g: {risk: jax.value_and_grad(lambda g: robust[risk](g)[0])(g) for risk in risks}
+    )(gains)
+    for risk in risks:
+        # The risk's value, and its gradient by the chain rule: the mean's is the mean of the
+        # plants' gradients, the worst's that of the worst plant.
+        value_ref = risk_measure(values, risk)
+        weights = np.full(3, 1 / 3) if risk == "mean" else np.eye(3)[int(jnp.argmax(values))]
+        grad_ref = jax.tree.map(
+            lambda *gs, w=weights: sum(wi * g for wi, g in zip(w, gs)), *[g for _, g in singles]
+        )
+        value, grad = both[risk]
+        np.testing.assert_allclose(value, value_ref, rtol=1e-12, err_msg=risk)
+        for a, b in zip(jax.tree.leaves(grad), jax.tree.leaves(grad_ref)):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=0, err_msg=risk)
     with pytest.raises(ValueError, match="one key per plant"):
         dajax.robust_objective(
             plants, scenario, "force_position", keys=jax.random.split(jax.random.key(0), 2)
