@@ -193,7 +193,7 @@ def _written(gif) -> list[str]:
 def test_dajax_animate_writes_a_preset_and_gains_against_it(tmp_path, run_cli):
     gains = tmp_path / "mine.json"
     gains.write_text(json.dumps(dajax.paper_gains("underdamped", SCHEME).to_dict()))
-    proc = run_cli("animate", "--horizon", 0.3, "--gains", gains, "--out", tmp_path / "out")
+    proc = run_cli("animate", "--horizon", 0.3, "--motion-time", 0.3, "--gains", gains, "--out", tmp_path / "out")
     assert proc.returncode == 0, proc.stderr
     path = tmp_path / "out" / "animation_force_position-critical-vs-mine.gif"
     assert proc.stdout.splitlines() == _written(path)
@@ -201,7 +201,7 @@ def test_dajax_animate_writes_a_preset_and_gains_against_it(tmp_path, run_cli):
 
 
 def test_simulate_animates_unless_told_not_to_and_animate_remakes_it(tmp_path, run_cli):
-    args = ("simulate", "--case", "critical", "--horizon", 0.3)
+    args = ("simulate", "--case", "critical", "--horizon", 0.3, "--motion-time", 0.3)
     assert run_cli(*args, "--out", tmp_path / "a").returncode == 0
     assert run_cli(*args, "--out", tmp_path / "b", "--no-animation").returncode == 0
     assert _frames(tmp_path / "a" / "animation.gif") == len(FRAMES)
@@ -219,7 +219,7 @@ def test_animate_of_a_tune_run_overlays_the_preset_and_the_tuned_gains(tmp_path,
     out = tmp_path / "tune"
     # (the settings of tests/test_cli.py's tune: its compiled step is reused)
     proc = run_cli(
-        "tune", "--horizon", 0.1, "--optimizer", "adam", "--steps", 2, "--preset", "critical",
+        "tune", "--horizon", 0.1, "--motion-time", 0.1, "--optimizer", "adam", "--steps", 2, "--preset", "critical",
         "--schemes", SCHEME, "--out", out, "--quiet", "--no-animation",
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr

@@ -440,7 +440,10 @@ SETUPS = {
 CLI = [
     ("simulate --horizon 0", "none", "simulate --horizon 0", r"dajax simulate: error: Scenario.horizon must be finite and > 0, got 0.0"),
     ("simulate --horizon nan", "none", "simulate --horizon nan", r"dajax simulate: error: Scenario.horizon must be finite and > 0, got nan"),
-    ("simulate --dt above --horizon", "none", "simulate --dt 1 --horizon 0.5", r"dajax simulate: error: Scenario.horizon=0.5 is shorter than one step dt=1.0"),
+    ("simulate --dt above --horizon", "none", "simulate --dt 1 --horizon 0.5 --motion-time 0.5", r"dajax simulate: error: Scenario.horizon=0.5 is shorter than one step dt=1.0"),
+    ("simulate --horizon below the move", "none", "simulate --horizon 1", r"dajax simulate: error: --horizon 1 s is shorter than the leader's move, --motion-time 2 s \(default: the paper's 2 s\); give a --motion-time of at most 1, or a longer --horizon"),
+    ("tune --motion-time above --horizon", "none", "tune --horizon 0.5 --motion-time 0.8", r"dajax tune: error: --horizon 0.5 s is shorter than the leader's move, --motion-time 0.8 s \(default: the paper's 2 s\); give a --motion-time of at most 0.5, or a longer --horizon"),
+    ("sweep --motion-time 0", "none", "sweep --motion-time 0", r"dajax sweep: error: argument --motion-time: must be > 0, got 0"),
     ("simulate --horizon 1e9", "none", "simulate --horizon 1e9", r"dajax simulate: error: a rollout of Scenario.horizon=1e\+09 s at dt=0.001 s \(1e\+12 steps\) needs about 4.1e\+05 GiB for its trajectory"),
     ("simulate --dt not dividing the horizon", "none", "simulate --dt 5", r"dajax simulate: error: Scenario.horizon=3.0 s is not a whole number of steps dt=5.0 s \(0.6 steps\); a rollout would simulate 5 s. Use horizon=5, or another dt"),
     ("simulate --horizon not a number", "none", "simulate --horizon abc", r"dajax simulate: error: argument --horizon: invalid float value: 'abc'"),

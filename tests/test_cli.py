@@ -12,7 +12,7 @@ import dajax
 
 
 def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
-    proc = run_cli("simulate", "--case", "critical", "--horizon", "0.3", "--out", str(tmp_path))
+    proc = run_cli("simulate", "--case", "critical", "--horizon", "0.3", "--motion-time", "0.3", "--out", str(tmp_path))
     assert proc.returncode == 0, proc.stderr
     assert "[critical]" in proc.stdout and "tracking_rms" in proc.stdout
     assert (tmp_path / "trajectory_critical.png").stat().st_size > 1000
@@ -34,6 +34,8 @@ def test_sweep_writes_a_run_folder(tmp_path, run_cli):
         # (the settings of tests/test_interruption.py's sweep: its compiled chunk is reused)
         "sweep",
         "--horizon",
+        "0.2",
+        "--motion-time",
         "0.2",
         "--n-omega",
         "3",
@@ -80,6 +82,8 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
         "tune",
         "--horizon",
         "0.1",
+        "--motion-time",
+        "0.1",
         "--optimizer",
         "adam",
         "--steps",
@@ -110,6 +114,7 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
     assert history[0].startswith("step,cost,") and len(history) == 3
     config = json.loads((out / "config.json").read_text())
     assert config["steps"] == 2 and "optax" in config["versions"]
+    assert config["scenario"]["motion_time"] == 0.1  # (resume and animate read it back)
     assert (out / "before_after_force_position-critical.png").stat().st_size > 1000
     assert (out / "animation_force_position-critical.gif").read_bytes()[:6] == b"GIF89a"
     # A finished run resumes to the same table without tuning again.
@@ -145,7 +150,7 @@ def test_resume_of_a_missing_or_corrupt_run_is_a_clear_error(tmp_path, content, 
 def test_bad_gains_file_is_a_clear_error(tmp_path, gains, message, run_cli):
     path = tmp_path / "gains.json"
     path.write_text(gains if isinstance(gains, str) else json.dumps(gains))
-    proc = run_cli("simulate", "--gains", str(path), "--horizon", "0.1")
+    proc = run_cli("simulate", "--gains", str(path), "--horizon", "0.1", "--motion-time", "0.1")
     assert proc.returncode == 2
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
@@ -162,7 +167,7 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
     path.write_text(json.dumps(record))
     assert dajax.Gains.from_dict(record).to_dict() == gains.to_dict()
     # Another scheme's gains are refused, unless --force.
-    other = ("simulate", "--scheme", "position_position", "--gains", path, "--horizon", 0.1)
+    other = ("simulate", "--scheme", "position_position", "--gains", path, "--horizon", 0.1, "--motion-time", 0.1)
     proc = run_cli(*other, "--out", tmp_path / "refused")
     assert proc.returncode == 2 and "these gains are for force_position" in proc.stderr
     assert not (tmp_path / "refused").exists()  # (refused before anything was written)
@@ -174,7 +179,7 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
     # An older file, without the record, is used, with a one-line notice.
     old = tmp_path / "old.json"
     old.write_text(json.dumps(gains.to_dict()))
-    args = ("simulate", "--gains", old, "--horizon", 0.1, "--no-animation")
+    args = ("simulate", "--gains", old, "--horizon", 0.1, "--motion-time", 0.1, "--no-animation")
     proc = run_cli(*args, "--out", tmp_path / "old")
     assert proc.returncode == 0, proc.stderr
     assert "does not say which scheme its gains are for" in proc.stderr
@@ -183,7 +188,7 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
 def test_a_run_that_cannot_write_its_folder_fails_before_computing(tmp_path, run_cli):
     (tmp_path / "a-file").write_text("")
     for command in ("simulate", "tune", "sweep"):
-        proc = run_cli(command, "--horizon", 0.1, "--out", tmp_path / "a-file" / "run")
+        proc = run_cli(command, "--horizon", 0.1, "--motion-time", 0.1, "--out", tmp_path / "a-file" / "run")
         assert proc.returncode == 2, (command, proc.stderr)
         assert "cannot write to" in proc.stderr and proc.stdout.count("\n") <= 1, proc.stdout
 
@@ -192,7 +197,7 @@ def test_an_old_format_checkpoint_is_never_loaded_and_is_kept(tmp_path, run_cli)
     """A run folder from an older dajax holds checkpoint_<label>.pkl: resuming says it will not
     read it (such files can run code when loaded), starts that part afresh and keeps the file."""
     out = tmp_path / "tune"
-    args = ("tune", "--horizon", "0.1", "--optimizer", "adam", "--steps", "1", "--preset",
+    args = ("tune", "--horizon", "0.1", "--motion-time", "0.1", "--optimizer", "adam", "--steps", "1", "--preset",
             "critical", "--schemes", "force_position", "--out", out, "--quiet")  # fmt: skip
     first = run_cli(*args)
     assert first.returncode == 0, first.stderr
@@ -230,3 +235,15 @@ def test_every_help_shows_every_default():
                 shown = action.default
                 shown = " ".join(shown) if isinstance(shown, list) else shown
                 assert f"(default: {shown})" in text, (name, action.option_strings)
+
+
+def test_a_run_recorded_before_motion_time_keeps_the_rule_it_ran_under():
+    """Run folders written before ``--motion-time`` existed recorded no motion time; they ran
+    the paper's 2 s move cut to the horizon, and are resumed and animated so."""
+    from dajax.cli import _recorded_scenario
+
+    old = {"horizon": 0.5, "dt": 1e-3, "scenario": {"horizon": 0.5, "dt": 1e-3}}
+    assert float(_recorded_scenario(old).motion_time) == 0.5
+    assert float(_recorded_scenario({**old, "horizon": 3.0}).motion_time) == 2.0
+    new = {**old, "scenario": {"horizon": 0.5, "dt": 1e-3, "motion_time": 0.25}}
+    assert float(_recorded_scenario(new).motion_time) == 0.25

@@ -20,8 +20,8 @@ import pytest
 from dajax import SweepCheckpoint, TuneCheckpoint, load_checkpoint
 
 # Enough steps (chunks) after the first checkpoint that the signal lands well before the end.
-TUNE = "tune --horizon 0.1 --steps 300 --preset critical --schemes force_position --optimizer adam"
-SWEEP = "sweep --horizon 0.2 --n-omega 20 --n-zeta 20 --chunk-size 2"
+TUNE = "tune --horizon 0.1 --motion-time 0.1 --steps 300 --preset critical --schemes force_position --optimizer adam"
+SWEEP = "sweep --horizon 0.2 --motion-time 0.2 --n-omega 20 --n-zeta 20 --chunk-size 2"
 
 
 def _start(args: str, *extra, cache):

@@ -203,7 +203,7 @@ def _animate(args) -> int:
     if args.run_folder:
         out, jobs = Path(args.out or args.run_folder), _run_animations(args)
     else:
-        scenario = _paper_scenario(args.horizon, args.dt)
+        scenario = _scenario(args)
         cases = {f"{args.preset} preset": paper_gains(args.preset, args.scheme)}
         name = f"animation_{args.scheme}-{args.preset}"
         if args.gains:
@@ -226,7 +226,9 @@ def _run_animations(args) -> list[tuple]:
     from .gains import paper_gains
 
     folder = Path(args.run_folder)
-    extra = sorted(args.given & {"--scheme", "--preset", "--gains", "--horizon", "--dt"})
+    extra = sorted(
+        args.given & {"--scheme", "--preset", "--gains", "--horizon", "--dt", "--motion-time"}
+    )
     if extra:
         raise ValueError(
             f"{folder}: a run is animated with its own settings (its config.json); "
@@ -239,7 +241,7 @@ def _run_animations(args) -> list[tuple]:
     command = config["command"]
     if command == "tune":
         _check_config(str(folder), config, _TUNE_SPEC)
-        scenario = _paper_scenario(float(config["horizon"]), float(config["dt"]))
+        scenario = _recorded_scenario(config)
         jobs = []
         for scheme in config["schemes"]:
             for case in config["presets"]:
@@ -259,7 +261,7 @@ def _run_animations(args) -> list[tuple]:
             folder.glob("gains_*.json"), key=lambda p: (order.get(p.stem[6:], 3), p.name)
         )
         cases = {p.stem[6:]: _load_gains(p, scheme) for p in files}
-        scenario = _paper_scenario(sc["horizon"], sc["dt"])
+        scenario = _recorded_scenario({**sc, "scenario": sc})
         jobs = [("animation", scheme, scenario, cases, _cases_title(scheme, cases))]
         jobs = jobs if cases else []
     else:
@@ -273,13 +275,38 @@ def _run_animations(args) -> list[tuple]:
 
 
 def _scenario(args):
-    return _paper_scenario(args.horizon, args.dt)
+    """The paper's scenario with the command's ``--horizon``, ``--dt`` and ``--motion-time``;
+    a horizon shorter than the move is refused, as ``Scenario`` refuses it."""
+    if args.horizon > 0 and args.motion_time > args.horizon:  # (else Scenario's own error)
+        raise ValueError(
+            f"--horizon {args.horizon:g} s is shorter than the leader's move, --motion-time "
+            f"{args.motion_time:g} s (default: the paper's {PAPER_MOTION_TIME:g} s); give a "
+            f"--motion-time of at most {args.horizon:g}, or a longer --horizon"
+        )
+    return _paper_scenario(args.horizon, args.dt, args.motion_time)
 
 
-def _paper_scenario(horizon: float, dt: float):
+#: The paper's move [s]: the default of ``--motion-time``.
+PAPER_MOTION_TIME = 2.0
+
+
+def _paper_scenario(horizon: float, dt: float, motion_time: float | None):
+    """The paper's scenario; ``motion_time=None`` (a run folder written before
+    ``--motion-time`` existed): the rule such runs used, the paper's move cut to the horizon."""
     from .scenario import paper_scenario
 
-    return paper_scenario(horizon=horizon, dt=dt, motion_time=min(2.0, horizon))
+    if motion_time is None:
+        motion_time = min(PAPER_MOTION_TIME, horizon)
+    return paper_scenario(horizon=horizon, dt=dt, motion_time=motion_time)
+
+
+def _recorded_scenario(config: dict):
+    """The scenario a run folder's ``config.json`` recorded (its ``scenario.motion_time``
+    where present)."""
+    scenario = config.get("scenario")
+    recorded = scenario.get("motion_time") if isinstance(scenario, dict) else None
+    motion_time = None if recorded is None else float(recorded)
+    return _paper_scenario(float(config["horizon"]), float(config["dt"]), motion_time)
 
 
 def _new_run_folder(args, command: str) -> Path:
@@ -476,7 +503,7 @@ def _tune(args) -> int:
     from .tuning import TuneCheckpoint, tune
 
     folder, config = _tune_config(args)
-    scenario = _paper_scenario(float(config["horizon"]), float(config["dt"]))
+    scenario = _recorded_scenario(config)
     weights = CostWeights()
     rows = []
     for scheme in config["schemes"]:
@@ -638,7 +665,7 @@ def _sweep(args) -> int:
 
     folder, config = _sweep_config(args)
     scheme = config["scheme"]
-    scenario = _paper_scenario(float(config["horizon"]), float(config["dt"]))
+    scenario = _recorded_scenario(config)
     omega, zeta = (np.asarray(config[k], dtype=float) for k in ("omega", "zeta"))
     gains, _ = damping_grid(*([v] for v in LEADER_PRESET), omega, zeta, scheme=scheme)
     checkpoint = folder / "checkpoint.npz"
@@ -744,6 +771,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
     sim.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
+    sim.add_argument(
+        "--motion-time",
+        type=_positive(float),
+        default=PAPER_MOTION_TIME,
+        help="duration of the leader's move [s], at most --horizon",
+    )
     sim.add_argument("--gains", metavar="JSON", help="simulate these gains instead of the presets")
     sim.add_argument(
         "--force", action="store_true", help="run --gains recorded for another scheme anyway"
@@ -761,6 +794,12 @@ def build_parser() -> argparse.ArgumentParser:
         p = add(name, help_)
         p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
         p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
+        p.add_argument(
+            "--motion-time",
+            type=_positive(float),
+            default=PAPER_MOTION_TIME,
+            help="duration of the leader's move [s], at most --horizon",
+        )
         p.add_argument("--out", help="run folder (default runs/<name>)")
         p.add_argument("--name", help="run name under runs/")
         p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -830,6 +869,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     anim_p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
     anim_p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
+    anim_p.add_argument(
+        "--motion-time",
+        type=_positive(float),
+        default=PAPER_MOTION_TIME,
+        help="duration of the leader's move [s], at most --horizon",
+    )
     anim_p.add_argument("--fps", type=_positive(float), default=FPS, help="frames per second")
     anim_p.add_argument("--out", help="folder for the files (default RUN, or the current folder)")
     anim_p.set_defaults(run=_animate)
