@@ -104,11 +104,14 @@ def main(argv=None):
         default=10.0,
         help="black-box budget as a multiple of the gradient tuner's",
     )
-    parser.add_argument("--horizon", type=float, default=3.0)
+    parser.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
+    parser.add_argument(
+        "--motion-time", type=float, default=2.0, help="the leader's move [s], at most --horizon"
+    )
     parser.add_argument("--out", default="runs/compare")
     args = parser.parse_args(argv)
     out = Path(args.out)
-    scenario = dajax.paper_scenario(horizon=args.horizon, motion_time=min(2.0, args.horizon))
+    scenario = dajax.paper_scenario(horizon=args.horizon, motion_time=args.motion_time)
     report = {"versions": versions(), "devices": len(jax.local_devices()), "problems": {}}
     for scheme in args.schemes:
         system = dajax.paper_system(scheme)

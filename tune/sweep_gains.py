@@ -26,7 +26,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scheme", default="force_position", choices=dajax.SCHEMES)
     parser.add_argument("--per-axis", type=int, default=10)
-    parser.add_argument("--horizon", type=float, default=3.0)
+    parser.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
+    parser.add_argument(
+        "--motion-time", type=float, default=2.0, help="the leader's move [s], at most --horizon"
+    )
     parser.add_argument("--chunk-size", type=int, default=256)
     parser.add_argument("--tuned", help="gains JSON of a tuned run to mark")
     parser.add_argument("--out", default=None)
@@ -38,7 +41,7 @@ def main(argv=None):
     n = args.per_axis
     axes = [np.geomspace(*r, n) for r in (wb, zb, wf, zf)]
     gains, shape = dajax.damping_grid(*axes, scheme=args.scheme)
-    scenario = dajax.paper_scenario(horizon=args.horizon, motion_time=min(2.0, args.horizon))
+    scenario = dajax.paper_scenario(horizon=args.horizon, motion_time=args.motion_time)
     system = dajax.paper_system(args.scheme)
     out = Path(args.out or f"runs/sweep-{args.scheme}")
     if args.replot:  # redraw from a finished sweep, e.g. to mark a tuned point
