@@ -10,6 +10,7 @@ import pytest
 
 import dajax
 from dajax import reference
+from dajax.simulation import noise_draws
 
 GAIN_NAMES = ("K_pb", "K_db", "K_pf", "K_df")
 # Short horizon, every wrench component excited, so that all 12 gains matter.
@@ -32,6 +33,12 @@ def _central_difference(f, x, rel_step=1e-4):
 #: that one central difference per gain needs.
 DIRECTIONS = np.random.default_rng(11).normal(size=(3, 12))
 
+#: The gain-derivative check runs with every feature on: torque limits, measurement noise
+#: and (in two schemes) digital control, on the move above.
+LIMITS = dict(tau_max_a=np.array([40.0, 20.0, 8.0]), tau_max_b=np.array([150.0, 60.0, 15.0]))
+NOISE = dict(sigma_q=np.full(3, 1e-4), sigma_w=np.array([0.5, 0.5, 0.05]))
+WEIGHTS = dajax.CostWeights(effort=0.3, torque_rate=2.0)  # (every term weighted)
+
 
 def _along(gains, d, t):
     """The gains moved by ``t`` along the log-direction ``d`` (12,)."""
@@ -39,12 +46,39 @@ def _along(gains, d, t):
     return dajax.Gains(*(np.asarray(getattr(gains, n)) * s for n, s in zip(GAIN_NAMES, scale)))
 
 
-@pytest.mark.parametrize("scheme", dajax.SCHEMES)
-def test_gain_gradients_match_reference_finite_differences(scheme):
-    system, gains = dajax.paper_system(scheme), dajax.paper_gains("underdamped", scheme)
+def _relative(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
 
-    def loss(g):
-        return objective(dajax.rollout(system, g, SCENARIO, scheme))
+
+@pytest.mark.parametrize(
+    "scheme, period",
+    [
+        ("force_position", 0),
+        ("force_position_decoupled", 5),
+        ("position_position", 5),
+        ("position_position_feedforward", 0),
+    ],
+)
+def test_gain_gradients_match_reference_finite_differences(scheme, period):
+    """The tuner's objective (the cost accumulated in the scan) with limits and noise on, and
+    digital control in two schemes, against ``cost()`` of the stacked trajectory:
+
+    * equal in value and in each term, to 1e-12 relative;
+    * the objective's reverse-mode gradient against the stacked cost's forward-mode
+      derivatives along three random directions of all 12 log-gains: equal to 1e-12 of the
+      size of the terms each sums;
+    * both against central differences of ``cost()`` of the NumPy reference's rollouts, to
+      1e-4 relative (the reference's dynamics are independent of the JAX code; ``cost``'s
+      values are checked on their own in tests/test_tuning.py)."""
+    system = dataclasses.replace(dajax.paper_system(scheme), **LIMITS)
+    scenario = dataclasses.replace(SCENARIO, control_period_steps=period, **NOISE)
+    key, gains = jax.random.key(4), dajax.paper_gains("underdamped", scheme)
+    running = dajax.objective(system, scenario, scheme, weights=WEIGHTS, key=key)
+
+    def stacked(g):
+        tr = dajax.rollout(system, g, scenario, scheme, key=key)
+        return dajax.cost(tr, WEIGHTS, scenario.w_d), dajax.cost_terms(tr, WEIGHTS, scenario.w_d)
 
     # (built as pytrees: a tangent has negative entries, which a Gains refuses)
     tangents = jax.tree.unflatten(
@@ -55,21 +89,38 @@ def test_gain_gradients_match_reference_finite_differences(scheme):
         ],
     )
 
-    @jax.jit  # (one program for both modes: reverse, and forward along the three directions)
+    @jax.jit  # (one program: reverse mode of the one, forward mode of the other)
     def derivatives(g, ts):
-        return jax.grad(loss)(g), jax.vmap(lambda t: jax.jvp(loss, (g,), (t,))[1])(ts)
+        return (
+            jax.value_and_grad(running, has_aux=True)(g),
+            jax.vmap(lambda t: jax.jvp(stacked, (g,), (t,)))(ts),
+        )
 
-    reverse, forward = derivatives(gains, tangents)
+    ((v1, terms1), reverse), ((v2, terms2), (forward, _)) = derivatives(gains, tangents)
+    v2, terms2 = v2[0], {name: t[0] for name, t in terms2.items()}  # (the same in each row)
+    assert _relative(v1, v2) <= 1e-12
+    for name in dajax.TERMS:
+        assert abs(float(terms1[name]) - float(terms2[name])) <= 1e-12 * abs(float(v2)), name
+    assert all(np.all(np.asarray(g) != 0) for g in jax.tree.leaves(reverse))
+
+    noise = np.asarray(noise_draws(key, scenario.n_steps), float)
+    reference_cost = jax.jit(lambda tr: dajax.cost(tr, WEIGHTS, scenario.w_d))
     for i, d in enumerate(DIRECTIONS):
         tangent = jax.tree.map(lambda t, i=i: t[i], tangents)
-        rev = sum(
-            float(jnp.vdot(a, b))
+        products = [
+            np.asarray(a) * np.asarray(b)
             for a, b in zip(jax.tree.leaves(reverse), jax.tree.leaves(tangent))
+        ]
+        rev, size = (
+            sum(float(p.sum()) for p in products),
+            sum(float(abs(p).sum()) for p in products),
         )
         fwd = float(forward[i])
+        assert abs(rev - fwd) <= 1e-12 * size, ("reverse against forward", rev, fwd, size)
 
         def ref_loss(t, d=d):
-            return objective(reference.rollout(system, _along(gains, d, t), SCENARIO, scheme), np)
+            tr = reference.rollout(system, _along(gains, d, t), scenario, scheme, noise=noise)
+            return float(reference_cost(tr))
 
         h = 1e-4
         fd = (ref_loss(h) - ref_loss(-h)) / (2 * h)

@@ -1,6 +1,5 @@
 """Reduced rollouts (running sums, every k-th row) equal the stacked computation."""
 
-import dataclasses
 
 import jax
 import numpy as np
@@ -8,8 +7,6 @@ import pytest
 
 import dajax
 
-LIMITS = dict(tau_max_a=np.array([40.0, 20.0, 8.0]), tau_max_b=np.array([150.0, 60.0, 15.0]))
-NOISE = dict(sigma_q=np.full(3, 1e-4), sigma_w=np.array([0.5, 0.5, 0.05]))
 SLOW_FORCE_LOOP = dajax.Gains.from_damping(
     (10.0, 1.0), (20.0, 1.0), scheme="force_position"
 )  # diverges at 0.353 s
@@ -18,45 +15,6 @@ SLOW_FORCE_LOOP = dajax.Gains.from_damping(
 def _relative(a, b):
     a, b = np.asarray(a, float), np.asarray(b, float)
     return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
-
-
-@pytest.mark.parametrize(
-    "scheme, period",
-    [
-        ("force_position", 0),
-        ("force_position_decoupled", 5),
-        ("position_position", 5),
-        ("position_position_feedforward", 0),
-    ],
-)
-def test_running_cost_equals_the_cost_of_the_stacked_trajectory(scheme, period):
-    """Values and gradients in the 12 gains, with limits and noise on, under digital control
-    (period 5) in two schemes and continuous control in the other two: the objective's
-    running sums against cost() of the full trajectory."""
-    system = dataclasses.replace(dajax.paper_system(scheme), **LIMITS)
-    scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05, control_period_steps=period)
-    scenario = dataclasses.replace(scenario, **NOISE)
-    key, gains = jax.random.key(4), dajax.paper_gains("underdamped", scheme)
-    weights = dajax.CostWeights(effort=0.3, torque_rate=2.0)  # (every term weighted)
-    running = dajax.objective(system, scenario, scheme, weights=weights, key=key)
-
-    def stacked(g):
-        tr = dajax.rollout(system, g, scenario, scheme, key=key)
-        return dajax.cost(tr, weights, scenario.w_d), dajax.cost_terms(tr, weights, scenario.w_d)
-
-    @jax.jit  # (one program for both)
-    def both(g):
-        return jax.value_and_grad(running, has_aux=True)(g), jax.value_and_grad(
-            stacked, has_aux=True
-        )(g)
-
-    ((v1, terms1), g1), ((v2, terms2), g2) = both(gains)
-    assert _relative(v1, v2) <= 1e-12
-    for name in dajax.TERMS:
-        assert abs(float(terms1[name]) - float(terms2[name])) <= 1e-12 * abs(float(v2)), name
-    for a, b in zip(jax.tree.leaves(g1), jax.tree.leaves(g2)):
-        assert _relative(a, b) <= 1e-12
-    assert all(np.all(np.asarray(g) != 0) for g in jax.tree.leaves(g2))
 
 
 def test_reductions_of_a_diverging_rollout_equal_its_trajectory():
