@@ -3,8 +3,8 @@ outputs (so that what is committed is what the code produces when run).
 
 The notebooks run here in their quick mode (``DAJAX_NOTEBOOK_QUICK=1``, read in each notebook's
 first cell): fewer tuning steps, smaller grids and batches, shorter moves, and Adam in place of
-L-BFGS in notebook 04 and in notebook 02's own-cost cell (Adam's step compiles in about half
-the time; L-BFGS is tested in tests/test_tuning.py). That checks that every cell runs and draws; the numbers quoted in the notebooks' text are from a full run (run them
+L-BFGS where no test compiles the same problem (notebook 04's nominal and noise tuning,
+notebook 02's own-cost cell; Adam's step compiles in about half the time). That checks that every cell runs and draws; the numbers quoted in the notebooks' text are from a full run (run them
 without the variable set, e.g. ``jupyter execute notebooks/02_gradient_tuning.ipynb``)."""
 
 from pathlib import Path

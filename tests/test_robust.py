@@ -59,7 +59,7 @@ def test_risk_measures():
 
 
 def test_robust_tuning_lowers_the_mean_cost_over_the_plants_it_evaluates_consistently():
-    # (a 0.5 s move on 2 plants, as in notebook 04's quick mode)
+    # (notebook 04's quick problem, a 0.5 s move on 2 plants: its compiled step is reused)
     nominal = dajax.paper_system()
     scenario = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
     plants = sample_systems(nominal, jax.random.key(3), 2, SPREAD)
