@@ -193,7 +193,17 @@ def _written(gif) -> list[str]:
 def test_dajax_animate_writes_a_preset_and_gains_against_it(tmp_path, run_cli):
     gains = tmp_path / "mine.json"
     gains.write_text(json.dumps(dajax.paper_gains("underdamped", SCHEME).to_dict()))
-    proc = run_cli("animate", "--horizon", 0.3, "--motion-time", 0.3, "--gains", gains, "--out", tmp_path / "out")
+    proc = run_cli(
+        "animate",
+        "--horizon",
+        0.3,
+        "--motion-time",
+        0.3,
+        "--gains",
+        gains,
+        "--out",
+        tmp_path / "out",
+    )
     assert proc.returncode == 0, proc.stderr
     path = tmp_path / "out" / "animation_force_position-critical-vs-mine.gif"
     assert proc.stdout.splitlines() == _written(path)

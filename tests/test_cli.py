@@ -12,7 +12,17 @@ import dajax
 
 
 def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
-    proc = run_cli("simulate", "--case", "critical", "--horizon", "0.3", "--motion-time", "0.3", "--out", str(tmp_path))
+    proc = run_cli(
+        "simulate",
+        "--case",
+        "critical",
+        "--horizon",
+        "0.3",
+        "--motion-time",
+        "0.3",
+        "--out",
+        str(tmp_path),
+    )
     assert proc.returncode == 0, proc.stderr
     assert "[critical]" in proc.stdout and "tracking_rms" in proc.stdout
     assert (tmp_path / "trajectory_critical.png").stat().st_size > 1000
@@ -50,6 +60,14 @@ def test_sweep_writes_a_run_folder(tmp_path, run_cli):
     assert proc.returncode == 0, proc.stderr
     data = json.loads((out / "sweep.json").read_text())
     assert len(data["cost"]) == 3 and len(data["cost"][0]) == 2
+    # The best cell, and whether it lies on the grid's edge (with 2 zetas it always does).
+    best = dajax.best_cell(
+        np.array(data["cost"]), ("omega_f", "zeta_f"), np.array(data["diverged"])
+    )
+    i, j = best.index
+    assert data["best"]["omega_f"] == data["omega"][i] and data["best"]["zeta_f"] == data["zeta"][j]
+    assert data["best"]["on_edge"] == list(best.edges) and best.edges
+    assert f"note: {best.note}" in proc.stdout
     config = json.loads((out / "config.json").read_text())
     assert {"dajax", "jax", "optax"} <= set(config["versions"])
     assert (out / "heatmap.png").stat().st_size > 1000
@@ -167,7 +185,17 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
     path.write_text(json.dumps(record))
     assert dajax.Gains.from_dict(record).to_dict() == gains.to_dict()
     # Another scheme's gains are refused, unless --force.
-    other = ("simulate", "--scheme", "position_position", "--gains", path, "--horizon", 0.1, "--motion-time", 0.1)
+    other = (
+        "simulate",
+        "--scheme",
+        "position_position",
+        "--gains",
+        path,
+        "--horizon",
+        0.1,
+        "--motion-time",
+        0.1,
+    )
     proc = run_cli(*other, "--out", tmp_path / "refused")
     assert proc.returncode == 2 and "these gains are for force_position" in proc.stderr
     assert not (tmp_path / "refused").exists()  # (refused before anything was written)
@@ -188,7 +216,9 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
 def test_a_run_that_cannot_write_its_folder_fails_before_computing(tmp_path, run_cli):
     (tmp_path / "a-file").write_text("")
     for command in ("simulate", "tune", "sweep"):
-        proc = run_cli(command, "--horizon", 0.1, "--motion-time", 0.1, "--out", tmp_path / "a-file" / "run")
+        proc = run_cli(
+            command, "--horizon", 0.1, "--motion-time", 0.1, "--out", tmp_path / "a-file" / "run"
+        )
         assert proc.returncode == 2, (command, proc.stderr)
         assert "cannot write to" in proc.stderr and proc.stdout.count("\n") <= 1, proc.stdout
 

@@ -1,6 +1,5 @@
 """Reduced rollouts (running sums, every k-th row) equal the stacked computation."""
 
-
 import jax
 import numpy as np
 import pytest

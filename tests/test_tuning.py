@@ -275,3 +275,25 @@ def test_a_tampered_or_truncated_checkpoint_is_refused_and_nothing_else_is_lost(
         dajax.load_checkpoint(path, dajax.SweepCheckpoint)
     assert sorted(p.name for p in tmp_path.iterdir()) == folder_before
     assert (tmp_path / "gains.json").read_text() == "{}"
+
+
+def test_best_cell_says_when_the_best_lies_on_the_grids_edge():
+    cost = np.array([[5.0, 4.0, 6.0], [3.0, 1.0, 2.0], [9.0, 8.0, 7.0]])
+    inside = dajax.best_cell(cost, ("omega", "zeta"))
+    assert inside.index == (1, 1) and inside.edges == () and inside.note == ""
+    cost[2, 2] = 0.5  # the corner: both axes' highest values
+    corner = dajax.best_cell(cost, ("omega", "zeta"))
+    assert corner.index == (2, 2) and corner.edges == ("highest omega", "highest zeta")
+    assert "highest omega, highest zeta" in corner.note and "beyond" in corner.note
+    # A diverged cell is never the best, unless every cell diverged (then the least bad).
+    diverged = np.zeros(cost.shape, bool)
+    diverged[2, 2] = True
+    assert dajax.best_cell(cost, ("omega", "zeta"), diverged).index == (1, 1)
+    assert dajax.best_cell(cost, ("omega", "zeta"), np.ones(cost.shape, bool)).index == (2, 2)
+    # The low edge, and an axis of one value, which is no edge.
+    column = np.array([[0.1], [2.0], [3.0]])
+    assert dajax.best_cell(column, ("omega", "zeta")).edges == ("lowest omega",)
+    with pytest.raises(ValueError, match="2 axis names for a cost of shape"):
+        dajax.best_cell(np.ones((2, 2, 2)), ("omega", "zeta"))
+    with pytest.raises(ValueError, match="no cell has a finite cost"):
+        dajax.best_cell(np.full((2, 2), np.nan), ("omega", "zeta"))

@@ -44,10 +44,11 @@ def main(argv=None):
     scenario = dajax.paper_scenario(horizon=args.horizon, motion_time=args.motion_time)
     system = dajax.paper_system(args.scheme)
     out = Path(args.out or f"runs/sweep-{args.scheme}")
+    names = ("omega_b", "zeta_b", "omega_f", "zeta_f")
     if args.replot:  # redraw from a finished sweep, e.g. to mark a tuned point
         grid = np.load(out / "sweep_grid.npz")
         cost, diverged = grid["cost"], grid["diverged"]
-        best = np.unravel_index(np.argmin(cost), shape)
+        best = dajax.best_cell(cost, names, diverged).index
         best_point = json.loads((out / "sweep.json").read_text())["best"]
     else:
         t0 = time.perf_counter()
@@ -58,12 +59,11 @@ def main(argv=None):
 
         cost = result.cost.reshape(shape)
         diverged = result.diverged.reshape(shape)
-        best = np.unravel_index(np.argmin(cost), shape)
-        best_point = {
-            k: float(a[i])
-            for k, a, i in zip(("omega_b", "zeta_b", "omega_f", "zeta_f"), axes, best)
-        }
-        interior = all(0 < i < n - 1 for i in best)
+        cell = dajax.best_cell(cost, names, diverged)
+        best = cell.index
+        best_point = {k: float(a[i]) for k, a, i in zip(names, axes, best)}
+        if cell.note:
+            print(f"note: {cell.note}")
         summary = {
             "scheme": args.scheme,
             "gain_sets": int(cost.size),
@@ -73,7 +73,8 @@ def main(argv=None):
             "best_cost": float(cost[best]),
             "best": best_point,
             "best_index": [int(i) for i in best],
-            "best_is_interior": interior,
+            "best_is_interior": not cell.edges,
+            "best_on_edge": list(cell.edges),
             "diverged": int(diverged.sum()),
             "best_terms": {k: float(v.reshape(shape)[best]) for k, v in result.terms.items()},
             "axes": {k: a for k, a in zip(("omega_b", "zeta_b", "omega_f", "zeta_f"), axes)},

@@ -59,7 +59,15 @@ from .simulation import (
     saturate,
 )
 from .stability import force_position_threshold
-from .sweeping import SweepCheckpoint, SweepResult, damping_grid, stack_gains, sweep
+from .sweeping import (
+    BestCell,
+    SweepCheckpoint,
+    SweepResult,
+    best_cell,
+    damping_grid,
+    stack_gains,
+    sweep,
+)
 from .system import FORCE_SCHEMES, SCHEMES, Arm, DualArm, Payload, paper_system
 from .tuning import OPTIMIZERS, TuneCheckpoint, TuneResult, tune
 
@@ -74,6 +82,7 @@ __all__ = [
     "SPREAD_GROUPS",
     "TERMS",
     "Arm",
+    "BestCell",
     "CostWeights",
     "DualArm",
     "Evaluation",
@@ -130,6 +139,7 @@ __all__ = [
     "saturate",
     "SATURATION_KNEE",
     "stack_gains",
+    "best_cell",
     "sweep",
     "total_energy",
     "trajectory_metrics",

@@ -660,7 +660,7 @@ def _sweep(args) -> int:
     from .gains import LEADER_PRESET
     from .plot import save_figure, sweep_heatmap
     from .runs import save_checkpoint, write_json
-    from .sweeping import SweepCheckpoint, damping_grid, sweep
+    from .sweeping import SweepCheckpoint, best_cell, damping_grid, sweep
     from .system import paper_system
 
     folder, config = _sweep_config(args)
@@ -683,6 +683,8 @@ def _sweep(args) -> int:
     shape = (omega.size, zeta.size)
     cost = result.cost.reshape(shape)
     diverged = result.diverged.reshape(shape)
+    best = best_cell(cost, ("omega_f", "zeta_f"), diverged)
+    i, j = best.index
     write_json(
         folder / "sweep.json",
         {
@@ -691,22 +693,32 @@ def _sweep(args) -> int:
             "cost": cost,
             "diverged": diverged,
             "terms": {k: v.reshape(shape) for k, v in result.terms.items()},
+            "best": {
+                "omega_f": omega[i],
+                "zeta_f": zeta[j],
+                "cost": cost[i, j],
+                "on_edge": list(best.edges),
+            },
         },
     )
+    title = f"{scheme}: cost over the follower's (omega, zeta)"
+    if best.edges:
+        title += f"\nbest cell on the grid's edge ({', '.join(best.edges)})"
     fig = sweep_heatmap(
         omega,
         zeta,
         cost,
         diverged=diverged,
         boundary=diverged if diverged.any() and not diverged.all() else None,
-        title=f"{scheme}: cost over the follower's (omega, zeta)",
+        title=title,
     )
     save_figure(fig, folder / "heatmap.png")
-    i, j = np.unravel_index(np.argmin(cost), shape)
     print(
         f"best: omega_f = {omega[i]:.4g} rad/s, zeta_f = {zeta[j]:.4g}, cost = {cost[i, j]:.4g}; "
         f"{int(diverged.sum())} of {diverged.size} diverged"
     )
+    if best.note:
+        print(f"note: {best.note} (--omega-min/--omega-max, --zeta-min/--zeta-max)")
     print(f"run folder: {folder}")
     return 0
 

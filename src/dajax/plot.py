@@ -304,16 +304,17 @@ def sweep_heatmap(
     cost_label: str = "cost",
 ) -> Figure:
     """Heatmap of a gain sweep: ``cost[i, j]`` at natural frequency ``omega[i]`` [rad/s]
-    (x axis) and damping ratio ``zeta[j]`` [-] (y axis); ``cost`` has shape
-    (len(omega), len(zeta)).
+        (x axis) and damping ratio ``zeta[j]`` [-] (y axis); ``cost`` has shape
+        (len(omega), len(zeta)).
 
-    An axis is logarithmic when its values span more than 10x, the colour scale when the
-    finite cost spans more than 100x. ``diverged`` (bool, same shape as ``cost``) cells, and
-    cells whose cost is not finite, are drawn flat grey. ``boundary`` (bool, same shape)
-    has its 0.5 contour drawn as the "stability boundary" line. ``marker = (omega, zeta,
-    label)`` adds a labelled star (e.g. the tuned gains). The grid's lowest finite,
-    non-diverged cost is marked "sweep best". ``cost_label`` names the colour bar.
-    Returns the Figure (the heatmap axes plus its colour bar).
+        An axis is logarithmic when its values span more than 10x, the colour scale when the
+        finite cost spans more than 100x. ``diverged`` (bool, same shape as ``cost``) cells, and
+        cells whose cost is not finite, are drawn flat grey. ``boundary`` (bool, same shape)
+        has its 0.5 contour drawn as the "stability boundary" line. ``marker = (omega, zeta,
+        label)`` adds a labelled star (e.g. the tuned gains). The grid's lowest finite,
+        non-diverged cost is marked "sweep best" (and said to be on the grid's edge when it
+    is). ``cost_label`` names the colour bar.
+        Returns the Figure (the heatmap axes plus its colour bar).
     """
     from matplotlib.colors import ListedColormap, LogNorm, Normalize
     from matplotlib.lines import Line2D
@@ -387,7 +388,10 @@ def sweep_heatmap(
         )
         handles.append(Line2D([], [], color="white", lw=2.0, ls="--", label="stability boundary"))
     if good.size:
-        i, j = np.unravel_index(np.argmin(np.where(bad, np.inf, cost)), shape)
+        from .sweeping import best_cell
+
+        best = best_cell(np.where(bad, np.inf, cost), ("ω", "ζ"))
+        (i, j), edge = best.index, " (on the grid's edge)" if best.edges else ""
         ax.plot(omega[i], zeta[j], "o", ms=11, mfc="none", mec="red", mew=2.2, ls="none")
         handles.append(
             Line2D(
@@ -399,7 +403,7 @@ def sweep_heatmap(
                 mec="red",
                 mew=2.2,
                 ls="none",
-                label=f"sweep best: ω = {omega[i]:.3g}, ζ = {zeta[j]:.3g}",
+                label=f"sweep best: ω = {omega[i]:.3g}, ζ = {zeta[j]:.3g}{edge}",
             )
         )
     if marker is not None:

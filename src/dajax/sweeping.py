@@ -65,6 +65,48 @@ class SweepCheckpoint(NamedTuple):
         return cls(done, result, str(meta["problem"]))
 
 
+class BestCell(NamedTuple):
+    """The lowest-cost cell of a grid of costs: ``index``, one int per axis, and ``edges``,
+    the grid edges it lies on, e.g. ``("highest omega_f",)`` (an axis of one value has none).
+    A best cell on an edge says that the optimum may lie beyond the grid."""
+
+    index: tuple[int, ...]
+    edges: tuple[str, ...]
+
+    @property
+    def note(self) -> str:
+        """``""``, or a sentence saying which edges the best cell lies on."""
+        if not self.edges:
+            return ""
+        return (
+            f"the best cell lies on the grid's edge ({', '.join(self.edges)}): "
+            "the optimum may lie beyond it; widen the grid there"
+        )
+
+
+def best_cell(cost, names, diverged=None) -> BestCell:
+    """The :class:`BestCell` of ``cost`` (any shape, one name per axis in ``names``): the
+    lowest finite cost among the cells that did not diverge (``diverged``, same shape), or
+    among all finite ones if every cell diverged."""
+    cost = np.asarray(cost, float)
+    if len(names) != cost.ndim:
+        raise ValueError(f"best_cell: {len(names)} axis names for a cost of shape {cost.shape}")
+    finite = np.isfinite(cost)
+    kept = finite if diverged is None else finite & ~np.asarray(diverged, bool)
+    kept = kept if kept.any() else finite
+    if not kept.any():
+        raise ValueError("best_cell: no cell has a finite cost")
+    index = tuple(
+        int(i) for i in np.unravel_index(np.argmin(np.where(kept, cost, np.inf)), cost.shape)
+    )
+    edges = tuple(
+        f"{'lowest' if i == 0 else 'highest'} {name}"
+        for i, n, name in zip(index, cost.shape, names)
+        if n > 1 and i in (0, n - 1)
+    )
+    return BestCell(index, edges)
+
+
 def stack_gains(gain_sets) -> Gains:
     """Stack a sequence of :class:`Gains` into one batched Gains with leaves of shape (B, 3)."""
     gain_sets = list(gain_sets)
