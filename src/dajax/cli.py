@@ -23,19 +23,6 @@ from .gains import DAMPING_CASES
 from .system import SCHEMES
 from .tuning import OPTIMIZERS
 
-_UNITS = {
-    "tracking_rms": "m",
-    "tracking_peak": "m",
-    "orientation_peak": "rad",
-    "force_rms": "N",
-    "force_peak": "N",
-    "moment_rms": "N m",
-    "force_settling": "s",
-    "torque_peak_a": "N m",
-    "torque_peak_b": "N m",
-}
-
-
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
@@ -105,6 +92,7 @@ def _read_gains_file(path):
 def _simulate(args) -> int:
     from .costs import cost
     from .gains import paper_gains
+    from .metrics import UNITS as METRIC_UNITS
     from .metrics import trajectory_metrics
     from .plot import damping_comparison_figure, save_figure, trajectory_figure
     from .runs import gains_record, versions, write_json
@@ -131,7 +119,7 @@ def _simulate(args) -> int:
         print(f"\n[{case}]")
         for key, value in m.items():
             shown = f"{value:.6g}" if isinstance(value, float) else str(value)
-            print(f"  {key:<17} {shown} {_UNITS.get(key, '')}")
+            print(f"  {key:<19} {shown} {METRIC_UNITS.get(key, '')}")
         save_figure(
             trajectory_figure(tr, title=f"{args.scheme}, {case} gains"),
             folder / f"trajectory_{case}.png",

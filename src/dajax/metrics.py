@@ -2,11 +2,35 @@
 
 from __future__ import annotations
 
-import jax.numpy as jnp
 import numpy as np
 
 #: Force settling band [N]: settled once |f - f_d| stays below this to the end.
 SETTLE_BAND = 0.1
+#: Tracking settling band [m]: settled once the payload's position error stays below this.
+TRACKING_BAND = 1e-3
+#: The initial force transient [s] that ``force_peak_late`` leaves out (the preload's step
+#: from ``w0`` to ``w_d``; the presets' force loops settle within about 0.1 s).
+TRANSIENT = 0.2
+
+#: Units of :func:`trajectory_metrics`' entries.
+UNITS = {
+    "tracking_rms": "m",
+    "tracking_peak": "m",
+    "tracking_settling": "s",
+    "overshoot": "m",
+    "orientation_peak": "rad",
+    "force_rms": "N",
+    "force_rms_move": "N",
+    "force_rms_hold": "N",
+    "force_peak": "N",
+    "force_peak_late": "N",
+    "moment_rms": "N m",
+    "force_settling": "s",
+    "torque_peak_a": "N m",
+    "torque_peak_b": "N m",
+    "torque_rate_peak_a": "N m/s",
+    "torque_rate_peak_b": "N m/s",
+}
 
 
 def settling_time(t: np.ndarray, error: np.ndarray, band: float = SETTLE_BAND) -> float:
@@ -19,28 +43,69 @@ def settling_time(t: np.ndarray, error: np.ndarray, band: float = SETTLE_BAND) -
     return float(t[outside[-1] + 1])
 
 
-def trajectory_metrics(tr, w_d=(0.0, 0.0, 0.0)) -> dict[str, float]:
-    """Tracking, force and effort summaries of one rollout.
+def move_end(tr) -> float:
+    """The time [s] the leader's reference stops: the first row from which ``q_ref`` stays
+    at its final value (the reference holds its end point exactly after the move)."""
+    q_ref = np.asarray(tr.q_ref)
+    moving = np.nonzero(np.any(q_ref != q_ref[-1], axis=1))[0]
+    return float(np.asarray(tr.t)[moving[-1] + 1]) if moving.size else float(tr.t[0])
 
-    tracking_rms / tracking_peak [m]: payload-centre position error against its reference.
-    orientation_peak [rad]; force_rms / force_peak [N]: |(fx, fy) - desired|;
-    moment_rms [N m]; force_settling [s]: time to enter the 0.1 N band for good;
-    torque_peak_a / torque_peak_b [N m]; diverged, diverged_step.
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x**2))) if x.size else float("nan")
+
+
+def trajectory_metrics(tr, w_d=(0.0, 0.0, 0.0), *, transient: float = TRANSIENT) -> dict:
+    """Tracking, force and effort summaries of one rollout (units in :data:`UNITS`).
+
+    Tracking, of the payload centre's position against its reference: ``tracking_rms``,
+    ``tracking_peak`` [m]; ``tracking_settling`` [s], the time the error enters the 1 mm band
+    (:data:`TRACKING_BAND`) for good; ``overshoot`` [m], how far the payload passes its end
+    point along the move's direction (0 if it never does; nan for a move of zero length);
+    ``orientation_peak`` [rad].
+
+    Force, ``|(fx, fy) - desired|`` [N]: ``force_rms`` over the whole run, ``force_rms_move``
+    while the reference moves and ``force_rms_hold`` after (:func:`move_end`; nan for an empty
+    part); ``force_peak`` (the initial preload step, the same for every gain set) and
+    ``force_peak_late``, after the first ``transient`` s (:data:`TRANSIENT`; nan for a shorter run); ``force_settling``
+    [s], the time it enters the 0.1 N band for good; ``moment_rms`` [N m].
+
+    Effort: ``torque_peak_a`` / ``torque_peak_b`` [N m] and ``torque_rate_peak_a`` /
+    ``torque_rate_peak_b`` [N m/s], the largest change of an applied torque between samples
+    over the sample time. Then ``diverged`` and ``diverged_step``.
     """
     t = np.asarray(tr.t)
-    pos_err = np.linalg.norm(np.asarray(tr.x_obj[:, :2] - tr.x_obj_ref[:, :2]), axis=1)
+    x_obj, x_ref = np.asarray(tr.x_obj), np.asarray(tr.x_obj_ref)
+    pos_err = np.linalg.norm(x_obj[:, :2] - x_ref[:, :2], axis=1)
     dw = np.asarray(tr.wrench) - np.asarray(w_d)
     force_err = np.linalg.norm(dw[:, :2], axis=1)
+    travel = x_ref[-1, :2] - x_ref[0, :2]
+    length = float(np.linalg.norm(travel))
+    beyond = (x_obj[:, :2] - x_ref[-1, :2]) @ (travel / length) if length > 0 else None
+    end, dt = move_end(tr), float(t[1] - t[0]) if t.size > 1 else float("nan")
+    late = force_err[t >= transient]
+
+    def rate_peak(tau) -> float:
+        tau = np.asarray(tau)
+        return float(np.max(np.abs(np.diff(tau, axis=0))) / dt) if len(tau) > 1 else 0.0
+
     return {
-        "tracking_rms": float(np.sqrt(np.mean(pos_err**2))),
+        "tracking_rms": _rms(pos_err),
         "tracking_peak": float(pos_err.max()),
-        "orientation_peak": float(np.max(np.abs(np.asarray(tr.x_obj[:, 2] - tr.x_obj_ref[:, 2])))),
-        "force_rms": float(np.sqrt(np.mean(force_err**2))),
+        "tracking_settling": settling_time(t, pos_err, TRACKING_BAND),
+        "overshoot": float("nan") if beyond is None else float(max(0.0, beyond.max())),
+        "orientation_peak": float(np.max(np.abs(x_obj[:, 2] - x_ref[:, 2]))),
+        "force_rms": _rms(force_err),
+        "force_rms_move": _rms(force_err[t <= end]),
+        "force_rms_hold": _rms(force_err[t > end]),
         "force_peak": float(force_err.max()),
-        "moment_rms": float(np.sqrt(np.mean(dw[:, 2] ** 2))),
+        "force_peak_late": float(late.max()) if late.size else float("nan"),
+        "moment_rms": _rms(dw[:, 2]),
         "force_settling": settling_time(t, force_err),
-        "torque_peak_a": float(jnp.max(jnp.abs(tr.tau_a))),
-        "torque_peak_b": float(jnp.max(jnp.abs(tr.tau_b))),
+        "torque_peak_a": float(np.max(np.abs(np.asarray(tr.tau_a)))),
+        "torque_peak_b": float(np.max(np.abs(np.asarray(tr.tau_b)))),
+        "torque_rate_peak_a": rate_peak(tr.tau_a),
+        "torque_rate_peak_b": rate_peak(tr.tau_b),
         "diverged": bool(tr.diverged),
         "diverged_step": int(tr.diverged_step),
     }

@@ -30,7 +30,11 @@ from .simulation import Trajectory, _loop, _scan_steps, check_rollout_inputs
 from .system import DualArm
 
 #: A Sample's fields: a Trajectory's per-row ones between the row index and the lost flag.
-_SAMPLE_FIELDS = ("k", *(f for f in Trajectory._fields if f not in ("diverged", "diverged_step")), "lost")
+_SAMPLE_FIELDS = (
+    "k",
+    *(f for f in Trajectory._fields if f not in ("diverged", "diverged_step")),
+    "lost",
+)
 
 
 class Sample(NamedTuple("_Sample", [(name, jax.Array) for name in _SAMPLE_FIELDS])):
