@@ -68,6 +68,12 @@ def test_sweep_writes_a_run_folder(tmp_path, run_cli):
     assert data["best"]["omega_f"] == data["omega"][i] and data["best"]["zeta_f"] == data["zeta"][j]
     assert data["best"]["on_edge"] == list(best.edges) and best.edges
     assert f"note: {best.note}" in proc.stdout
+    # The (500 rad/s, zeta 10) corner diverges because RK4 at 1 ms cannot integrate its
+    # ~1e4 1/s pole, not because the gains are unstable: said so, and recorded.
+    limited = np.array(data["integrator_limited"])
+    assert limited[2, 1] and limited.sum() == 1 and data["diverged"][2][1]
+    assert not np.array(data["unstable_at_start"])[2, 1]
+    assert "1 of the diverged gain sets have a mode RK4 cannot integrate" in proc.stdout
     config = json.loads((out / "config.json").read_text())
     assert {"dajax", "jax", "optax"} <= set(config["versions"])
     assert (out / "heatmap.png").stat().st_size > 1000
@@ -277,3 +283,17 @@ def test_a_run_recorded_before_motion_time_keeps_the_rule_it_ran_under():
     assert float(_recorded_scenario({**old, "horizon": 3.0}).motion_time) == 2.0
     new = {**old, "scenario": {"horizon": 0.5, "dt": 1e-3, "motion_time": 0.25}}
     assert float(_recorded_scenario(new).motion_time) == 0.25
+
+
+def test_simulate_says_whose_failure_a_divergence_is(tmp_path, run_cli):
+    fast = dajax.Gains.from_damping(dajax.LEADER_PRESET, (500.0, 10.0), scheme="force_position")
+    path = tmp_path / "fast.json"
+    path.write_text(json.dumps(fast.to_dict()))
+    args = ("simulate", "--gains", path, "--horizon", 0.1, "--motion-time", 0.1)
+    proc = run_cli(*args, "--no-animation", "--out", tmp_path / "run")
+    assert proc.returncode == 0, proc.stderr
+    assert "diverged because the linearised closed loop is stable, but RK4 at dt = 0.001 s" in (
+        proc.stdout
+    )
+    cause = json.loads((tmp_path / "run" / "metrics.json").read_text())["custom"]
+    assert "the integrator's failure, not the gains'" in cause["divergence_cause"]

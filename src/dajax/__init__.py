@@ -31,6 +31,7 @@ from .gains import (
     implied_damping,
     paper_gains,
 )
+from .integrator import PoleReport, pole_report, rk4_growth
 from .kinematics import joint_positions, pose_jacobian, pose_jdot_qdot
 from .metrics import trajectory_metrics
 from .objectives import Evaluation, Objective, objective
@@ -93,6 +94,7 @@ __all__ = [
     "Objective",
     "Payload",
     "PlantReport",
+    "PoleReport",
     "Reduced",
     "RobustObjective",
     "RunningCost",
@@ -143,6 +145,8 @@ __all__ = [
     "sweep",
     "total_energy",
     "trajectory_metrics",
+    "pole_report",
+    "rk4_growth",
     "tune",
     "weighted_sum",
 ]

@@ -92,6 +92,7 @@ def _read_gains_file(path):
 def _simulate(args) -> int:
     from .costs import cost
     from .gains import paper_gains
+    from .integrator import divergence_verdict, pole_report
     from .metrics import UNITS as METRIC_UNITS
     from .metrics import trajectory_metrics
     from .plot import damping_comparison_figure, save_figure, trajectory_figure
@@ -120,6 +121,10 @@ def _simulate(args) -> int:
         for key, value in m.items():
             shown = f"{value:.6g}" if isinstance(value, float) else str(value)
             print(f"  {key:<19} {shown} {METRIC_UNITS.get(key, '')}")
+        if m["diverged"]:  # (whose failure: the gains' or the integrator's)
+            report = pole_report(system, gains, scenario, args.scheme)
+            m["divergence_cause"] = divergence_verdict(report, scenario.dt)
+            print(f"  diverged because {m['divergence_cause']}")
         save_figure(
             trajectory_figure(tr, title=f"{args.scheme}, {case} gains"),
             folder / f"trajectory_{case}.png",
@@ -643,9 +648,11 @@ def _sweep_config(args) -> tuple:
 
 
 def _sweep(args) -> int:
+    import jax
     import numpy as np
 
     from .gains import LEADER_PRESET
+    from .integrator import pole_report
     from .plot import save_figure, sweep_heatmap
     from .runs import save_checkpoint, write_json
     from .sweeping import SweepCheckpoint, best_cell, damping_grid, sweep
@@ -671,6 +678,11 @@ def _sweep(args) -> int:
     shape = (omega.size, zeta.size)
     cost = result.cost.reshape(shape)
     diverged = result.diverged.reshape(shape)
+    # Which divergences are the integrator's (RK4 at dt), not the gains'.
+    system = paper_system(scheme)
+    reports = jax.vmap(lambda g: pole_report(system, g, scenario, scheme))(gains)
+    integrator = np.asarray(reports.integrator_limited).reshape(shape)
+    unstable = np.asarray(reports.unstable).reshape(shape)
     best = best_cell(cost, ("omega_f", "zeta_f"), diverged)
     i, j = best.index
     write_json(
@@ -680,6 +692,8 @@ def _sweep(args) -> int:
             "zeta": zeta,
             "cost": cost,
             "diverged": diverged,
+            "integrator_limited": integrator,
+            "unstable_at_start": unstable,
             "terms": {k: v.reshape(shape) for k, v in result.terms.items()},
             "best": {
                 "omega_f": omega[i],
@@ -689,6 +703,7 @@ def _sweep(args) -> int:
             },
         },
     )
+    control = diverged & ~integrator  # (the stability boundary is the gains')
     title = f"{scheme}: cost over the follower's (omega, zeta)"
     if best.edges:
         title += f"\nbest cell on the grid's edge ({', '.join(best.edges)})"
@@ -697,7 +712,8 @@ def _sweep(args) -> int:
         zeta,
         cost,
         diverged=diverged,
-        boundary=diverged if diverged.any() and not diverged.all() else None,
+        boundary=control if control.any() and not control.all() else None,
+        integrator=integrator & diverged,
         title=title,
     )
     save_figure(fig, folder / "heatmap.png")
@@ -705,6 +721,12 @@ def _sweep(args) -> int:
         f"best: omega_f = {omega[i]:.4g} rad/s, zeta_f = {zeta[j]:.4g}, cost = {cost[i, j]:.4g}; "
         f"{int(diverged.sum())} of {diverged.size} diverged"
     )
+    if (integrator & diverged).any():
+        print(
+            f"note: {int((integrator & diverged).sum())} of the diverged gain sets have a "
+            f"mode RK4 cannot integrate at dt = {scenario.dt:g} s (crossed on the heatmap): "
+            "the integrator's limit, not the gains'; a shorter --dt would not diverge there"
+        )
     if best.note:
         print(f"note: {best.note} (--omega-min/--omega-max, --zeta-min/--zeta-max)")
     print(f"run folder: {folder}")

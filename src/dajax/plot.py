@@ -300,6 +300,7 @@ def sweep_heatmap(
     diverged=None,
     marker=None,
     boundary=None,
+    integrator=None,
     title: str | None = None,
     cost_label: str = "cost",
 ) -> Figure:
@@ -310,7 +311,9 @@ def sweep_heatmap(
         An axis is logarithmic when its values span more than 10x, the colour scale when the
         finite cost spans more than 100x. ``diverged`` (bool, same shape as ``cost``) cells, and
         cells whose cost is not finite, are drawn flat grey. ``boundary`` (bool, same shape)
-        has its 0.5 contour drawn as the "stability boundary" line. ``marker = (omega, zeta,
+        has its 0.5 contour drawn as the "stability boundary" line. ``integrator`` (bool, same
+    shape) cells are crossed: gains that RK4 cannot integrate at the sweep's step
+    (:func:`dajax.pole_report`). ``marker = (omega, zeta,
         label)`` adds a labelled star (e.g. the tuned gains). The grid's lowest finite,
         non-diverged cost is marked "sweep best" (and said to be on the grid's edge when it
     is). ``cost_label`` names the colour bar.
@@ -332,16 +335,18 @@ def sweep_heatmap(
         if diverged.shape != shape:
             raise ValueError(f"diverged must have shape {shape}, got {diverged.shape}")
         bad |= diverged
-    if boundary is not None:
-        boundary = np.asarray(boundary, dtype=bool)
-        if boundary.shape != shape:
-            raise ValueError(f"boundary must have shape {shape}, got {boundary.shape}")
     # Sort both axes so the cell edges are monotonic.
     io, iz = np.argsort(omega), np.argsort(zeta)
     omega, zeta = omega[io], zeta[iz]
     cost, bad = cost[np.ix_(io, iz)], bad[np.ix_(io, iz)]
-    if boundary is not None:
-        boundary = boundary[np.ix_(io, iz)]
+    masks = {}
+    for name, mask in (("boundary", boundary), ("integrator", integrator)):
+        if mask is not None:
+            mask = np.asarray(mask, dtype=bool)
+            if mask.shape != shape:
+                raise ValueError(f"{name} must have shape {shape}, got {mask.shape}")
+            masks[name] = mask[np.ix_(io, iz)]
+    boundary, integrator = masks.get("boundary"), masks.get("integrator")
 
     log_x, log_y = _spans(omega, 10.0), _spans(zeta, 10.0)
     good = cost[~bad]
@@ -387,6 +392,21 @@ def sweep_heatmap(
             linestyles="--",
         )
         handles.append(Line2D([], [], color="white", lw=2.0, ls="--", label="stability boundary"))
+    if integrator is not None and integrator.any():
+        i, j = np.nonzero(integrator)
+        ax.plot(omega[i], zeta[j], "x", ms=9, mew=2.0, color="black", ls="none")
+        handles.append(
+            Line2D(
+                [],
+                [],
+                marker="x",
+                ms=9,
+                mew=2.0,
+                color="black",
+                ls="none",
+                label="RK4 unstable at this dt (the step's limit, not the gains')",
+            )  # fmt: skip
+        )
     if good.size:
         from .sweeping import best_cell
 

@@ -1,0 +1,127 @@
+"""An integrator's failure or the controller's? Classic RK4's stability at the linearised
+closed loop's poles.
+
+A rollout integrates the closed loop with RK4 at ``scenario.dt``. A mode ``e^{lambda t}``
+then grows per step by ``R(lambda dt)``, ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24``: a mode
+that decays in continuous time (``Re lambda < 0``) but has ``|R(lambda dt)| > 1`` blows up
+in the simulation only. Such gains are not unstable; the step is too long for them.
+
+:func:`pole_report` linearises the closed loop (``jax.jacfwd`` of its vector field) at the
+start state, the reference held at its start, with the controllers' ``model``, and returns
+its poles with both verdicts. The poles of a frozen pose are a heuristic for the moving
+system: they explain a divergence at the start, or one whose fastest modes do not change
+much along the move (the force loop's do not: its poles are set by the gains).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .controllers import follower_law
+from .gains import Gains
+from .scenario import Scenario
+from .simulation import (
+    _contact,
+    _controller,
+    _plant_rates,
+    _split,
+    _start,
+    check_rollout_inputs,
+    closed_loop_field,
+)
+from .system import DualArm
+
+
+def rk4_growth(z: jax.Array) -> jax.Array:
+    """``|R(z)|``: how much classic RK4 multiplies the mode ``e^{lambda t}`` per step, at
+    ``z = lambda dt`` (complex, any shape)."""
+    return jnp.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
+
+
+class PoleReport(NamedTuple):
+    """The linearised closed loop at the start, and the two verdicts on a divergence.
+
+    ``poles`` (12,) complex [1/s]: eigenvalues of the closed loop's Jacobian;
+    ``fastest`` [1/s]: their largest modulus; ``growth``: the largest ``|R(lambda dt)|`` over
+    the decaying poles of what RK4 integrates (the closed loop; under digital control, the
+    plant with the torques held); ``unstable``: a pole has ``Re lambda > 0`` (the gains fail,
+    whatever the step; under digital control this is the continuous loop's verdict, which
+    sampling can only make worse); ``integrator_limited``: not ``unstable``, yet ``growth > 1`` (the
+    step fails: a shorter ``dt`` would not diverge here)."""
+
+    poles: jax.Array
+    fastest: jax.Array
+    growth: jax.Array
+    unstable: jax.Array
+    integrator_limited: jax.Array
+
+
+#: ``Re lambda`` above this fraction of ``|lambda|`` counts as unstable (rounding of the
+#: eigenvalue solver, not a growing mode, below it).
+UNSTABLE_TOLERANCE = 1e-9
+
+
+def pole_report(
+    system: DualArm,
+    gains: Gains,
+    scenario: Scenario,
+    scheme,
+    *,
+    model: DualArm | None = None,
+) -> PoleReport:
+    """:class:`PoleReport` of ``gains`` (one set; ``jax.vmap`` it for a batch) at the start
+    of ``scenario``, without measurement noise. Raises ``ValueError`` for the inputs
+    :func:`dajax.rollout` refuses."""
+    # (a key, so that a noisy scenario passes: the linearised loop is the noise-free one)
+    check_rollout_inputs(system, gains, scenario, scheme, model, None, jax.random.key(0))
+    return _pole_report(system, gains, scenario, system if model is None else model, scheme)
+
+
+@partial(jax.jit, static_argnames=("scheme",))
+def _pole_report(system, gains, scenario, model, scheme) -> PoleReport:
+    start = _start(system, model, scenario)
+    x0, t0 = start.x0, jnp.zeros((), start.x0.dtype)
+    closed = closed_loop_field(system, gains, scenario, scheme, model=model)
+    poles = jnp.linalg.eigvals(jax.jacfwd(lambda x: closed(t0, x))(x0))
+    integrated = poles
+    if scenario.control_period_steps > 0:
+        control = _controller(
+            system, model, gains, scenario, follower_law(scheme), start.qr0, start.qrf
+        )
+        state = q_a, _, q_b, _ = _split(x0)
+        tau_a, tau_b = control(t0, state, _contact(system, q_a, q_b))[:2]
+
+        def plant(x):
+            return _plant_rates(system, x, tau_a, tau_b, _contact(system, x[0:3], x[6:9]))
+
+        integrated = jnp.linalg.eigvals(jax.jacfwd(plant)(x0))
+    fastest = jnp.max(jnp.abs(poles))
+    unstable = jnp.any(poles.real > UNSTABLE_TOLERANCE * fastest)
+    decaying = integrated.real <= 0
+    growth = jnp.max(jnp.where(decaying, rk4_growth(integrated * scenario.dt), 0.0))
+    return PoleReport(poles, fastest, growth, unstable, ~unstable & (growth > 1.0))
+
+
+def divergence_verdict(report: PoleReport, dt: float) -> str:
+    """One sentence on a diverged rollout's cause, from the :class:`PoleReport` of its gains."""
+    if bool(report.unstable):
+        worst = float(jnp.max(report.poles.real))
+        return (
+            f"the linearised closed loop at the start is unstable (a pole at Re = {worst:.3g} "
+            "1/s): the gains' failure, whatever the step"
+        )
+    if bool(report.integrator_limited):
+        return (
+            f"the linearised closed loop is stable, but RK4 at dt = {dt:g} s amplifies its "
+            f"fastest decaying mode ({float(report.fastest):.3g} 1/s) by "
+            f"{float(report.growth):.3g} per step: the integrator's failure, not the gains'; "
+            "a shorter dt would not diverge"
+        )
+    return (
+        "the linearised closed loop at the start is stable and RK4 integrates it: the "
+        "divergence comes from the move (a pose or coupling the start does not have)"
+    )
