@@ -13,6 +13,7 @@ import shlex
 import signal
 import subprocess
 import sys
+import textwrap
 import time
 
 import pytest
@@ -115,3 +116,60 @@ def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path):
     assert _finish(resumed) == _finish(twin).replace(str(whole), str(stopped))
     _assert_same_files(stopped, whole, "sweep.json")
     assert load_checkpoint(checkpoint, SweepCheckpoint).done == 400
+
+
+def test_a_signal_stops_a_command_inside_a_long_xla_call(tmp_path):
+    """A 600 s simulate is one XLA call of several seconds, which runs no Python signal
+    handler until it returns: the CLI's watchdog stops the process SIGNAL_GRACE s after the
+    signal instead, with the same status and line, and leaves no half-written file."""
+    from dajax.cli import SIGNAL_GRACE
+
+    out = tmp_path / "run"
+    args = f"simulate --case critical --horizon 600 --motion-time 2 --no-animation --out {out}"
+    proc = _start(args, cache=tmp_path / "cache")
+    deadline = time.monotonic() + 120
+    while not out.exists():  # (made before any computing)
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.01)
+    time.sleep(0.5)  # (inside the compile or the rollout: both native calls)
+    sent = time.monotonic()
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    waited = time.monotonic() - sent
+    assert proc.returncode == 130 and err == "dajax simulate: stopped by SIGINT\n", err
+    assert waited < SIGNAL_GRACE + 2.0, waited  # (the rollout alone takes longer: ~6 s)
+    assert not list(out.glob("*.tmp")) and not (out / "metrics.json").exists()
+
+
+WATCHED = textwrap.dedent(
+    """
+    import signal
+    import numpy as np
+    from dajax import cli
+    signal.signal(signal.SIGTERM, cli._on_signal)
+    cli._watchdog = cli._Watchdog(lambda s: f"stopped by {signal.Signals(s).name}")
+    a = np.random.default_rng(0).normal(size=(3000, 3000))
+    print("ready", flush=True)
+    np.linalg.eigvals(a)  # (about 10 s of LAPACK, which runs no Python signal handler)
+    print("finished", flush=True)
+    """
+)
+
+
+def test_the_watchdog_stops_a_process_stuck_in_one_native_call(tmp_path):
+    from dajax.cli import SIGNAL_GRACE
+
+    proc = subprocess.Popen(
+        [sys.executable, "-c", WATCHED], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    try:
+        assert proc.stdout.readline() == "ready\n"
+        time.sleep(0.2)  # (inside the long call)
+        sent = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    waited = time.monotonic() - sent
+    assert proc.returncode == 143 and err == "stopped by SIGTERM\n" and out == "", (out, err)
+    assert SIGNAL_GRACE - 0.1 <= waited < SIGNAL_GRACE + 1.5, waited

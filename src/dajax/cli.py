@@ -1,7 +1,8 @@
 """The ``dajax`` command line.
 
 A bad argument prints one line and exits with status 2 (an I/O error: status 1). SIGINT or
-SIGTERM stops any command cleanly with status 130 or 143: every file is written atomically
+SIGTERM stops any command cleanly with status 130 or 143, within ``SIGNAL_GRACE`` s also
+inside a long XLA computation (see ``_Watchdog``): every file is written atomically
 and ``tune`` and ``sweep`` checkpoint after every step or chunk, so a stopped run keeps all
 it finished, and ``--resume RUN`` continues it to the result an uninterrupted run gives.
 """
@@ -11,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import shlex
 import signal
 import sys
@@ -35,9 +37,55 @@ class Interrupted(BaseException):
         self.signum = signum
 
 
+#: Seconds a signal waits for the main thread before the process stops without it.
+SIGNAL_GRACE = 2.0
+
+
+class _Watchdog:
+    """Stops the process when SIGINT or SIGTERM finds the main thread inside a long native
+    call: an XLA computation runs no Python until it returns, so :func:`_on_signal` cannot
+    run there. The C-level handler writes the signal to a pipe (``signal.set_wakeup_fd``); if
+    the Python handler has not run ``SIGNAL_GRACE`` s later, this thread prints the command's
+    one line and exits with 128 + the signal. Every file is written atomically, so none is
+    left half-written, and a run folder keeps every finished step."""
+
+    def __init__(self, message):
+        self.handled = threading.Event()
+        self._message = message
+        self._read, self._write = os.pipe()
+        os.set_blocking(self._write, False)
+        self._previous = signal.set_wakeup_fd(self._write)
+        self._thread = threading.Thread(target=self._watch, daemon=True)
+        self._thread.start()
+
+    def _watch(self):
+        while True:
+            data = os.read(self._read, 1)
+            if not data:  # closed: the command returned
+                return
+            if data[0] in SIGNALS:
+                break
+        if self.handled.wait(SIGNAL_GRACE):
+            return
+        sys.stderr.write(self._message(data[0]) + "\n")
+        sys.stderr.flush()
+        os._exit(128 + data[0])
+
+    def close(self):
+        signal.set_wakeup_fd(self._previous)
+        os.close(self._write)  # (the thread reads end-of-file and ends)
+        self._thread.join(timeout=SIGNAL_GRACE + 1.0)
+        os.close(self._read)
+
+
+_watchdog: _Watchdog | None = None  # the running command's, if any
+
+
 def _on_signal(signum, frame):
     for sig in SIGNALS:  # one clean exit is enough: ignore repeats while it runs
         signal.signal(sig, signal.SIG_IGN)
+    if _watchdog is not None:
+        _watchdog.handled.set()
     raise Interrupted(signum)
 
 
@@ -913,11 +961,13 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     args.given = {a.split("=", 1)[0] for a in argv if a.startswith("--")}
     args.folder = None  # the run folder, once it holds a config.json
+    global _watchdog
     handlers = {}  # the previous ones, restored on the way out
     try:
         if threading.current_thread() is threading.main_thread():
             for sig in SIGNALS:
                 handlers[sig] = signal.signal(sig, _on_signal)
+            _watchdog = _Watchdog(lambda signum: _interrupted(args, signum))
         if not args.float32:
             import jax
 
@@ -935,6 +985,9 @@ def main(argv=None) -> int:
         print(_interrupted(args, stop.signum), file=sys.stderr)
         return 128 + stop.signum
     finally:
+        if _watchdog is not None:
+            _watchdog.close()
+            _watchdog = None
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
 
@@ -953,5 +1006,17 @@ def _interrupted(args, signum: int) -> str:
     )
 
 
+def console() -> None:
+    """The ``dajax`` command: :func:`main`, and after SIGINT or SIGTERM an exit that skips
+    the interpreter's teardown, which can crash (SIGSEGV) when the signal stopped the command
+    while XLA's threads were compiling. Everything was written and flushed by then."""
+    code = main()
+    if code in (128 + signal.SIGINT, 128 + signal.SIGTERM):
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()
