@@ -101,7 +101,7 @@ def _pole_report(system, gains, scenario, model, scheme) -> PoleReport:
         integrated = jnp.linalg.eigvals(jax.jacfwd(plant)(x0))
     fastest = jnp.max(jnp.abs(poles))
     unstable = jnp.any(poles.real > UNSTABLE_TOLERANCE * fastest)
-    decaying = integrated.real <= 0
+    decaying = integrated.real <= UNSTABLE_TOLERANCE * jnp.max(jnp.abs(integrated))
     growth = jnp.max(jnp.where(decaying, rk4_growth(integrated * scenario.dt), 0.0))
     return PoleReport(poles, fastest, growth, unstable, ~unstable & (growth > 1.0))
 
@@ -116,12 +116,13 @@ def divergence_verdict(report: PoleReport, dt: float) -> str:
         )
     if bool(report.integrator_limited):
         return (
-            f"the linearised closed loop is stable, but RK4 at dt = {dt:g} s amplifies its "
-            f"fastest decaying mode ({float(report.fastest):.3g} 1/s) by "
-            f"{float(report.growth):.3g} per step: the integrator's failure, not the gains'; "
+            f"the linearised closed loop is stable, but RK4 at dt = {dt:g} s amplifies a "
+            f"decaying mode by {float(report.growth):.3g} per step (its fastest pole: "
+            f"{float(report.fastest):.3g} 1/s): the integrator's failure, not the gains'; "
             "a shorter dt would not diverge"
         )
     return (
         "the linearised closed loop at the start is stable and RK4 integrates it: the "
-        "divergence comes from the move (a pose or coupling the start does not have)"
+        "divergence comes from the move (a pose or coupling the start does not have) or "
+        "from digital control's sampling"
     )
