@@ -14,6 +14,7 @@ import time
 from pathlib import Path
 
 import _setup  # noqa: F401  (must come before JAX)
+import jax
 import numpy as np
 
 import dajax
@@ -95,12 +96,20 @@ def main(argv=None):
         marker = (w, z, "gradient-tuned (mean implied)")
     sl = cost[best[0], best[1]]
     div = diverged[best[0], best[1]]
+    # (the cells RK4 cannot integrate at dt are crossed, and kept out of the boundary)
+    plotted = jax.tree.map(lambda g: np.asarray(g).reshape(*shape, 3)[best[0], best[1]], gains)
+    reports = jax.vmap(jax.vmap(lambda g: dajax.pole_report(system, g, scenario, args.scheme)))(
+        plotted
+    )
+    integrator = np.asarray(reports.integrator_limited) & div
+    control = div & ~integrator
     fig = sweep_heatmap(
         axes[2],
         axes[3],
         sl,
         diverged=div,
-        boundary=div if div.any() and not div.all() else None,
+        boundary=control if control.any() and not control.all() else None,
+        integrator=integrator,
         marker=marker,
         title=f"{args.scheme}: cost over (omega_f, zeta_f) at omega_b = "
         f"{best_point['omega_b']:.3g}, zeta_b = {best_point['zeta_b']:.3g}",
