@@ -283,6 +283,10 @@ def test_a_run_recorded_before_motion_time_keeps_the_rule_it_ran_under():
     assert float(_recorded_scenario({**old, "horizon": 3.0}).motion_time) == 2.0
     new = {**old, "scenario": {"horizon": 0.5, "dt": 1e-3, "motion_time": 0.25}}
     assert float(_recorded_scenario(new).motion_time) == 0.25
+    for bad in ("abc", [0.25], -1.0):
+        broken = {**old, "scenario": {"horizon": 0.5, "dt": 1e-3, "motion_time": bad}}
+        with pytest.raises(ValueError, match=r"config.json's scenario.motion_time must be"):
+            _recorded_scenario(broken)
 
 
 def test_simulate_says_whose_failure_a_divergence_is(tmp_path, run_cli):

@@ -56,7 +56,13 @@ def test_the_presets_are_neither_and_digital_control_checks_the_plant_between_sa
     # poles are not what it integrates, so the step is not the limit there.
     digital = dajax.paper_scenario(**MOVE, control_period_steps=5)
     report = dajax.pole_report(dajax.paper_system(), FAST, digital, SCHEME)
-    assert not bool(report.integrator_limited) and float(report.growth) <= 1.0
+    assert not bool(report.integrator_limited) and float(report.growth) <= 1.0 + 1e-9
+    # The held-torque plant is undamped: its growth is 1 to rounding, which is no verdict.
+    fine = dajax.paper_scenario(**MOVE, dt=1e-4, control_period_steps=5)
+    for scheme in ("force_position", "position_position"):
+        gains = dajax.Gains.from_damping(dajax.LEADER_PRESET, (336.0, 1.171), scheme=scheme)
+        report = dajax.pole_report(dajax.paper_system(scheme), gains, fine, scheme)
+        assert not bool(report.integrator_limited), (scheme, float(report.growth) - 1)
 
 
 def test_pole_report_refuses_what_rollout_refuses():

@@ -118,26 +118,32 @@ def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path):
     assert load_checkpoint(checkpoint, SweepCheckpoint).done == 400
 
 
-def test_a_signal_stops_a_command_inside_a_long_xla_call(tmp_path):
-    """A 600 s simulate is one XLA call of several seconds, which runs no Python signal
-    handler until it returns: the CLI's watchdog stops the process SIGNAL_GRACE s after the
-    signal instead, with the same status and line, and leaves no half-written file."""
-    from dajax.cli import SIGNAL_GRACE
-
+def test_a_command_stopped_while_it_compiles_exits_cleanly(tmp_path):
+    """SIGINT early in a 600 s simulate (tracing or XLA's first compile, with a cold cache):
+    status 130 and the one line, never the SIGSEGV (139) that the interpreter's teardown gave
+    in 3 of 6 such runs before the command exited without it; no half-written file."""
     out = tmp_path / "run"
     args = f"simulate --case critical --horizon 600 --motion-time 2 --no-animation --out {out}"
-    proc = _start(args, cache=tmp_path / "cache")
-    deadline = time.monotonic() + 120
-    while not out.exists():  # (made before any computing)
-        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
-        time.sleep(0.01)
-    time.sleep(0.5)  # (inside the compile or the rollout: both native calls)
-    sent = time.monotonic()
-    proc.send_signal(signal.SIGINT)
-    _, err = proc.communicate(timeout=60)
-    waited = time.monotonic() - sent
+    env = dict(os.environ, JAX_COMPILATION_CACHE_DIR=str(tmp_path / "cold"))
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dajax.cli", *args.split()],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        deadline = time.monotonic() + 120
+        while not out.exists():  # (made before any computing)
+            assert proc.poll() is None, "exited before its run folder"
+            assert time.monotonic() < deadline, "no run folder"
+            time.sleep(0.01)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
     assert proc.returncode == 130 and err == "dajax simulate: stopped by SIGINT\n", err
-    assert waited < SIGNAL_GRACE + 2.0, waited  # (the rollout alone takes longer: ~6 s)
     assert not list(out.glob("*.tmp")) and not (out / "metrics.json").exists()
 
 

@@ -43,7 +43,8 @@ SIGNAL_GRACE = 2.0
 
 class _Watchdog:
     """Stops the process when SIGINT or SIGTERM finds the main thread inside a long native
-    call: an XLA computation runs no Python until it returns, so :func:`_on_signal` cannot
+    call that releases the GIL (XLA's and LAPACK's do): such a call runs no Python until it
+    returns, so :func:`_on_signal` cannot
     run there. The C-level handler writes the signal to a pipe (``signal.set_wakeup_fd``); if
     the Python handler has not run ``SIGNAL_GRACE`` s later, this thread prints the command's
     one line and exits with 128 + the signal. Every file is written atomically, so none is
@@ -78,7 +79,8 @@ class _Watchdog:
         os.close(self._read)
 
 
-_watchdog: _Watchdog | None = None  # the running command's, if any
+_watchdog: _Watchdog | None = None  # the dajax command's (console()), if running
+_running = None  # the parsed arguments of the command that main() runs
 
 
 def _on_signal(signum, frame):
@@ -346,6 +348,11 @@ def _recorded_scenario(config: dict):
     where present)."""
     scenario = config.get("scenario")
     recorded = scenario.get("motion_time") if isinstance(scenario, dict) else None
+    if recorded is not None and not _positive_number(recorded):
+        raise ValueError(
+            f"config.json's scenario.motion_time must be a number > 0 (or absent, in a run "
+            f"recorded before --motion-time), got {recorded!r}"
+        )
     motion_time = None if recorded is None else float(recorded)
     return _paper_scenario(float(config["horizon"]), float(config["dt"]), motion_time)
 
@@ -773,7 +780,7 @@ def _sweep(args) -> int:
         print(
             f"note: {int((integrator & diverged).sum())} of the diverged gain sets have a "
             f"mode RK4 cannot integrate at dt = {scenario.dt:g} s (crossed on the heatmap): "
-            "the integrator's limit, not the gains'; a shorter --dt would not diverge there"
+            "the integrator's limit, not the gains'; by the poles at the start, a shorter --dt would not diverge there"
         )
     if best.note:
         print(f"note: {best.note} (--omega-min/--omega-max, --zeta-min/--zeta-max)")
@@ -961,13 +968,13 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     args.given = {a.split("=", 1)[0] for a in argv if a.startswith("--")}
     args.folder = None  # the run folder, once it holds a config.json
-    global _watchdog
+    global _running
+    _running = args
     handlers = {}  # the previous ones, restored on the way out
     try:
         if threading.current_thread() is threading.main_thread():
             for sig in SIGNALS:
                 handlers[sig] = signal.signal(sig, _on_signal)
-            _watchdog = _Watchdog(lambda signum: _interrupted(args, signum))
         if not args.float32:
             import jax
 
@@ -985,9 +992,6 @@ def main(argv=None) -> int:
         print(_interrupted(args, stop.signum), file=sys.stderr)
         return 128 + stop.signum
     finally:
-        if _watchdog is not None:
-            _watchdog.close()
-            _watchdog = None
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
 
@@ -1010,7 +1014,21 @@ def console() -> None:
     """The ``dajax`` command: :func:`main`, and after SIGINT or SIGTERM an exit that skips
     the interpreter's teardown, which can crash (SIGSEGV) when the signal stopped the command
     while XLA's threads were compiling. Everything was written and flushed by then."""
-    code = main()
+    global _watchdog
+
+    def line(signum: int) -> str:
+        if _running is None:
+            return f"dajax: stopped by {signal.Signals(signum).name}"
+        return _interrupted(_running, signum)
+
+    # (only here, in the command's own process: main() also runs inside other programs,
+    # a test or a notebook, which a watchdog must never exit)
+    _watchdog = _Watchdog(line)
+    try:
+        code = main()
+    finally:
+        _watchdog.close()
+        _watchdog = None
     if code in (128 + signal.SIGINT, 128 + signal.SIGTERM):
         sys.stdout.flush()
         sys.stderr.flush()

@@ -46,11 +46,12 @@ class PoleReport(NamedTuple):
     """The linearised closed loop at the start, and the two verdicts on a divergence.
 
     ``poles`` (12,) complex [1/s]: eigenvalues of the closed loop's Jacobian;
-    ``fastest`` [1/s]: their largest modulus; ``growth``: the largest ``|R(lambda dt)|`` over
+    ``fastest`` [1/s]: the largest modulus of what RK4 integrates (the closed loop's poles;
+    under digital control, the plant's with the torques held); ``growth``: the largest ``|R(lambda dt)|`` over
     the decaying poles of what RK4 integrates (the closed loop; under digital control, the
     plant with the torques held); ``unstable``: a pole has ``Re lambda > 0`` (the gains fail,
     whatever the step; under digital control this is the continuous loop's verdict, which
-    sampling can only make worse); ``integrator_limited``: not ``unstable``, yet ``growth > 1`` (the
+    sampling can only make worse); ``integrator_limited``: not ``unstable``, yet ``growth > 1 + GROWTH_TOLERANCE`` (the
     step fails: a shorter ``dt`` would not diverge here)."""
 
     poles: jax.Array
@@ -60,9 +61,11 @@ class PoleReport(NamedTuple):
     integrator_limited: jax.Array
 
 
-#: ``Re lambda`` above this fraction of ``|lambda|`` counts as unstable (rounding of the
-#: eigenvalue solver, not a growing mode, below it).
+#: ``Re lambda`` above this fraction of ``|lambda|`` counts as unstable, and an RK4 growth
+#: above ``1 + GROWTH_TOLERANCE`` as amplifying (rounding of the eigenvalue solver, not a
+#: growing mode, below them: an undamped plant's poles give a growth of 1 +- 1e-16).
 UNSTABLE_TOLERANCE = 1e-9
+GROWTH_TOLERANCE = 1e-9
 
 
 def pole_report(
@@ -99,11 +102,12 @@ def _pole_report(system, gains, scenario, model, scheme) -> PoleReport:
             return _plant_rates(system, x, tau_a, tau_b, _contact(system, x[0:3], x[6:9]))
 
         integrated = jnp.linalg.eigvals(jax.jacfwd(plant)(x0))
-    fastest = jnp.max(jnp.abs(poles))
-    unstable = jnp.any(poles.real > UNSTABLE_TOLERANCE * fastest)
-    decaying = integrated.real <= UNSTABLE_TOLERANCE * jnp.max(jnp.abs(integrated))
+    unstable = jnp.any(poles.real > UNSTABLE_TOLERANCE * jnp.max(jnp.abs(poles)))
+    fastest = jnp.max(jnp.abs(integrated))
+    decaying = integrated.real <= UNSTABLE_TOLERANCE * fastest
     growth = jnp.max(jnp.where(decaying, rk4_growth(integrated * scenario.dt), 0.0))
-    return PoleReport(poles, fastest, growth, unstable, ~unstable & (growth > 1.0))
+    limited = ~unstable & (growth > 1.0 + GROWTH_TOLERANCE)
+    return PoleReport(poles, fastest, growth, unstable, limited)
 
 
 def divergence_verdict(report: PoleReport, dt: float) -> str:
@@ -119,7 +123,7 @@ def divergence_verdict(report: PoleReport, dt: float) -> str:
             f"the linearised closed loop is stable, but RK4 at dt = {dt:g} s amplifies a "
             f"decaying mode by {float(report.growth):.3g} per step (its fastest pole: "
             f"{float(report.fastest):.3g} 1/s): the integrator's failure, not the gains'; "
-            "a shorter dt would not diverge"
+            "by the poles at the start, a shorter dt would not diverge"
         )
     return (
         "the linearised closed loop at the start is stable and RK4 integrates it: the "

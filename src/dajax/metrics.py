@@ -71,8 +71,10 @@ def trajectory_metrics(tr, w_d=(0.0, 0.0, 0.0), *, transient: float = TRANSIENT)
     [s], the time it enters the 0.1 N band for good; ``moment_rms`` [N m].
 
     Effort: ``torque_peak_a`` / ``torque_peak_b`` [N m] and ``torque_rate_peak_a`` /
-    ``torque_rate_peak_b`` [N m/s], the largest change of an applied torque between samples
-    over the sample time. Then ``diverged`` and ``diverged_step``.
+    ``torque_rate_peak_b`` [N m/s], the largest change of an applied torque between rows
+    over the row spacing: a step in the torque (at the start, at the end of the move, at
+    digital control's samples) reads as its jump over ``dt``, so compare it at one ``dt``
+    and control period. Then ``diverged`` and ``diverged_step``.
     """
     t = np.asarray(tr.t)
     x_obj, x_ref = np.asarray(tr.x_obj), np.asarray(tr.x_obj_ref)
