@@ -305,19 +305,18 @@ def sweep_heatmap(
     cost_label: str = "cost",
 ) -> Figure:
     """Heatmap of a gain sweep: ``cost[i, j]`` at natural frequency ``omega[i]`` [rad/s]
-        (x axis) and damping ratio ``zeta[j]`` [-] (y axis); ``cost`` has shape
-        (len(omega), len(zeta)).
+    (x axis) and damping ratio ``zeta[j]`` [-] (y axis); ``cost`` has shape
+    (len(omega), len(zeta)).
 
-        An axis is logarithmic when its values span more than 10x, the colour scale when the
-        finite cost spans more than 100x. ``diverged`` (bool, same shape as ``cost``) cells, and
-        cells whose cost is not finite, are drawn flat grey. ``boundary`` (bool, same shape)
-        has its 0.5 contour drawn as the "stability boundary" line. ``integrator`` (bool, same
-    shape) cells are crossed: gains that RK4 cannot integrate at the sweep's step
-    (:func:`dajax.pole_report`). ``marker = (omega, zeta,
-        label)`` adds a labelled star (e.g. the tuned gains). The grid's lowest finite,
-        non-diverged cost is marked "sweep best" (and said to be on the grid's edge when it
-    is). ``cost_label`` names the colour bar.
-        Returns the Figure (the heatmap axes plus its colour bar).
+    An axis is logarithmic when its values span more than 10x, the colour scale when the
+    finite cost spans more than 100x. ``diverged`` (bool, same shape as ``cost``) cells, and
+    cells whose cost is not finite, are drawn flat grey. ``boundary`` (bool, same shape) has
+    its 0.5 contour drawn as the "stability boundary" line. ``integrator`` (bool, same shape)
+    cells are crossed: gains that RK4 cannot integrate at the sweep's step
+    (:func:`dajax.pole_report`). ``marker = (omega, zeta, label)`` adds a labelled star (e.g.
+    the tuned gains). The grid's lowest finite, non-diverged cost is marked "sweep best" (and
+    said to be on the grid's edge when it is). ``cost_label`` names the colour bar.
+    Returns the Figure (the heatmap axes plus its colour bar).
     """
     from matplotlib.colors import ListedColormap, LogNorm, Normalize
     from matplotlib.lines import Line2D
