@@ -22,8 +22,8 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import statistics
-import time
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -32,17 +32,10 @@ jax.config.update("jax_enable_x64", True)
 
 import dajax  # noqa: E402
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _timing import median_time  # noqa: E402
+
 LOOP = 20_000  # iterations of the elementwise loops
-
-
-def _median_time(fn, *args, repeats: int = 5) -> float:
-    jax.block_until_ready(fn(*args))
-    times = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        times.append(time.perf_counter() - start)
-    return statistics.median(times)
 
 
 def elementwise_rates(sizes=(1, 12, 96, 1024)) -> dict:
@@ -58,7 +51,7 @@ def elementwise_rates(sizes=(1, 12, 96, 1024)) -> dict:
         for n in sizes:
             x = jnp.linspace(0.1, 1.0, n)
             loop = jax.jit(lambda x, op=op: jax.lax.fori_loop(0, LOOP, lambda i, y: op(y), x))
-            rates[name][n] = _median_time(loop, x) / LOOP / n * 1e9
+            rates[name][n] = median_time(lambda: loop(x), repeats=5) / LOOP / n * 1e9
     return rates
 
 
@@ -101,12 +94,14 @@ def rollout_times(batches=(1, 12, 64, 256), horizon: float = 1.0) -> dict:
     objective = dajax.objective(system, scenario, scheme)
     evaluations = 4 * scenario.n_steps
     single = jax.jit(lambda g: objective(g)[0])
-    out = {1: _median_time(single, gains) / evaluations * 1e9}
+    out = {1: median_time(lambda: single(gains), repeats=5) / evaluations * 1e9}
     for batch in batches[1:]:
         scale = 1.0 + 0.01 * jnp.arange(batch, dtype=float)
         batch_gains = jax.tree.map(lambda a: scale.reshape(-1, *[1] * jnp.ndim(a)) * a, gains)
         batched = jax.jit(jax.vmap(lambda g: objective(g)[0]))
-        out[batch] = _median_time(batched, batch_gains) / evaluations / batch * 1e9
+        out[batch] = (
+            median_time(lambda: batched(batch_gains), repeats=5) / evaluations / batch * 1e9
+        )
     return out
 
 

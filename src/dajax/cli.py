@@ -44,8 +44,7 @@ SIGNAL_GRACE = 2.0
 class _Watchdog:
     """Stops the process when SIGINT or SIGTERM finds the main thread inside a long native
     call that releases the GIL (XLA's and LAPACK's do): such a call runs no Python until it
-    returns, so :func:`_on_signal` cannot
-    run there. The C-level handler writes the signal to a pipe (``signal.set_wakeup_fd``); if
+    returns, so :func:`_on_signal` cannot run there. The C-level handler writes the signal to a pipe (``signal.set_wakeup_fd``); if
     the Python handler has not run ``SIGNAL_GRACE`` s later, this thread prints the command's
     one line and exits with 128 + the signal. Every file is written atomically, so none is
     left half-written, and a run folder keeps every finished step."""
@@ -127,7 +126,7 @@ def _load_gains(path, scheme: str, force: bool = False):
 
 
 def _read_gains_file(path):
-
+    """The JSON of a ``--gains`` file; ``ValueError`` naming the file when it cannot be read."""
     try:
         data = json.loads(Path(path).read_text())
     except FileNotFoundError:
@@ -841,6 +840,11 @@ def build_parser() -> argparse.ArgumentParser:
         command.add_argument("--float32", **float32, default=argparse.SUPPRESS)
         return command
 
+    motion_time = dict(
+        type=_positive(float),
+        default=PAPER_MOTION_TIME,
+        help="duration of the leader's move [s], at most --horizon",
+    )
     sim = add("simulate", "simulate the paper's presets and print their metrics")
     sim.add_argument("--scheme", choices=SCHEMES, default="force_position", help="control scheme")
     sim.add_argument(
@@ -848,12 +852,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sim.add_argument("--horizon", type=float, default=3.0, help="simulated time [s]")
     sim.add_argument("--dt", type=float, default=1e-3, help="integration step [s]")
-    sim.add_argument(
-        "--motion-time",
-        type=_positive(float),
-        default=PAPER_MOTION_TIME,
-        help="duration of the leader's move [s], at most --horizon",
-    )
+    sim.add_argument("--motion-time", **motion_time)
     sim.add_argument("--gains", metavar="JSON", help="simulate these gains instead of the presets")
     sim.add_argument(
         "--force", action="store_true", help="run --gains recorded for another scheme anyway"
@@ -871,12 +870,7 @@ def build_parser() -> argparse.ArgumentParser:
         p = add(name, help_)
         p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
         p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
-        p.add_argument(
-            "--motion-time",
-            type=_positive(float),
-            default=PAPER_MOTION_TIME,
-            help="duration of the leader's move [s], at most --horizon",
-        )
+        p.add_argument("--motion-time", **motion_time)
         p.add_argument("--out", help="run folder (default runs/<name>)")
         p.add_argument("--name", help="run name under runs/")
         p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -946,12 +940,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     anim_p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
     anim_p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
-    anim_p.add_argument(
-        "--motion-time",
-        type=_positive(float),
-        default=PAPER_MOTION_TIME,
-        help="duration of the leader's move [s], at most --horizon",
-    )
+    anim_p.add_argument("--motion-time", **motion_time)
     anim_p.add_argument("--fps", type=_positive(float), default=FPS, help="frames per second")
     anim_p.add_argument("--out", help="folder for the files (default RUN, or the current folder)")
     anim_p.set_defaults(run=_animate)

@@ -27,11 +27,11 @@ from .scenario import Scenario
 from .simulation import (
     _contact,
     _controller,
-    _plant_rates,
     _split,
     _start,
     check_rollout_inputs,
     closed_loop_field,
+    held_torque_field,
 )
 from .system import DualArm
 
@@ -98,10 +98,8 @@ def _pole_report(system, gains, scenario, model, scheme) -> PoleReport:
         state = q_a, _, q_b, _ = _split(x0)
         tau_a, tau_b = control(t0, state, _contact(system, q_a, q_b))[:2]
 
-        def plant(x):
-            return _plant_rates(system, x, tau_a, tau_b, _contact(system, x[0:3], x[6:9]))
-
-        integrated = jnp.linalg.eigvals(jax.jacfwd(plant)(x0))
+        plant = held_torque_field(system, tau_a, tau_b)
+        integrated = jnp.linalg.eigvals(jax.jacfwd(lambda x: plant(t0, x)[0])(x0))
     unstable = jnp.any(poles.real > UNSTABLE_TOLERANCE * jnp.max(jnp.abs(poles)))
     fastest = jnp.max(jnp.abs(integrated))
     decaying = integrated.real <= UNSTABLE_TOLERANCE * fastest

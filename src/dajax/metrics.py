@@ -67,8 +67,9 @@ def trajectory_metrics(tr, w_d=(0.0, 0.0, 0.0), *, transient: float = TRANSIENT)
     Force, ``|(fx, fy) - desired|`` [N]: ``force_rms`` over the whole run, ``force_rms_move``
     while the reference moves and ``force_rms_hold`` after (:func:`move_end`; nan for an empty
     part); ``force_peak`` (the initial preload step, the same for every gain set) and
-    ``force_peak_late``, after the first ``transient`` s (:data:`TRANSIENT`; nan for a shorter run); ``force_settling``
-    [s], the time it enters the 0.1 N band for good; ``moment_rms`` [N m].
+    ``force_peak_late``, after the first ``transient`` s (:data:`TRANSIENT`; nan for a
+    shorter run); ``force_settling`` [s], the time it enters the 0.1 N band for good;
+    ``moment_rms`` [N m].
 
     Effort: ``torque_peak_a`` / ``torque_peak_b`` [N m] and ``torque_rate_peak_a`` /
     ``torque_rate_peak_b`` [N m/s], the largest change of an applied torque between rows

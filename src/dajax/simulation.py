@@ -496,6 +496,17 @@ def continuous_stepper(system: DualArm, control, noise, dt: float, n_steps: int)
     return Stepper(advance, last, lambda x0: ())
 
 
+def held_torque_field(system: DualArm, tau_a: jax.Array, tau_b: jax.Array):
+    """``field(t, x) -> (x', wrench)``: the plant alone under the torques ``tau_a``, ``tau_b``
+    (3,) each, held (zero-order hold between digital control's samples); ``x`` (12,)."""
+
+    def field(t, x):
+        contact = _contact(system, x[0:3], x[6:9])
+        return _plant_rates(system, x, tau_a, tau_b, contact), contact[0]
+
+    return field
+
+
 def sampled_stepper(
     system: DualArm, control, noise, reference, dt: float, n_steps: int, period: int
 ) -> Stepper:
@@ -508,16 +519,9 @@ def sampled_stepper(
         state = q_a, _, q_b, _ = _split(x)
         return control(t, state, _contact(system, q_a, q_b), noise(k))[:4]
 
-    def plant(tau_a, tau_b):
-        def field(t, x):
-            contact = _contact(system, x[0:3], x[6:9])
-            return _plant_rates(system, x, tau_a, tau_b, contact), contact[0]
-
-        return field
-
     def advance(t, k, x, held, resample):
         held = jax.lax.cond((k % period == 0) | resample, lambda: sample(t, k, x), lambda: held)
-        x_new, w = _rk4_step(plant(held[0], held[1]), t, x, dt)
+        x_new, w = _rk4_step(held_torque_field(system, held[0], held[1]), t, x, dt)
         return x_new, (w, *held, reference(t)), held
 
     def last(t, x, held):

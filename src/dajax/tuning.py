@@ -164,6 +164,11 @@ def _value_and_aux(objective, gains):
     return value, {k: v for k, v in aux.items() if jnp.shape(v) == ()}
 
 
+def _kept_if(ok, new, old):
+    """``new`` where ``ok`` (a scalar bool), else ``old``, leaf by leaf: a guarded step."""
+    return jax.tree.map(lambda a, b: jnp.where(ok, a, b), new, old)
+
+
 def _all_finite(tree) -> jax.Array:
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in jax.tree_util.tree_leaves(tree)]))
 
@@ -187,8 +192,7 @@ def _tune_step(params, opt_state, arrays, *, static, tx, needs_value_fn):
     new_gains = _exp_gains(new_params)
     positive = jnp.all(jnp.stack([jnp.all(g > 0) for g in jax.tree_util.tree_leaves(new_gains)]))
     ok = finite & _all_finite(new_gains) & positive
-    new_params = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_params, params)
-    new_state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_state, opt_state)
+    new_params, new_state = _kept_if(ok, (new_params, new_state), (params, opt_state))
     return new_params, new_state, value, aux, optax.tree.norm(grad), ok
 
 
@@ -209,8 +213,7 @@ def _lm_tune_step(params, state, arrays, *, static, max_step):
     x_new, new_state, gnorm = lm_step(x, state, value, cost, residuals, max_step)
     new_params = unravel(x_new)
     ok = jnp.isfinite(value) & jnp.isfinite(gnorm) & _all_finite(_exp_gains(new_params))
-    new_params = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_params, params)
-    new_state = jax.tree.map(lambda a, b: jnp.where(ok, a, b), new_state, state)
+    new_params, new_state = _kept_if(ok, (new_params, new_state), (params, state))
     return new_params, new_state, value, aux, gnorm, ok
 
 
