@@ -101,25 +101,20 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
     import dajax
 
     out = tmp_path / "tune"
-    # (the settings of tests/test_interruption.py's tune: its compiled step is reused)
-    args = (
-        "tune",
-        "--horizon",
-        "0.1",
-        "--motion-time",
-        "0.1",
-        "--optimizer",
-        "adam",
-        "--steps",
-        "2",
-        "--preset",
-        "critical",
-        "--schemes",
-        "force_position",
-        "--out",
-        str(out),
-        "--quiet",
+    # The paper's cell with tests/test_interruption.py's settings (its compiled step is
+    # reused), from a cell file written by `dajax config --paper`, in units of its own, and
+    # a flag that overrides the file.
+    template = run_cli("config", "--paper")
+    assert template.returncode == 0, template.stderr
+    text = template.stdout.replace("horizon = 3.0 ", 'horizon = "100 ms"')
+    text = text.replace("motion_time = 2.0 ", "motion_time = 0.1")
+    text = text.replace('optimizer = "lbfgs"', 'optimizer = "adam"')
+    text = text.replace(
+        'presets = ["overdamped", "critical", "underdamped"]', 'presets = ["critical"]'
     )
+    cell = tmp_path / "cell.toml"
+    cell.write_text(text.replace("steps = 30 ", "steps = 7"))
+    args = ("tune", "--config", str(cell), "--steps", "2", "--out", str(out), "--quiet")
     proc = run_cli(*args)
     assert proc.returncode == 0, proc.stderr
     assert "force_position-critical" in proc.stdout and "tracking RMS" in proc.stdout
@@ -139,6 +134,11 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
     config = json.loads((out / "config.json").read_text())
     assert config["steps"] == 2 and "optax" in config["versions"]
     assert config["scenario"]["motion_time"] == 0.1  # (resume and animate read it back)
+    # config.json records the merged cell: the file's values in SI units, and the flag's.
+    merged = config["cell"]
+    assert merged["scenario.horizon"] == 0.1 and merged["run.optimizer"] == "adam"
+    assert merged["run.steps"] == 2 and config["config_file"] == str(cell)
+    assert merged["system.K_pp"] == [1000.0, 1000.0, 100.0]
     assert (out / "before_after_force_position-critical.png").stat().st_size > 1000
     assert (out / "animation_force_position-critical.gif").read_bytes()[:6] == b"GIF89a"
     # A finished run resumes to the same table without tuning again.

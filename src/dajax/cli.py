@@ -21,6 +21,8 @@ import threading
 from pathlib import Path
 
 from .animation import FPS
+from .cell import FIELDS as CELL_FIELDS
+from .cell import RUN_DEFAULTS
 from .gains import DAMPING_CASES
 from .system import SCHEMES
 from .tuning import OPTIMIZERS
@@ -44,9 +46,11 @@ SIGNAL_GRACE = 2.0
 class _Watchdog:
     """Stops the process when SIGINT or SIGTERM finds the main thread inside a long native
     call that releases the GIL (XLA's and LAPACK's do): such a call runs no Python until it
-    returns, so :func:`_on_signal` cannot run there. The C-level handler writes the signal to a pipe (``signal.set_wakeup_fd``); if
-    the Python handler has not run ``SIGNAL_GRACE`` s later, this thread prints the command's
-    one line and exits with 128 + the signal. Every file is written atomically, so none is
+    returns, so :func:`_on_signal` cannot run there; and where it runs inside a garbage
+    collector's callback, its exception is dropped. The C-level handler writes the signal to
+    a pipe (``signal.set_wakeup_fd``); if :func:`main` has not caught the handler's exception
+    ``SIGNAL_GRACE`` s later, this thread prints the command's one line and exits with 128 +
+    the signal. Every file is written atomically, so none is
     left half-written, and a run folder keeps every finished step."""
 
     def __init__(self, message):
@@ -83,10 +87,11 @@ _running = None  # the parsed arguments of the command that main() runs
 
 
 def _on_signal(signum, frame):
+    # (The watchdog stands down only once main() catches the exception: raised inside a
+    # garbage-collector callback or a __del__, it is dropped, and the command would go on
+    # to finish as if never stopped; the watchdog then ends it.)
     for sig in SIGNALS:  # one clean exit is enough: ignore repeats while it runs
         signal.signal(sig, signal.SIG_IGN)
-    if _watchdog is not None:
-        _watchdog.handled.set()
     raise Interrupted(signum)
 
 
@@ -139,6 +144,8 @@ def _read_gains_file(path):
 
 
 def _simulate(args) -> int:
+    import jax
+
     from .costs import cost
     from .gains import paper_gains
     from .integrator import divergence_verdict, pole_report
@@ -147,66 +154,82 @@ def _simulate(args) -> int:
     from .plot import damping_comparison_figure, save_figure, trajectory_figure
     from .runs import gains_record, versions, write_json
     from .simulation import rollout
-    from .system import paper_system
 
-    scenario, system = _scenario(args), paper_system(args.scheme)
+    cell = _cell(args)
+    scheme = _one_scheme(cell, "simulate")
+    scenario, system, weights = cell.scenario(), cell.system(scheme), cell.weights()
+    key = jax.random.key(cell.get("run.seed"))
     if args.gains:
-        cases = {"custom": _load_gains(args.gains, args.scheme, args.force)}
+        cases = {"custom": _load_gains(args.gains, scheme, args.force)}
     else:
-        cases = {
-            c: paper_gains(c, args.scheme)
-            for c in (DAMPING_CASES if args.case == "all" else [args.case])
-        }
+        cases = {c: paper_gains(c, scheme, system.K_pp) for c in cell.get("run.presets")}
     folder = _new_run_folder(args, "simulate")
     print(
-        f"dajax simulate: scheme={args.scheme} case={args.case} horizon={scenario.horizon} s "
-        f"dt={scenario.dt} s"
+        f"dajax simulate: scheme={scheme} case={', '.join(cases)} horizon={scenario.horizon} s "
+        f"dt={scenario.dt} s" + (f" cell={args.config}" if args.config else "")
     )
     trajectories, metrics = {}, {}
     for case, gains in cases.items():
-        tr = trajectories[case] = rollout(system, gains, scenario, args.scheme)
+        tr = trajectories[case] = rollout(system, gains, scenario, scheme, key=key)
         m = metrics[case] = trajectory_metrics(tr, scenario.w_d)
         print(f"\n[{case}]")
         for key, value in m.items():
             shown = f"{value:.6g}" if isinstance(value, float) else str(value)
             print(f"  {key:<19} {shown} {METRIC_UNITS.get(key, '')}")
         if m["diverged"]:  # (whose failure: the gains' or the integrator's)
-            report = pole_report(system, gains, scenario, args.scheme)
+            report = pole_report(system, gains, scenario, scheme)
             m["divergence_cause"] = divergence_verdict(report, scenario.dt)
             print(f"  diverged because {m['divergence_cause']}")
         save_figure(
-            trajectory_figure(tr, title=f"{args.scheme}, {case} gains"),
+            trajectory_figure(tr, title=f"{scheme}, {case} gains"),
             folder / f"trajectory_{case}.png",
         )
-        write_json(
-            folder / f"gains_{case}.json", gains_record(gains, args.scheme, system, scenario)
-        )
+        write_json(folder / f"gains_{case}.json", gains_record(gains, scheme, system, scenario))
     if len(trajectories) > 1:
         save_figure(
-            damping_comparison_figure(trajectories, title=f"{args.scheme}: damping cases"),
+            damping_comparison_figure(trajectories, title=f"{scheme}: damping cases"),
             folder / "damping_comparison.png",
         )
     if not args.no_animation:
-        _animation(folder / "animation", system, trajectories, _cases_title(args.scheme, cases))
+        _animation(folder / "animation", system, trajectories, _cases_title(scheme, cases))
     write_json(
         folder / "config.json",
         {
             "command": "simulate",
-            "scheme": args.scheme,
+            "scheme": scheme,
             "float32": args.float32,
+            "config_file": args.config,
+            "cell": cell.values,
             "system": system,
             "scenario": scenario,
+            "weights": weights,
             "versions": versions(),
         },
     )
     write_json(folder / "metrics.json", metrics)
-    # (as tune's: one row per case, with the cost of the default weights)
+    # (as tune's: one row per case, with the cost of the cell's weights)
     summary = [
-        {"run": case, "cost": float(cost(tr, w_d=scenario.w_d)), "metrics": metrics[case]}
+        {"run": case, "cost": float(cost(tr, weights, scenario.w_d)), "metrics": metrics[case]}
         for case, tr in trajectories.items()
     ]
     write_json(folder / "summary.json", summary)
     print(f"\nrun folder: {folder}")
+    return 0
+
+
+def _config(args) -> int:
+    from .cell import paper_cell_toml, read_cell
+
+    if args.paper:
+        sys.stdout.write(paper_cell_toml(args.scheme))
+        return 0
+    cell = read_cell(args.check)
+    for scheme in cell.get("run.schemes"):  # (builds every object: cross-field errors too)
+        cell.system(scheme)
+    cell.scenario(), cell.weights()
+    print(f"{args.check}: a valid cell file; it sets (SI units):")
+    for name, value in cell.values.items():
+        print(f"  {name} = {value}   ({cell.where(name)})")
     return 0
 
 
@@ -238,13 +261,16 @@ def _cases_title(scheme: str, cases) -> str:
 
 
 def _animate(args) -> int:
+    import jax
+
+    from .cell import Cell
     from .gains import paper_gains
     from .simulation import rollout
-    from .system import paper_system
 
     if args.run_folder:
-        out, jobs = Path(args.out or args.run_folder), _run_animations(args)
+        out, (cell, jobs) = Path(args.out or args.run_folder), _run_animations(args)
     else:
+        cell = Cell({}, {})
         scenario = _scenario(args)
         cases = {f"{args.preset} preset": paper_gains(args.preset, args.scheme)}
         name = f"animation_{args.scheme}-{args.preset}"
@@ -253,18 +279,21 @@ def _animate(args) -> int:
             name += f"-vs-{Path(args.gains).stem}"
         title = f"{args.scheme}: " + " vs ".join(cases)
         out, jobs = Path(args.out or "."), [(name, args.scheme, scenario, cases, title)]
+    key = jax.random.key(cell.get("run.seed"))
     for name, scheme, scenario, cases, title in jobs:
-        system = paper_system(scheme)
-        trajectories = {label: rollout(system, g, scenario, scheme) for label, g in cases.items()}
+        system = cell.system(scheme)
+        trajectories = {
+            label: rollout(system, g, scenario, scheme, key=key) for label, g in cases.items()
+        }
         for path in _animation(out / name, system, trajectories, title, args.fps):
             print(path)
     return 0
 
 
-def _run_animations(args) -> list[tuple]:
-    """(file stem, scheme, scenario, {label: gains}, title) of each animation that ``dajax
-    tune`` or ``dajax simulate`` wrote into the run folder ``args.run_folder``, for its final
-    gains."""
+def _run_animations(args) -> tuple:
+    """The cell of the run folder ``args.run_folder`` and the (file stem, scheme, scenario,
+    {label: gains}, title) of each animation that ``dajax tune`` or ``dajax simulate`` wrote
+    into it, for its final gains."""
     from .gains import paper_gains
 
     folder = Path(args.run_folder)
@@ -283,28 +312,30 @@ def _run_animations(args) -> list[tuple]:
     command = config["command"]
     if command == "tune":
         _check_config(str(folder), config, _TUNE_SPEC)
-        scenario = _recorded_scenario(config)
+        cell = _recorded_cell(config, str(folder))
+        scenario = cell.scenario()
         jobs = []
         for scheme in config["schemes"]:
+            K_pp = cell.system(scheme).K_pp
             for case in config["presets"]:
                 label = f"{scheme}-{case}"
                 gains = folder / f"gains_{label}.json"
                 if gains.exists():  # (an interrupted run has not finished every label)
                     cases = {
-                        f"{case} preset": paper_gains(case, scheme),
+                        f"{case} preset": paper_gains(case, scheme, K_pp),
                         "tuned": _load_gains(gains, scheme),
                     }
                     jobs.append((f"animation_{label}", scheme, scenario, cases, label))
     elif command == "simulate":
         _check_config(str(folder), config, _SIMULATE_SPEC)
-        scheme, sc = config["scheme"], config["scenario"]
+        scheme = config["scheme"]
         order = {case: i for i, case in enumerate(DAMPING_CASES)}
         files = sorted(
             folder.glob("gains_*.json"), key=lambda p: (order.get(p.stem[6:], 3), p.name)
         )
         cases = {p.stem[6:]: _load_gains(p, scheme) for p in files}
-        scenario = _recorded_scenario({**sc, "scenario": sc})
-        jobs = [("animation", scheme, scenario, cases, _cases_title(scheme, cases))]
+        cell = _recorded_cell(config, str(folder))
+        jobs = [("animation", scheme, cell.scenario(), cases, _cases_title(scheme, cases))]
         jobs = jobs if cases else []
     else:
         raise ValueError(
@@ -313,19 +344,121 @@ def _run_animations(args) -> list[tuple]:
         )
     if not jobs:
         raise ValueError(f"{folder}: the run has written no gains_*.json yet")
-    return jobs
+    return cell, jobs
+
+
+#: The flags that set a cell file's keys: flag -> (key, its value from the parsed args).
+_CELL_FLAGS = {
+    "--horizon": ("scenario.horizon", lambda a: a.horizon),
+    "--dt": ("scenario.dt", lambda a: a.dt),
+    "--motion-time": ("scenario.motion_time", lambda a: a.motion_time),
+    "--scheme": ("run.schemes", lambda a: [a.scheme]),
+    "--schemes": ("run.schemes", lambda a: list(a.schemes)),
+    "--case": ("run.presets", lambda a: _cases(a.case)),
+    "--preset": ("run.presets", lambda a: _cases(a.preset)),
+    "--steps": ("run.steps", lambda a: a.steps),
+    "--optimizer": ("run.optimizer", lambda a: a.optimizer),
+    "--grad-checkpoint": ("run.grad_checkpoint", lambda a: a.grad_checkpoint or 0),
+    **{
+        f"--{name.replace('_', '-')}": (f"sweep.{name}", lambda a, n=name: getattr(a, n))
+        for name in ("omega_min", "omega_max", "n_omega", "zeta_min", "zeta_max", "n_zeta")
+    },
+    "--chunk-size": ("sweep.chunk_size", lambda a: a.chunk_size),
+}
+
+
+def _cases(case: str) -> list[str]:
+    return list(DAMPING_CASES) if case == "all" else [case]
+
+
+def _cell(args):
+    """The :class:`~dajax.cell.Cell` of a new run: ``--config``'s file (if given), with each
+    flag the command has overriding it where given, and filling in where the file is silent."""
+    from .cell import Cell, read_cell
+
+    cell = read_cell(args.config) if getattr(args, "config", None) else Cell({}, {})
+    values, origins = {}, {}
+    for flag, (name, value) in _CELL_FLAGS.items():
+        if not hasattr(args, flag[2:].replace("-", "_")):
+            continue  # (not an option of this command)
+        if flag in args.given or name not in cell.values:
+            values[name] = value(args)
+            origins[name] = flag if flag in args.given else f"{flag}'s default"
+    if not getattr(args, "config", None):
+        _check_move(args)  # (in the command line's own words)
+    return cell.with_values(values, origins)
+
+
+def _said(cell, name: str) -> str:
+    """A setting as an error message names it: ``--flag value`` when the command line set it,
+    ``table.key = value (file line N)`` when a cell file did."""
+    value, origin = cell.get(name), cell.where(name)
+    if origin.startswith("--"):
+        flag = origin.removesuffix("'s default")
+        return f"{flag} {value:g}" + (" (its default)" if flag != origin else "")
+    return f"{name} = {value:g} ({origin})"
+
+
+def _one_scheme(cell, command: str) -> str:
+    """The one scheme ``simulate`` or ``sweep`` runs: the cell's, if it names one."""
+    schemes = cell.get("run.schemes")
+    if len(schemes) != 1:
+        raise ValueError(
+            f"{cell.where('run.schemes')}: run.schemes lists {len(schemes)} schemes "
+            f"({', '.join(schemes)}); dajax {command} runs one: choose it with --scheme"
+        )
+    return schemes[0]
+
+
+def _recorded_cell(config: dict, where: str):
+    """The cell a run folder's ``config.json`` recorded; for a run written before cell files,
+    the paper's cell with its recorded horizon, dt, move and run settings."""
+    from .cell import FIELDS, Cell, _checked
+
+    recorded = config.get("cell")
+    if recorded is None:
+        if "horizon" not in config:  # (a simulate run: its scenario only)
+            config = {**config["scenario"], **config}
+        sc = _recorded_scenario(config)
+        values = {
+            "scenario.horizon": sc.horizon,
+            "scenario.dt": sc.dt,
+            "scenario.motion_time": float(sc.motion_time),
+        }
+        for key in ("schemes", "presets", "steps", "optimizer"):
+            if key in config:
+                values[f"run.{key}"] = config[key]
+        if "scheme" in config:
+            values["run.schemes"] = [config["scheme"]]
+        values["run.grad_checkpoint"] = config.get("grad_checkpoint") or 0
+        for key in ("chunk_size",):
+            if key in config:
+                values[f"sweep.{key}"] = config[key]
+        return Cell(values, dict.fromkeys(values, where))
+    if not isinstance(recorded, dict) or not set(recorded) <= set(FIELDS):
+        unknown = sorted(set(recorded) - set(FIELDS)) if isinstance(recorded, dict) else recorded
+        raise ValueError(f"{where}: config.json's cell has unknown keys {unknown!r}")
+    origin = f"{where}: config.json's cell"
+    return Cell(
+        {k: _checked(k, v, origin) for k, v in recorded.items()}, dict.fromkeys(recorded, origin)
+    )
 
 
 def _scenario(args):
     """The paper's scenario with the command's ``--horizon``, ``--dt`` and ``--motion-time``;
     a horizon shorter than the move is refused, as ``Scenario`` refuses it."""
+    _check_move(args)
+    return _paper_scenario(args.horizon, args.dt, args.motion_time)
+
+
+def _check_move(args) -> None:
+    """Refuse a ``--horizon`` shorter than ``--motion-time``."""
     if args.horizon > 0 and args.motion_time > args.horizon:  # (else Scenario's own error)
         raise ValueError(
             f"--horizon {args.horizon:g} s is shorter than the leader's move, --motion-time "
             f"{args.motion_time:g} s (default: the paper's {PAPER_MOTION_TIME:g} s); give a "
             f"--motion-time of at most {args.horizon:g}, or a longer --horizon"
         )
-    return _paper_scenario(args.horizon, args.dt, args.motion_time)
 
 
 #: The paper's move [s]: the default of ``--motion-time``.
@@ -474,33 +607,48 @@ _SIMULATE_SPEC = {
 
 
 def _tune_config(args) -> tuple:
-    """(folder, config) of a new run, or of the run named by ``--resume``."""
+    """(folder, config, cell) of a new run, or of the run named by ``--resume``."""
     from .runs import versions, write_json
 
     if args.resume:
-        return _resumed_config(args, "tune", _TUNE_SPEC)
-    from .costs import CostWeights
-    from .system import paper_system
-
+        folder, config = _resumed_config(args, "tune", _TUNE_SPEC)
+        return folder, config, _recorded_cell(config, f"--resume {folder}")
+    cell = _cell(args)
+    schemes, scenario, weights = cell.get("run.schemes"), cell.scenario(), cell.weights()
+    systems = {s: cell.system(s) for s in schemes}  # (a bad cell fails here, before a folder)
     folder = _new_run_folder(args, "tune")
     config = {
         "command": "tune",
-        "schemes": args.schemes,
-        "presets": list(DAMPING_CASES) if args.preset == "all" else [args.preset],
-        "steps": args.steps,
-        "optimizer": args.optimizer,
-        "grad_checkpoint": args.grad_checkpoint,
-        "horizon": args.horizon,
-        "dt": args.dt,
+        "schemes": schemes,
+        "presets": cell.get("run.presets"),
+        "steps": cell.get("run.steps"),
+        "optimizer": cell.get("run.optimizer"),
+        "grad_checkpoint": cell.get("run.grad_checkpoint") or None,
+        "horizon": scenario.horizon,
+        "dt": scenario.dt,
         "float32": args.float32,
-        "scenario": _scenario(args),
-        "weights": CostWeights(),
-        "systems": {s: paper_system(s) for s in args.schemes},
+        "config_file": args.config,
+        "cell": cell.values,
+        "scenario": scenario,
+        "weights": weights,
+        "systems": systems,
+        "robust": _robust_settings(cell) if cell.robust else None,
         "versions": versions(),
     }
     write_json(folder / "config.json", config)
     args.folder = folder
-    return folder, config
+    return folder, config, cell
+
+
+def _robust_settings(cell) -> dict:
+    """The robust-tuning settings of a cell (its ``[robust]`` table and defaults)."""
+    return {
+        "plants": cell.get("robust.plants"),
+        "spread": cell.spread(),
+        "risk": cell.get("robust.risk"),
+        "alpha": cell.get("robust.alpha"),
+        "seed": cell.get("run.seed"),
+    }
 
 
 #: What the table of ``dajax tune`` reads from each result_<label>.json.
@@ -539,23 +687,32 @@ def _load_run_checkpoint(path: Path, kind, what: str):
 
 
 def _tune(args) -> int:
-    from .costs import TERMS, CostWeights
+    import jax
+
+    from .costs import TERMS
     from .gains import Gains, implied_damping, paper_gains
     from .metrics import trajectory_metrics
     from .objectives import objective
     from .plot import before_after_figure, save_figure, tuning_history_figure
+    from .robust import evaluate_on_plants, robust_objective, sample_systems
     from .runs import gains_record, save_checkpoint, write_history_csv, write_json
     from .simulation import rollout
-    from .system import paper_system
     from .tuning import TuneCheckpoint, tune
 
-    folder, config = _tune_config(args)
-    scenario = _recorded_scenario(config)
-    weights = CostWeights()
+    folder, config, cell = _tune_config(args)
+    scenario, weights = cell.scenario(), cell.weights()
+    key = jax.random.key(cell.get("run.seed"))
+    grad_checkpoint = cell.get("run.grad_checkpoint") or None
+    robust = _robust_settings(cell) if cell.robust else None
     rows = []
-    for scheme in config["schemes"]:
-        system = paper_system(scheme)
-        for case in config["presets"]:
+    for scheme in cell.get("run.schemes"):
+        system = cell.system(scheme)
+        if robust:  # (plants around the cell; the controllers believe the cell)
+            n = robust["plants"]
+            plants = sample_systems(system, jax.random.fold_in(key, 1), n, robust["spread"])
+            on_plants = dict(model=system, weights=weights)
+            on_plants["keys"] = jax.random.split(jax.random.fold_in(key, 2), n)
+        for case in cell.get("run.presets"):
             label = f"{scheme}-{case}"
             done = folder / f"result_{label}.json"
             redo = f"delete it to redo {label}"
@@ -565,19 +722,31 @@ def _tune(args) -> int:
             checkpoint = folder / f"checkpoint_{label}.npz"
             restart = f"delete it to restart {label} from its preset"
             resume = _load_run_checkpoint(checkpoint, TuneCheckpoint, restart)
-            start = paper_gains(case, scheme)
-            problem = objective(
-                system,
-                scenario,
-                scheme,
-                weights=weights,
-                grad_checkpoint=config.get("grad_checkpoint"),
-            )
+            start = paper_gains(case, scheme, system.K_pp)
+            if robust:
+                problem = robust_objective(
+                    plants,
+                    scenario,
+                    scheme,
+                    **on_plants,
+                    risk=robust["risk"],
+                    alpha=robust["alpha"],
+                    grad_checkpoint=grad_checkpoint,
+                )
+            else:
+                problem = objective(
+                    system,
+                    scenario,
+                    scheme,
+                    weights=weights,
+                    key=key,
+                    grad_checkpoint=grad_checkpoint,
+                )
             result = _resuming(checkpoint, restart, tune)(
                 problem,
                 start,
-                steps=int(config["steps"]),
-                optimizer=config["optimizer"],
+                steps=int(cell.get("run.steps")),
+                optimizer=cell.get("run.optimizer"),
                 progress=False if args.quiet else f"tune {label}",
                 resume=resume,
                 on_step=lambda ck, path=checkpoint: save_checkpoint(path, ck),
@@ -585,8 +754,9 @@ def _tune(args) -> int:
             record = gains_record(result.gains, scheme, system, scenario)
             write_json(folder / f"gains_{label}.json", record)
             write_history_csv(folder / f"history_{label}.csv", result.history)
-            before = rollout(system, start, scenario, scheme)
-            after = rollout(system, Gains.from_dict(result.gains.to_dict()), scenario, scheme)
+            tuned = Gains.from_dict(result.gains.to_dict())
+            before = rollout(system, start, scenario, scheme, key=key)
+            after = rollout(system, tuned, scenario, scheme, key=key)
             save_figure(
                 before_after_figure(before, after, title=label),
                 folder / f"before_after_{label}.png",
@@ -610,6 +780,11 @@ def _tune(args) -> int:
                 "after": trajectory_metrics(after, scenario.w_d),
                 "message": result.message,
             }
+            if robust:
+                row["plants"] = {
+                    name: evaluate_on_plants(plants, g, scenario, scheme, **on_plants)._asdict()
+                    for name, g in (("before", start), ("after", tuned))
+                }
             write_json(done, row)
             rows.append(row)
     print(
@@ -624,12 +799,20 @@ def _tune(args) -> int:
             f"{mb['force_rms']:>8.3g} -> {ma['force_rms']:<8.3g} "
             f"{mb['force_settling']:>6.3g} -> {ma['force_settling']:<6.3g}"
         )
+    for r in rows:
+        if "plants" in r:
+            pb, pa = r["plants"]["before"], r["plants"]["after"]
+            print(
+                f"{r['run']} on {len(pa['cost'])} plants: mean cost {pb['mean']:.4g} -> "
+                f"{pa['mean']:.4g}, p90 {pb['p90']:.4g} -> {pa['p90']:.4g}, diverged "
+                f"{pb['diverged_fraction']:.0%} -> {pa['diverged_fraction']:.0%}"
+            )
     write_json(folder / "summary.json", rows)
     print("\ntuned gains per joint (1, 2, 3), and the omega [rad/s] and zeta they imply:")
     for r in rows:
         scheme = r["run"].rsplit("-", 1)[0]
         gains = _load_gains(folder / f"gains_{r['run']}.json", scheme)
-        d = implied_damping(gains, scheme)
+        d = implied_damping(gains, scheme, cell.system(scheme).K_pp)
         print(f"{r['run']}")
         print("  " + "   ".join(f"{k} {_row3(v)}" for k, v in gains.to_dict().items()))
         for loop in ("leader", "follower"):
@@ -659,12 +842,10 @@ def _resuming(checkpoint: Path, what: str, run):
 
 
 def _sweep_config(args) -> tuple:
-    """(folder, config) of a new sweep, or of the one named by ``--resume``."""
+    """(folder, config, cell) of a new sweep, or of the one named by ``--resume``."""
     import numpy as np
 
-    from .costs import CostWeights
     from .runs import versions, write_json
-    from .system import paper_system
 
     if args.resume:
         axis = (_list_of(_positive_number), "a non-empty list of numbers > 0")
@@ -675,30 +856,38 @@ def _sweep_config(args) -> tuple:
             "zeta": axis,
             "chunk_size": (_positive_int, "an integer > 0"),
         }
-        return _resumed_config(args, "sweep", spec)
+        folder, config = _resumed_config(args, "sweep", spec)
+        return folder, config, _recorded_cell(config, f"--resume {folder}")
+    cell = _cell(args)
+    scheme = _one_scheme(cell, "sweep")
     for name in ("omega", "zeta"):
-        low, high = getattr(args, f"{name}_min"), getattr(args, f"{name}_max")
-        if low > high:
-            raise ValueError(f"--{name}-min {low:g} is above --{name}-max {high:g}")
-    _scenario(args)  # bad values fail here, before a folder is made
+        low, high = (_said(cell, f"sweep.{name}_{end}") for end in ("min", "max"))
+        if cell.get(f"sweep.{name}_min") > cell.get(f"sweep.{name}_max"):
+            raise ValueError(f"{low} is above {high}")
+    scenario, system = cell.scenario(), cell.system(scheme)  # (bad values fail before a folder)
     folder = _new_run_folder(args, "sweep")
+    grid = {
+        name: np.geomspace(*(cell.get(f"sweep.{name}_{end}") for end in ("min", "max")), n)
+        for name, n in (("omega", cell.get("sweep.n_omega")), ("zeta", cell.get("sweep.n_zeta")))
+    }
     config = {
         "command": "sweep",
-        "scheme": args.scheme,
-        "omega": np.geomspace(args.omega_min, args.omega_max, args.n_omega),
-        "zeta": np.geomspace(args.zeta_min, args.zeta_max, args.n_zeta),
-        "horizon": args.horizon,
-        "dt": args.dt,
-        "chunk_size": args.chunk_size,
+        "scheme": scheme,
+        **grid,
+        "horizon": scenario.horizon,
+        "dt": scenario.dt,
+        "chunk_size": cell.get("sweep.chunk_size"),
         "float32": args.float32,
-        "system": paper_system(args.scheme),
-        "weights": CostWeights(),
-        "scenario": _scenario(args),
+        "config_file": args.config,
+        "cell": cell.values,
+        "system": system,
+        "weights": cell.weights(),
+        "scenario": scenario,
         "versions": versions(),
     }
     write_json(folder / "config.json", config)
     args.folder = folder
-    return folder, config
+    return folder, config, cell
 
 
 def _sweep(args) -> int:
@@ -710,20 +899,23 @@ def _sweep(args) -> int:
     from .plot import save_figure, sweep_heatmap
     from .runs import save_checkpoint, write_json
     from .sweeping import SweepCheckpoint, best_cell, damping_grid, sweep
-    from .system import paper_system
 
-    folder, config = _sweep_config(args)
+    folder, config, cell = _sweep_config(args)
     scheme = config["scheme"]
-    scenario = _recorded_scenario(config)
+    scenario, system = cell.scenario(), cell.system(scheme)
     omega, zeta = (np.asarray(config[k], dtype=float) for k in ("omega", "zeta"))
-    gains, _ = damping_grid(*([v] for v in LEADER_PRESET), omega, zeta, scheme=scheme)
+    gains, _ = damping_grid(
+        *([v] for v in LEADER_PRESET), omega, zeta, scheme=scheme, K_pp=system.K_pp
+    )
     checkpoint = folder / "checkpoint.npz"
     restart = "delete it to restart the sweep"
     result = _resuming(checkpoint, restart, sweep)(
-        paper_system(scheme),
+        system,
         gains,
         scenario,
         scheme,
+        weights=cell.weights(),
+        key=jax.random.key(cell.get("run.seed")),
         chunk_size=config["chunk_size"],
         progress=not args.quiet,
         resume=_load_run_checkpoint(checkpoint, SweepCheckpoint, restart),
@@ -733,7 +925,6 @@ def _sweep(args) -> int:
     cost = result.cost.reshape(shape)
     diverged = result.diverged.reshape(shape)
     # Which divergences are the integrator's (RK4 at dt), not the gains'.
-    system = paper_system(scheme)
     reports = jax.vmap(lambda g: pole_report(system, g, scenario, scheme))(gains)
     integrator = np.asarray(reports.integrator_limited).reshape(shape)
     unstable = np.asarray(reports.unstable).reshape(shape)
@@ -845,7 +1036,9 @@ def build_parser() -> argparse.ArgumentParser:
         default=PAPER_MOTION_TIME,
         help="duration of the leader's move [s], at most --horizon",
     )
-    sim = add("simulate", "simulate the paper's presets and print their metrics")
+    sim = add(
+        "simulate", "simulate the presets (the paper's cell, or --config's) and print their metrics"
+    )
     sim.add_argument("--scheme", choices=SCHEMES, default="force_position", help="control scheme")
     sim.add_argument(
         "--case", choices=[*DAMPING_CASES, "all"], default="all", help="preset gains to simulate"
@@ -857,6 +1050,12 @@ def build_parser() -> argparse.ArgumentParser:
     sim.add_argument(
         "--force", action="store_true", help="run --gains recorded for another scheme anyway"
     )
+    config = dict(
+        metavar="TOML",
+        help="cell file: system, scenario, cost, run settings (dajax config --paper writes "
+        "the paper's); a flag given on the command line overrides it",
+    )
+    sim.add_argument("--config", **config)
     sim.add_argument("--out", help="run folder for the plots (default runs/<name>)")
     sim.add_argument("--name", help="run name under runs/")
     sim.set_defaults(run=_simulate)
@@ -871,6 +1070,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
         p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
         p.add_argument("--motion-time", **motion_time)
+        p.add_argument("--config", **config)
         p.add_argument("--out", help="run folder (default runs/<name>)")
         p.add_argument("--name", help="run name under runs/")
         p.add_argument("--quiet", action="store_true", help="no progress bars")
@@ -884,17 +1084,22 @@ def build_parser() -> argparse.ArgumentParser:
         "--schemes",
         nargs="+",
         choices=SCHEMES,
-        default=["force_position", "position_position"],
+        default=RUN_DEFAULTS["run.schemes"],
         help="control schemes to tune",
     )
     tune_p.add_argument(
         "--preset", choices=[*DAMPING_CASES, "all"], default="all", help="preset to start from"
     )
-    tune_p.add_argument("--steps", type=_positive(int), default=30, help="tuner steps per run")
+    tune_p.add_argument(
+        "--steps",
+        type=_positive(int),
+        default=RUN_DEFAULTS["run.steps"],
+        help="tuner steps per run",
+    )
     tune_p.add_argument(
         "--optimizer",
         choices=OPTIMIZERS,
-        default="lbfgs",
+        default=RUN_DEFAULTS["run.optimizer"],
         help="L-BFGS, Adam or Levenberg-Marquardt (lm)",
     )
     tune_p.add_argument(
@@ -908,22 +1113,20 @@ def build_parser() -> argparse.ArgumentParser:
     sweep_p.add_argument(
         "--scheme", choices=SCHEMES, default="force_position", help="control scheme"
     )
+    for name in ("omega_min", "omega_max", "zeta_min", "zeta_max", "n_omega", "n_zeta"):
+        field = CELL_FIELDS[f"sweep.{name}"]  # (its type, default and meaning: the cell's)
+        unit = f" [{field.units[0]}]" if field.units not in (None, ("1",)) else ""
+        sweep_p.add_argument(
+            f"--{name.replace('_', '-')}",
+            type=_positive(int if field.units is None else float),
+            default=RUN_DEFAULTS[f"sweep.{name}"],
+            help=field.comment + unit,
+        )
     sweep_p.add_argument(
-        "--omega-min", type=_positive(float), default=10.0, help="lowest follower omega [rad/s]"
-    )
-    sweep_p.add_argument(
-        "--omega-max", type=_positive(float), default=300.0, help="highest follower omega [rad/s]"
-    )
-    sweep_p.add_argument(
-        "--zeta-min", type=_positive(float), default=0.1, help="lowest follower zeta"
-    )
-    sweep_p.add_argument(
-        "--zeta-max", type=_positive(float), default=5.0, help="highest follower zeta"
-    )
-    sweep_p.add_argument("--n-omega", type=_positive(int), default=24, help="grid points in omega")
-    sweep_p.add_argument("--n-zeta", type=_positive(int), default=16, help="grid points in zeta")
-    sweep_p.add_argument(
-        "--chunk-size", type=_positive(int), default=256, help="gain sets per compiled call"
+        "--chunk-size",
+        type=_positive(int),
+        default=RUN_DEFAULTS["sweep.chunk_size"],
+        help="gain sets per compiled call",
     )
     sweep_p.set_defaults(run=_sweep)
     anim_p = add("animate", "write a GIF (and an MP4, with ffmpeg) of the arms moving")
@@ -944,6 +1147,16 @@ def build_parser() -> argparse.ArgumentParser:
     anim_p.add_argument("--fps", type=_positive(float), default=FPS, help="frames per second")
     anim_p.add_argument("--out", help="folder for the files (default RUN, or the current folder)")
     anim_p.set_defaults(run=_animate)
+    cfg_p = add("config", "write the paper's cell file, or check one")
+    what = cfg_p.add_mutually_exclusive_group(required=True)
+    what.add_argument(
+        "--paper", action="store_true", help="print the paper's cell as a commented TOML file"
+    )
+    what.add_argument("--check", metavar="TOML", help="read a cell file and print what it sets")
+    cfg_p.add_argument(
+        "--scheme", choices=SCHEMES, default="force_position", help="the scheme of --paper's cell"
+    )
+    cfg_p.set_defaults(run=_config)
     fig_p = add("figures", "regenerate every figure the README shows")
     fig_p.add_argument("--out", default="docs/figures", help="folder for the PNGs")
     fig_p.add_argument("--tune-steps", type=_positive(int), default=20, help="L-BFGS steps")
@@ -978,6 +1191,8 @@ def main(argv=None) -> int:
         print(f"dajax {args.command}: error: {err}", file=sys.stderr)
         return 1
     except Interrupted as stop:
+        if _watchdog is not None:
+            _watchdog.handled.set()
         print(_interrupted(args, stop.signum), file=sys.stderr)
         return 128 + stop.signum
     finally:
@@ -1013,9 +1228,17 @@ def console() -> None:
     # (only here, in the command's own process: main() also runs inside other programs,
     # a test or a notebook, which a watchdog must never exit)
     _watchdog = _Watchdog(line)
+    unraisable = sys.unraisablehook
+
+    def dropped(info):  # (the handler's exception, dropped in a GC callback: no traceback)
+        if not isinstance(info.exc_value, Interrupted):
+            unraisable(info)
+
+    sys.unraisablehook = dropped
     try:
         code = main()
     finally:
+        sys.unraisablehook = unraisable
         _watchdog.close()
         _watchdog = None
     if code in (128 + signal.SIGINT, 128 + signal.SIGTERM):

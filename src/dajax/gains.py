@@ -187,12 +187,17 @@ def implied_damping(gains: Gains, scheme: str = "force_position", K_pp=None) -> 
     return dict(leader_omega=w_b, leader_zeta=z_b, follower_omega=w_f, follower_zeta=z_f)
 
 
-def paper_gains(case: str, scheme: str = "force_position") -> Gains:
-    """The assumed preset for ``case`` in {"overdamped", "critical", "underdamped"}."""
+def paper_gains(case: str, scheme: str = "force_position", K_pp=None) -> Gains:
+    """The assumed preset for ``case`` in {"overdamped", "critical", "underdamped"}: its
+    (omega, zeta) pairs, for a cell of contact stiffness ``K_pp`` (N/m, N/m, N m/rad; default
+    the paper's, :func:`paper_system`), which sets the follower's gains in the position
+    schemes."""
     if case not in DAMPING_CASES:
         raise ValueError(
             f"unknown damping case {case!r}; valid cases are {', '.join(DAMPING_CASES)}"
         )
     check_scheme(scheme)
     omega_f = FORCE_OMEGA if scheme in FORCE_SCHEMES else POSITION_OMEGA
-    return Gains.from_damping(LEADER_PRESET, (omega_f, DAMPING_CASES[case]), scheme=scheme)
+    return Gains.from_damping(
+        LEADER_PRESET, (omega_f, DAMPING_CASES[case]), scheme=scheme, K_pp=K_pp
+    )
