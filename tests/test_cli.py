@@ -301,3 +301,38 @@ def test_simulate_says_whose_failure_a_divergence_is(tmp_path, run_cli):
     )
     cause = json.loads((tmp_path / "run" / "metrics.json").read_text())["custom"]
     assert "the integrator's failure, not the gains'" in cause["divergence_cause"]
+
+
+def test_tune_of_a_robust_cell_of_ones_own(tmp_path, run_cli):
+    """A cell that is not the paper's, with a [robust] table: the plants are sampled around
+    the cell's own system, the report is on them, and a resume rebuilds the run from its
+    config.json, not from the file (which has changed since)."""
+    cell = tmp_path / "cell.toml"
+    cell.write_text(
+        "[system]\nK_pp = [800.0, 800.0, 80.0]\n[system.payload]\nmass = 1.0\n"
+        '[scenario]\nhorizon = "50 ms"\nmotion_time = 0.05\n'
+        '[run]\nschemes = ["force_position"]\npresets = ["critical"]\noptimizer = "adam"\n'
+        'steps = 1\n[robust]\nplants = 2\nrisk = "worst"\n'
+    )
+    out = tmp_path / "run"
+    proc = run_cli("tune", "--config", cell, "--out", out, "--quiet", "--no-animation")
+    assert proc.returncode == 0, proc.stderr
+    assert "force_position-critical on 2 plants: mean cost" in proc.stdout
+    config = json.loads((out / "config.json").read_text())
+    assert config["robust"]["plants"] == 2 and config["robust"]["risk"] == "worst"
+    assert config["systems"]["force_position"]["K_pp"] == [800.0, 800.0, 80.0]
+    assert config["systems"]["force_position"]["payload"]["mass"] == 1.0
+    row = json.loads((out / "result_force_position-critical.json").read_text())
+    before, after = row["plants"]["before"], row["plants"]["after"]
+    assert len(before["cost"]) == len(after["cost"]) == 2
+    # The tuner's initial cost is the worst plant's cost of the preset (same plants, model).
+    assert row["initial_cost"] == pytest.approx(max(before["cost"]), rel=1e-9)
+    # The preset is the paper's (omega, zeta) for this cell's K_pp.
+    gains = dajax.paper_gains("critical", "force_position", K_pp=[800.0, 800.0, 80.0])
+    d = dajax.implied_damping(gains, "force_position")
+    np.testing.assert_allclose(d["follower_omega"], 50.0)
+    cell.write_text("[system.payload]\nmass = 5.0\n")  # (the resume must not read it)
+    (out / "result_force_position-critical.json").unlink()  # (re-tune from the checkpoint)
+    again = run_cli("tune", "--resume", out, "--quiet", "--no-animation")
+    assert again.returncode == 0, again.stderr
+    assert again.stdout.split("run folder")[0] == proc.stdout.split("run folder")[0]
