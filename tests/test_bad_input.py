@@ -388,6 +388,8 @@ SETUPS = {
         "cell.toml": '[run]\nschemes = ["force_position", "position_position"]\n'
     },
     "cell.toml: zeta range upside down": {"cell.toml": "[sweep]\nzeta_min = 2.0\nzeta_max = 1.0\n"},
+    "cell.toml: robust with lm": {"cell.toml": '[run]\noptimizer = "lm"\n[robust]\nplants = 4\n'},
+    "cell.toml: an array of tables": {"cell.toml": "[[run]]\nsteps = 2\n"},
     "cell.toml: an unreachable end": {"cell.toml": "[scenario]\nx_end = [3.6, 0.0, 0.0]\n"},
     "gains.json: no K_df": {
         "gains.json": '{"K_pb": [1, 1, 1], "K_db": [1, 1, 1], "K_pf": [1, 1, 1]}'
@@ -527,6 +529,8 @@ CLI = [
     ("--config: two schemes for simulate", "cell.toml: two schemes", "simulate --config cell.toml", r"dajax simulate: error: cell.toml line 2: run.schemes lists 2 schemes \(force_position, position_position\); dajax simulate runs one: choose it with --scheme"),
     ("--config: zeta range upside down", "cell.toml: zeta range upside down", "sweep --config cell.toml", r"dajax sweep: error: sweep.zeta_min = 2 \(cell.toml line 2\) is above sweep.zeta_max = 1 \(cell.toml line 3\)"),
     ("--config: an unreachable end pose", "cell.toml: an unreachable end", "simulate --config cell.toml", r"dajax simulate: error: the leader's end pose \(model\) \[3.533, 0.0, 0.0\] is out of reach \(\|cos q2\| = 3.59954 > 1\); object centre start \[1.346, 0.0, 0.0\], end \[3.6, 0.0, 0.0\]"),
+    ("--config: robust tuning with lm", "cell.toml: robust with lm", "tune --config cell.toml", r"dajax tune: error: cell.toml line 2: optimizer lm needs the objective's least-squares residuals, and a robust objective \(a risk measure over plants\) has none; use lbfgs or adam, or drop \[robust\]"),
+    ("--config: an array of tables", "cell.toml: an array of tables", "tune --config cell.toml", r"dajax tune: error: cell.toml line 1: \[\[run\]\] is an array of tables; a cell file has one of each table: write \[run\]"),
     ("--config with --resume", "none", "tune --resume run --config cell.toml", r"dajax tune: error: --resume run takes the run's settings from its config.json; drop --config"),
     ("config without --paper or --check", "none", "config", r"dajax config: error: one of the arguments --paper --check is required"),
     ("sweep --resume: no run", "none", "sweep --resume run", r"dajax sweep: error: --resume run: not a sweep run folder \(no config.json\)"),

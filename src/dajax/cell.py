@@ -329,8 +329,8 @@ def _key_lines(text: str) -> dict[str, int]:
     written one key per line (as the template is)."""
     lines, table = {}, ""
     for number, line in enumerate(text.splitlines(), 1):
-        header = re.match(r"\s*\[\s*([A-Za-z0-9_.\- ]+?)\s*\]", line)
-        if header and not line.lstrip().startswith("[["):
+        header = re.match(r"\s*\[\[?\s*([A-Za-z0-9_.\- ]+?)\s*\]", line)
+        if header:
             table = re.sub(r"\s+", "", header.group(1))
             lines.setdefault(table, number)
             continue
@@ -358,6 +358,11 @@ def _leaves(document: dict, path: Path, lines: dict, prefix: str = ""):
             yield from _leaves(value, path, lines, f"{name}.")
         else:
             where = f"{path} line {_line(lines, name)}"
+            if isinstance(value, list) and value and all(isinstance(v, dict) for v in value):
+                raise ValueError(
+                    f"{where}: [[{name}]] is an array of tables; a cell file has one of each "
+                    f"table: write [{name}]"
+                )
             if isinstance(value, dict):
                 close = difflib.get_close_matches(name, TABLES, n=1)
                 hint = f" (did you mean [{close[0]}]?)" if close else ""

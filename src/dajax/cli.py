@@ -401,6 +401,12 @@ def _said(cell, name: str) -> str:
 
 def _one_scheme(cell, command: str) -> str:
     """The one scheme ``simulate`` or ``sweep`` runs: the cell's, if it names one."""
+    if cell.robust:
+        print(
+            f"dajax {command}: note: the cell's [robust] table is for dajax tune; "
+            f"this {command} runs the cell itself",
+            file=sys.stderr,
+        )
     schemes = cell.get("run.schemes")
     if len(schemes) != 1:
         raise ValueError(
@@ -614,6 +620,12 @@ def _tune_config(args) -> tuple:
         folder, config = _resumed_config(args, "tune", _TUNE_SPEC)
         return folder, config, _recorded_cell(config, f"--resume {folder}")
     cell = _cell(args)
+    if cell.robust and cell.get("run.optimizer") == "lm":
+        raise ValueError(
+            f"{cell.where('run.optimizer')}: optimizer lm needs the objective's least-squares "
+            "residuals, and a robust objective (a risk measure over plants) has none; use "
+            "lbfgs or adam, or drop [robust]"
+        )
     schemes, scenario, weights = cell.get("run.schemes"), cell.scenario(), cell.weights()
     systems = {s: cell.system(s) for s in schemes}  # (a bad cell fails here, before a folder)
     folder = _new_run_folder(args, "tune")
