@@ -305,9 +305,11 @@ def read_cell(path) -> Cell:
     try:
         text = path.read_text()
     except FileNotFoundError:
-        raise ValueError(f"--config {path}: no such file") from None
+        raise ValueError(f"cell file {str(path)!r}: no such file") from None
+    except IsADirectoryError:
+        raise ValueError(f"cell file {str(path)!r}: a folder, not a file") from None
     except (OSError, UnicodeDecodeError) as err:
-        raise ValueError(f"--config {path}: cannot read it ({err})") from None
+        raise ValueError(f"cell file {str(path)!r}: cannot read it ({err})") from None
     try:
         document = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:

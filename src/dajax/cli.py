@@ -153,11 +153,12 @@ def _simulate(args) -> int:
     from .metrics import trajectory_metrics
     from .plot import damping_comparison_figure, save_figure, trajectory_figure
     from .runs import gains_record, versions, write_json
-    from .simulation import rollout
+    from .simulation import check_trajectory_memory, rollout
 
     cell = _cell(args)
     scheme = _one_scheme(cell, "simulate")
     scenario, system, weights = cell.scenario(), cell.system(scheme), cell.weights()
+    check_trajectory_memory(scenario)  # (before a run folder is made)
     key = jax.random.key(cell.get("run.seed"))
     if args.gains:
         cases = {"custom": _load_gains(args.gains, scheme, args.force)}
@@ -376,7 +377,8 @@ def _cell(args):
     flag the command has overriding it where given, and filling in where the file is silent."""
     from .cell import Cell, read_cell
 
-    cell = read_cell(args.config) if getattr(args, "config", None) else Cell({}, {})
+    given = getattr(args, "config", None) is not None
+    cell = read_cell(args.config) if given else Cell({}, {})
     values, origins = {}, {}
     for flag, (name, value) in _CELL_FLAGS.items():
         if not hasattr(args, flag[2:].replace("-", "_")):
@@ -384,7 +386,7 @@ def _cell(args):
         if flag in args.given or name not in cell.values:
             values[name] = value(args)
             origins[name] = flag if flag in args.given else f"{flag}'s default"
-    if not getattr(args, "config", None):
+    if not given:
         _check_move(args)  # (in the command line's own words)
     return cell.with_values(values, origins)
 
@@ -615,6 +617,7 @@ _SIMULATE_SPEC = {
 def _tune_config(args) -> tuple:
     """(folder, config, cell) of a new run, or of the run named by ``--resume``."""
     from .runs import versions, write_json
+    from .simulation import check_trajectory_memory
 
     if args.resume:
         folder, config = _resumed_config(args, "tune", _TUNE_SPEC)
@@ -628,6 +631,7 @@ def _tune_config(args) -> tuple:
         )
     schemes, scenario, weights = cell.get("run.schemes"), cell.scenario(), cell.weights()
     systems = {s: cell.system(s) for s in schemes}  # (a bad cell fails here, before a folder)
+    check_trajectory_memory(scenario)  # (its before/after rollouts keep trajectories)
     folder = _new_run_folder(args, "tune")
     config = {
         "command": "tune",
