@@ -310,23 +310,27 @@ def test_tune_of_a_robust_cell_of_ones_own(tmp_path, run_cli):
     cell = tmp_path / "cell.toml"
     cell.write_text(
         "[system]\nK_pp = [800.0, 800.0, 80.0]\n[system.payload]\nmass = 1.0\n"
-        '[scenario]\nhorizon = "50 ms"\nmotion_time = 0.05\n'
-        '[run]\nschemes = ["force_position"]\npresets = ["critical"]\noptimizer = "adam"\n'
-        'steps = 1\n[robust]\nplants = 2\nrisk = "worst"\n'
+        # (notebook 04's and tests/test_robust.py's quick problem, a 0.5 s move on 2 plants
+        # with L-BFGS and the mean: its compiled programs are reused)
+        '[scenario]\nhorizon = "500 ms"\nmotion_time = 0.5\n'
+        '[run]\nschemes = ["force_position"]\npresets = ["critical"]\noptimizer = "lbfgs"\n'
+        'steps = 1\n[robust]\nplants = 2\nrisk = "mean"\n'
     )
     out = tmp_path / "run"
     proc = run_cli("tune", "--config", cell, "--out", out, "--quiet", "--no-animation")
     assert proc.returncode == 0, proc.stderr
     assert "force_position-critical on 2 plants: mean cost" in proc.stdout
     config = json.loads((out / "config.json").read_text())
-    assert config["robust"]["plants"] == 2 and config["robust"]["risk"] == "worst"
+    assert config["robust"]["plants"] == 2 and config["robust"]["risk"] == "mean"
     assert config["systems"]["force_position"]["K_pp"] == [800.0, 800.0, 80.0]
     assert config["systems"]["force_position"]["payload"]["mass"] == 1.0
     row = json.loads((out / "result_force_position-critical.json").read_text())
     before, after = row["plants"]["before"], row["plants"]["after"]
     assert len(before["cost"]) == len(after["cost"]) == 2
-    # The tuner's initial cost is the worst plant's cost of the preset (same plants, model).
-    assert row["initial_cost"] == pytest.approx(max(before["cost"]), rel=1e-9)
+    # The tuner's initial cost is the plants' mean cost of the preset (same plants, model).
+    assert row["initial_cost"] == pytest.approx(np.mean(before["cost"]), rel=1e-9)
+    assert row["final_cost"] == pytest.approx(np.mean(after["cost"]), rel=1e-9)
+    assert row["final_cost"] < row["initial_cost"]
     # The preset is the paper's (omega, zeta) for this cell's K_pp.
     gains = dajax.paper_gains("critical", "force_position", K_pp=[800.0, 800.0, 80.0])
     d = dajax.implied_damping(gains, "force_position")
