@@ -340,3 +340,43 @@ def test_tune_of_a_robust_cell_of_ones_own(tmp_path, run_cli):
     again = run_cli("tune", "--resume", out, "--quiet", "--no-animation")
     assert again.returncode == 0, again.stderr
     assert again.stdout.split("run folder")[0] == proc.stdout.split("run folder")[0]
+
+
+@pytest.mark.parametrize(
+    "error",
+    [
+        MemoryError("Unable to allocate 74.5 GiB for an array"),
+        RuntimeError("RESOURCE_EXHAUSTED: Out of memory allocating 2400000000 bytes."),
+    ],
+)
+def test_running_out_of_memory_is_one_line(monkeypatch, run_cli, error):
+    """An allocation that fails inside a command (NumPy's or XLA's) ends it with status 1 and
+    one line that says so and what to ask for instead, not a traceback; other errors of the
+    same types still raise."""
+    import dajax.cli
+
+    parser = dajax.cli.build_parser
+    monkeypatch.setattr(dajax.cli, "build_parser", lambda: _with_run(parser(), _raise(error)))
+    proc = run_cli("simulate")
+    assert proc.returncode == 1
+    assert proc.stderr == (
+        f"dajax simulate: error: out of memory ({error}); ask for less at once: a smaller "
+        "sweep grid or --chunk-size, fewer robust plants, or a shorter horizon\n"
+    )
+    monkeypatch.setattr(
+        dajax.cli, "build_parser", lambda: _with_run(parser(), _raise(RuntimeError("other")))
+    )
+    with pytest.raises(RuntimeError, match="other"):
+        run_cli("simulate")
+
+
+def _with_run(parser, run):
+    parser._subparsers._group_actions[0].choices["simulate"].set_defaults(run=run)
+    return parser
+
+
+def _raise(error):
+    def run(args):
+        raise error
+
+    return run

@@ -401,6 +401,19 @@ def _said(cell, name: str) -> str:
     return f"{name} = {value:g} ({origin})"
 
 
+def _check_fits(need: float, what: str, hint: str) -> None:
+    """Refuse, before a run folder is made, work whose arrays alone (``need`` bytes, a lower
+    bound) exceed this machine's memory."""
+    from .simulation import _physical_memory
+
+    memory = _physical_memory()
+    if memory is not None and need > memory:
+        raise ValueError(
+            f"{what} needs at least {need / 2**30:.3g} GiB, more than this machine's "
+            f"{memory / 2**30:.3g} GiB; {hint}"
+        )
+
+
 def _one_scheme(cell, command: str) -> str:
     """The one scheme ``simulate`` or ``sweep`` runs: the cell's, if it names one."""
     if cell.robust:
@@ -632,6 +645,14 @@ def _tune_config(args) -> tuple:
     schemes, scenario, weights = cell.get("run.schemes"), cell.scenario(), cell.weights()
     systems = {s: cell.system(s) for s in schemes}  # (a bad cell fails here, before a folder)
     check_trajectory_memory(scenario)  # (its before/after rollouts keep trajectories)
+    if cell.robust:  # (reverse mode keeps each plant's 12 states at every step)
+        plants = cell.get("robust.plants")
+        _check_fits(
+            plants * (scenario.n_steps + 1) * 12 * 8.0,
+            f"robust tuning over {plants} plants ({cell.where('robust.plants')}) for "
+            f"{scenario.n_steps} steps",
+            "use fewer plants or a shorter horizon",
+        )
     folder = _new_run_folder(args, "tune")
     config = {
         "command": "tune",
@@ -881,6 +902,13 @@ def _sweep_config(args) -> tuple:
         if cell.get(f"sweep.{name}_min") > cell.get(f"sweep.{name}_max"):
             raise ValueError(f"{low} is above {high}")
     scenario, system = cell.scenario(), cell.system(scheme)  # (bad values fail before a folder)
+    n_sets = cell.get("sweep.n_omega") * cell.get("sweep.n_zeta")
+    _check_fits(  # (12 gains and the cost, 8 bytes each, per set)
+        n_sets * 13 * 8.0,
+        f"a sweep of {n_sets:.4g} gain sets ({_said(cell, 'sweep.n_omega')} by "
+        f"{_said(cell, 'sweep.n_zeta')})",
+        "use a coarser grid",
+    )
     folder = _new_run_folder(args, "sweep")
     grid = {
         name: np.geomspace(*(cell.get(f"sweep.{name}_{end}") for end in ("min", "max")), n)
@@ -1201,8 +1229,16 @@ def main(argv=None) -> int:
             jax.config.update("jax_enable_x64", True)
         return args.run(args)
     except ValueError as err:
+        if _out_of_memory(err):
+            print(_memory_line(args, err), file=sys.stderr)
+            return 1
         print(f"dajax {args.command}: error: {err}", file=sys.stderr)
         return 2
+    except (MemoryError, RuntimeError) as err:  # (NumPy's and XLA's allocation failures)
+        if not _out_of_memory(err):
+            raise
+        print(_memory_line(args, err), file=sys.stderr)
+        return 1
     except OSError as err:
         print(f"dajax {args.command}: error: {err}", file=sys.stderr)
         return 1
@@ -1214,6 +1250,21 @@ def main(argv=None) -> int:
     finally:
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
+
+
+def _out_of_memory(err: BaseException) -> bool:
+    """Whether ``err`` is an allocation failure (NumPy's MemoryError, XLA's
+    RESOURCE_EXHAUSTED)."""
+    return isinstance(err, MemoryError) or str(err).startswith("RESOURCE_EXHAUSTED")
+
+
+def _memory_line(args, err: BaseException) -> str:
+    """The one line of a command that ran out of memory."""
+    said = str(err).splitlines()[0] if str(err) else type(err).__name__
+    return (
+        f"dajax {args.command}: error: out of memory ({said}); ask for less at once: a "
+        "smaller sweep grid or --chunk-size, fewer robust plants, or a shorter horizon"
+    )
 
 
 def _interrupted(args, signum: int) -> str:
