@@ -207,6 +207,8 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
     assert not (tmp_path / "refused").exists()  # (refused before anything was written)
     proc = run_cli(*other, "--force", "--out", tmp_path / "forced", "--no-animation")
     assert proc.returncode == 0, proc.stderr
+    # (the soft cell of position_position is another system: a note says so)
+    assert "records gains tuned for another system or scenario" in proc.stderr
     # What simulate writes records its scheme too.
     written = json.loads((tmp_path / "forced" / "gains_custom.json").read_text())
     assert written["scheme"] == "position_position"
@@ -217,6 +219,9 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
     proc = run_cli(*args, "--out", tmp_path / "old")
     assert proc.returncode == 0, proc.stderr
     assert "does not say which scheme its gains are for" in proc.stderr
+    # Gains recorded for this very system and scenario run without a note.
+    proc = run_cli(*args[:2], path, *args[3:], "--out", tmp_path / "same")
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
 
 
 def test_a_run_that_cannot_write_its_folder_fails_before_computing(tmp_path, run_cli):

@@ -102,11 +102,13 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _load_gains(path, scheme: str, force: bool = False):
+def _load_gains(path, scheme: str, force: bool = False, cell_fingerprint: str | None = None):
     """Gains from a JSON file written by ``dajax tune`` or ``simulate`` (``Gains.to_dict``
     layout, plus the record of :func:`dajax.runs.gains_record`), for ``scheme``: gains
     recorded for another scheme are refused unless ``force``; a file without the record (an
-    older one) is used with a one-line notice on stderr."""
+    older one) is used with a one-line notice on stderr, and so are gains recorded for
+    another system or scenario than ``cell_fingerprint``'s (running them there is a fair
+    question to ask, but the user should know)."""
     from .gains import Gains
 
     data = _read_gains_file(path)
@@ -126,6 +128,13 @@ def _load_gains(path, scheme: str, force: bool = False):
             f"--gains {path}: these gains are for {recorded}, and this run is {scheme} (the "
             f"follower's gains mean other things in other schemes); use --scheme {recorded}, "
             "or --force to run them anyway"
+        )
+    own = data.get("fingerprint")
+    if recorded is not None and cell_fingerprint is not None and own != cell_fingerprint:
+        print(
+            f"dajax: note: {path} records gains tuned for another system or scenario than "
+            "this run's (its fingerprint differs); running them on this one",
+            file=sys.stderr,
         )
     return gains
 
@@ -152,7 +161,7 @@ def _simulate(args) -> int:
     from .metrics import UNITS as METRIC_UNITS
     from .metrics import trajectory_metrics
     from .plot import damping_comparison_figure, save_figure, trajectory_figure
-    from .runs import gains_record, versions, write_json
+    from .runs import fingerprint, gains_record, versions, write_json
     from .simulation import check_trajectory_memory, rollout
 
     cell = _cell(args)
@@ -161,7 +170,8 @@ def _simulate(args) -> int:
     check_trajectory_memory(scenario)  # (before a run folder is made)
     key = jax.random.key(cell.get("run.seed"))
     if args.gains:
-        cases = {"custom": _load_gains(args.gains, scheme, args.force)}
+        own = fingerprint(system, scenario)
+        cases = {"custom": _load_gains(args.gains, scheme, args.force, own)}
     else:
         cases = {c: paper_gains(c, scheme, system.K_pp) for c in cell.get("run.presets")}
     folder = _new_run_folder(args, "simulate")
