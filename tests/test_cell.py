@@ -107,6 +107,10 @@ def test_units_convert_and_every_table_reaches_its_object(tmp_path):
     np.testing.assert_allclose(soft.system("force_position").K_pp, [1000.0, 1000.0, 100.0])
     # An empty [robust] table asks for robust tuning with the defaults.
     assert read_cell(_write(tmp_path, "[robust]\n")).robust
+    # A byte-order mark (some editors write one) is not part of the TOML.
+    bom = tmp_path / "bom.toml"
+    bom.write_bytes(b"\xef\xbb\xbf[scenario]\nhorizon = 0.1\n")
+    assert read_cell(bom).values == {"scenario.horizon": 0.1}
 
 
 def _write(folder: Path, text: str) -> Path:

@@ -12,24 +12,19 @@ import dajax
 
 
 def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
-    proc = run_cli(
-        "simulate",
-        "--case",
-        "critical",
-        "--horizon",
-        "0.3",
-        "--motion-time",
-        "0.3",
-        "--out",
-        str(tmp_path),
-    )
+    # (every preset, as `dajax simulate` runs them: one compiled rollout, three gain sets)
+    proc = run_cli("simulate", "--horizon", "0.3", "--motion-time", "0.3", "--out", tmp_path)
     assert proc.returncode == 0, proc.stderr
-    assert "[critical]" in proc.stdout and "tracking_rms" in proc.stdout
-    assert (tmp_path / "trajectory_critical.png").stat().st_size > 1000
+    for case in ("overdamped", "critical", "underdamped"):
+        assert f"[{case}]" in proc.stdout
+        assert (tmp_path / f"trajectory_{case}.png").stat().st_size > 1000
+    assert proc.stdout.count("tracking_rms") == 3
     assert (tmp_path / "animation.gif").read_bytes()[:6] == b"GIF89a"  # (tests/test_animate.py)
     assert json.loads((tmp_path / "metrics.json").read_text())["critical"]["diverged"] is False
     # summary.json, as every run folder has: the case's cost (default weights) and metrics.
-    (row,) = json.loads((tmp_path / "summary.json").read_text())
+    rows = json.loads((tmp_path / "summary.json").read_text())
+    assert [r["run"] for r in rows] == ["overdamped", "critical", "underdamped"]
+    row = rows[1]
     scenario = dajax.paper_scenario(horizon=0.3, motion_time=0.3)
     tr = dajax.rollout(
         dajax.paper_system(), dajax.paper_gains("critical"), scenario, "force_position"

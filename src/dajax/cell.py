@@ -303,7 +303,7 @@ def read_cell(path) -> Cell:
     key and its line for anything it cannot use."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8-sig")  # (a byte-order mark, as some editors write)
     except FileNotFoundError:
         raise ValueError(f"cell file {str(path)!r}: no such file") from None
     except IsADirectoryError:

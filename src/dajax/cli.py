@@ -184,9 +184,9 @@ def _simulate(args) -> int:
         tr = trajectories[case] = rollout(system, gains, scenario, scheme, key=key)
         m = metrics[case] = trajectory_metrics(tr, scenario.w_d)
         print(f"\n[{case}]")
-        for key, value in m.items():
+        for name, value in m.items():
             shown = f"{value:.6g}" if isinstance(value, float) else str(value)
-            print(f"  {key:<19} {shown} {METRIC_UNITS.get(key, '')}")
+            print(f"  {name:<19} {shown} {METRIC_UNITS.get(name, '')}")
         if m["diverged"]:  # (whose failure: the gains' or the integrator's)
             report = pole_report(system, gains, scenario, scheme)
             m["divergence_cause"] = divergence_verdict(report, scenario.dt)
