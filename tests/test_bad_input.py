@@ -388,7 +388,9 @@ SETUPS = {
         "cell.toml": '[run]\nschemes = ["force_position", "position_position"]\n'
     },
     "cell.toml: zeta range upside down": {"cell.toml": "[sweep]\nzeta_min = 2.0\nzeta_max = 1.0\n"},
-    "cell.toml: robust with lm": {"cell.toml": '[run]\noptimizer = "lm"\n[robust]\nplants = 4\n'},
+    "cell.toml: robust with lm": {
+        "cell.toml": '[run]\noptimizer = "lm"\n[robust]\nplants = 4\nrisk = "cvar"\n'
+    },
     "cell.toml: a horizon of 1e9 s": {"cell.toml": "[scenario]\nhorizon = 1e9\n"},
     "cell.toml: 1e8 plants": {"cell.toml": "[robust]\nplants = 100000000\n"},
     "cell.toml: not text": {"cell.toml": b"\x80\x81"},
@@ -532,7 +534,7 @@ CLI = [
     ("--config: two schemes for simulate", "cell.toml: two schemes", "simulate --config cell.toml", r"dajax simulate: error: cell.toml line 2: run.schemes lists 2 schemes \(force_position, position_position\); dajax simulate runs one: choose it with --scheme"),
     ("--config: zeta range upside down", "cell.toml: zeta range upside down", "sweep --config cell.toml", r"dajax sweep: error: sweep.zeta_min = 2 \(cell.toml line 2\) is above sweep.zeta_max = 1 \(cell.toml line 3\)"),
     ("--config: an unreachable end pose", "cell.toml: an unreachable end", "simulate --config cell.toml", r"dajax simulate: error: the leader's end pose \(model\) \[3.533, 0.0, 0.0\] is out of reach \(\|cos q2\| = 3.59954 > 1\); object centre start \[1.346, 0.0, 0.0\], end \[3.6, 0.0, 0.0\]"),
-    ("--config: robust tuning with lm", "cell.toml: robust with lm", "tune --config cell.toml", r"dajax tune: error: cell.toml line 2: optimizer lm needs the objective's least-squares residuals, and a robust objective \(a risk measure over plants\) has none; use lbfgs or adam, or drop \[robust\]"),
+    ("--config: robust CVaR tuning with lm", "cell.toml: robust with lm", "tune --config cell.toml", r"dajax tune: error: cell.toml line 2: optimizer lm needs a sum of squares, and the cvar risk over plants \(cell.toml line 5\) is not one; use risk = \"mean\", or the lbfgs or adam optimizer"),
     ("--config: an array of tables", "cell.toml: an array of tables", "tune --config cell.toml", r"dajax tune: error: cell.toml line 1: \[\[run\]\] is an array of tables; a cell file has one of each table: write \[run\]"),
     ("--config ''", "none", "simulate --config=", r"dajax simulate: error: cell file '.': a folder, not a file"),
     ("config --check: not text", "cell.toml: not text", "config --check cell.toml", r"dajax config: error: cell file 'cell.toml': cannot read it \('utf-8' codec can't decode"),

@@ -115,6 +115,13 @@ def test_robust_objective_gradient_is_that_of_the_risk_over_per_plant_objectives
         np.testing.assert_allclose(value, value_ref, rtol=1e-12, err_msg=risk)
         for a, b in zip(jax.tree.leaves(grad), jax.tree.leaves(grad_ref)):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=0, err_msg=risk)
+    # For the mean, the residuals are a sum of squares equal to the risk (for LM); the
+    # other risk measures are not sums of squares and say so.
+    residuals = jax.jit(robust["mean"].residuals)(gains)
+    assert residuals.shape[0] % 3 == 0
+    np.testing.assert_allclose(jnp.sum(residuals**2), both["mean"][0], rtol=1e-12)
+    with pytest.raises(ValueError, match="'worst' risk measure is not one"):
+        robust["worst"].residuals(gains)
     with pytest.raises(ValueError, match="one key per plant"):
         dajax.robust_objective(
             plants, scenario, "force_position", keys=jax.random.split(jax.random.key(0), 2)

@@ -646,11 +646,11 @@ def _tune_config(args) -> tuple:
         folder, config = _resumed_config(args, "tune", _TUNE_SPEC)
         return folder, config, _recorded_cell(config, f"--resume {folder}")
     cell = _cell(args)
-    if cell.robust and cell.get("run.optimizer") == "lm":
+    if cell.robust and cell.get("run.optimizer") == "lm" and cell.get("robust.risk") != "mean":
         raise ValueError(
-            f"{cell.where('run.optimizer')}: optimizer lm needs the objective's least-squares "
-            "residuals, and a robust objective (a risk measure over plants) has none; use "
-            "lbfgs or adam, or drop [robust]"
+            f"{cell.where('run.optimizer')}: optimizer lm needs a sum of squares, and the "
+            f"{cell.get('robust.risk')} risk over plants ({cell.where('robust.risk')}) is not "
+            'one; use risk = "mean", or the lbfgs or adam optimizer'
         )
     schemes, scenario, weights = cell.get("run.schemes"), cell.scenario(), cell.weights()
     systems = {s: cell.system(s) for s in schemes}  # (a bad cell fails here, before a folder)

@@ -137,11 +137,27 @@ class RobustObjective:
     risk: str = "mean"
     alpha: float = 0.9
 
-    def evaluate(self, gains: Gains) -> Evaluation:
+    def _per_plant(self, method: str, gains: Gains):
+        """``method`` of the per-plant objective, vmapped over the plants (and keys); the
+        scenario, model and weights are shared."""
         o = self.per_plant
-        # vmap over the plants (and keys); scenario, model and weights are shared.
         axes = Objective(0, None, None, None, None if o.key is None else 0, *_statics(o))
-        return jax.vmap(lambda obj: obj.evaluate(gains), in_axes=(axes,))(o)
+        return jax.vmap(lambda obj: getattr(obj, method)(gains), in_axes=(axes,))(o)
+
+    def evaluate(self, gains: Gains) -> Evaluation:
+        return self._per_plant("evaluate", gains)
+
+    def residuals(self, gains: Gains) -> jax.Array:
+        """For the mean risk, the residuals (n m,) whose sum of squares is the mean cost: each
+        plant's, divided by sqrt(n), stacked (for ``tune(..., optimizer="lm")``). The CVaR and
+        the worst case are not sums of squares: ``ValueError``."""
+        if self.risk != "mean":
+            raise ValueError(
+                f'optimizer="lm" needs a sum of squares, and the {self.risk!r} risk measure is '
+                'not one; use risk="mean", or the lbfgs or adam optimizer'
+            )
+        r = self._per_plant("residuals", gains)
+        return jnp.ravel(r) / jnp.sqrt(jnp.asarray(r.shape[0], r.dtype))
 
     def __call__(self, gains: Gains):
         e = self.evaluate(gains)
