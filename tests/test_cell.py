@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.cell import FIELDS, TABLES, paper_cell_toml, read_cell
+from dajax.cell import FIELDS, RUN_DEFAULTS, TABLES, paper_cell_toml, read_cell
 
 EXAMPLE = Path(__file__).parents[1] / "docs" / "cells" / "heavy_payload.toml"
 
@@ -24,17 +24,23 @@ def _same(a, b) -> bool:
     return jax.tree.structure(a) == jax.tree.structure(b) and same_values
 
 
-@pytest.mark.parametrize("scheme", ["force_position", "position_position"])
+@pytest.mark.parametrize("scheme", [None, "force_position", "position_position"])
 def test_the_paper_template_reads_back_as_the_paper(tmp_path, scheme):
     path = tmp_path / "cell.toml"
     path.write_text(paper_cell_toml(scheme))
     cell = read_cell(path)
-    assert _same(cell.system(scheme), dajax.paper_system(scheme))
+    # Without a scheme, K_pp and the schemes are left to each scheme, as without a file.
+    for each in [scheme] if scheme else ["force_position", "position_position"]:
+        assert _same(cell.system(each), dajax.paper_system(each))
     assert _same(cell.scenario(), dajax.paper_scenario())
     assert cell.weights() == dajax.CostWeights()
-    assert cell.get("run.schemes") == [scheme] and not cell.robust
-    # Every key but [robust]'s (commented out) is set, each on its own line, with a comment.
-    assert set(cell.values) == {n for n in FIELDS if not n.startswith("robust.")}
+    assert cell.get("run.schemes") == ([scheme] if scheme else RUN_DEFAULTS["run.schemes"])
+    assert not cell.robust
+    # Every key is on its own line, with a comment; [robust]'s are commented out, and so,
+    # without a scheme, are K_pp and run.schemes.
+    off = {n for n in FIELDS if n.startswith("robust.")}
+    off |= set() if scheme else {"system.K_pp", "run.schemes"}
+    assert set(cell.values) == set(FIELDS) - off
     named = _keyed_lines(path.read_text())
     assert sorted(named) == sorted(FIELDS)  # (each key once)
     for line in named.values():

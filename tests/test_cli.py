@@ -99,7 +99,7 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
     # The paper's cell with tests/test_interruption.py's settings (its compiled step is
     # reused), from a cell file written by `dajax config --paper`, in units of its own, and
     # a flag that overrides the file.
-    template = run_cli("config", "--paper")
+    template = run_cli("config", "--paper", "--scheme", "force_position")
     assert template.returncode == 0, template.stderr
     text = template.stdout.replace("horizon = 3.0 ", 'horizon = "100 ms"')
     text = text.replace("motion_time = 2.0 ", "motion_time = 0.1")
@@ -203,7 +203,7 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
     proc = run_cli(*other, "--force", "--out", tmp_path / "forced", "--no-animation")
     assert proc.returncode == 0, proc.stderr
     # (the soft cell of position_position is another system: a note says so)
-    assert "records gains tuned for another system or scenario" in proc.stderr
+    assert "records gains for another system or scenario" in proc.stderr
     # What simulate writes records its scheme too.
     written = json.loads((tmp_path / "forced" / "gains_custom.json").read_text())
     assert written["scheme"] == "position_position"

@@ -42,6 +42,10 @@ UNITS = {
     "1": {},  # dimensionless: plain numbers only
 }
 
+#: The largest integer a cell file's integer keys take (steps, counts, seeds, periods): one
+#: that every JAX integer type, and a 32-bit PRNG seed, holds.
+MAX_INT = 2**31 - 1
+
 #: What a field must be: (test, how to say it).
 _RULES = {
     "positive": (lambda v: math.isfinite(v) and v > 0, "> 0"),
@@ -207,7 +211,8 @@ class Cell:
 
     def where(self, name: str) -> str:
         """Where ``name``'s value came from (its line, or its flag)."""
-        return self.origins.get(name, "the paper's value")
+        paper = name.startswith(("system.", "scenario.", "cost."))
+        return self.origins.get(name, "the paper's value" if paper else "the default")
 
     def get(self, name: str, default=None):
         """The value of ``name``; else ``default``, else :data:`RUN_DEFAULTS`'s."""
@@ -404,8 +409,10 @@ def _checked(name: str, value, where: str):
         return value
     if rule in ("int>=0", "int>0"):
         low = 0 if rule == "int>=0" else 1
-        if isinstance(value, bool) or not isinstance(value, int) or value < low:
-            raise ValueError(f"{where}: {name} must be an integer >= {low}, got {value!r}")
+        if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= MAX_INT:
+            raise ValueError(
+                f"{where}: {name} must be an integer from {low} to {MAX_INT}, got {value!r}"
+            )
         return value
     units = field.units
     if len(units) == 1:
@@ -429,6 +436,8 @@ def _number(name: str, value, unit: str, rule: str, where: str) -> float:
     the same kind), checked against ``rule``."""
     test, said = _RULES[rule]
     shown_unit = "" if unit == "1" else f" [{unit}]"
+    if isinstance(value, str) and unit == "1":
+        raise ValueError(f"{where}: {name} is dimensionless: give a plain number, got {value!r}")
     if isinstance(value, str):
         match = re.fullmatch(r"\s*([-+]?(?:[0-9.]+(?:[eE][-+]?[0-9]+)?|inf))\s*(.*?)\s*", value)
         units = UNITS[unit]
@@ -438,10 +447,6 @@ def _number(name: str, value, unit: str, rule: str, where: str) -> float:
                 f"got {value!r}"
             )
         given = re.sub(r"\s+", " ", match.group(2))
-        if not units:
-            raise ValueError(
-                f"{where}: {name} is dimensionless: give a plain number, got {value!r}"
-            )
         if given not in units:
             raise ValueError(
                 f"{where}: {name} is in {unit}; {given!r} is not a unit of that kind "
@@ -452,7 +457,12 @@ def _number(name: str, value, unit: str, rule: str, where: str) -> float:
         except ValueError:
             raise ValueError(f"{where}: {name}: {value!r} is not a number") from None
     elif isinstance(value, int | float) and not isinstance(value, bool):
-        number = float(value)
+        try:
+            number = float(value)
+        except OverflowError:  # (TOML integers have no bound in tomllib)
+            raise ValueError(
+                f"{where}: {name} is too large, got an integer of {len(str(value))} digits"
+            ) from None
     else:
         raise ValueError(f"{where}: {name} must be a number{shown_unit}, got {value!r}")
     if not test(number):
@@ -460,22 +470,32 @@ def _number(name: str, value, unit: str, rule: str, where: str) -> float:
     return number
 
 
-def paper_cell_toml(scheme: str = "force_position") -> str:
-    """The paper's cell for ``scheme`` as a commented TOML template: every field, one line
-    each, with its unit and meaning; the ``[robust]`` table commented out."""
+#: The keys whose paper value depends on the scheme: a template for no one scheme leaves
+#: them out (commented), so that each command uses them as without a file.
+_PER_SCHEME = ("system.K_pp", "run.schemes")
+
+
+def paper_cell_toml(scheme: str | None = None) -> str:
+    """The paper's cell as a commented TOML template: every field, one line each, with its
+    unit and meaning; the ``[robust]`` table commented out. With ``scheme=None``, ``K_pp``
+    and ``run.schemes`` are commented out too (absent, each command does as without a file:
+    the stiff sensor in the force schemes, the soft material in the position ones); with a
+    scheme, they are that scheme's."""
     from .costs import CostWeights
     from .scenario import paper_scenario
     from .system import check_scheme, paper_system
 
-    check_scheme(scheme)
-    objects = {"system": paper_system(scheme), "scenario": paper_scenario(), "cost": CostWeights()}
-    defaults = {**RUN_DEFAULTS, "run.schemes": [scheme]}
+    shown = "force_position" if scheme is None else check_scheme(scheme)
+    objects = {"system": paper_system(shown), "scenario": paper_scenario(), "cost": CostWeights()}
+    defaults = {**RUN_DEFAULTS, "run.schemes": [shown]}
+    what = "every scheme" if scheme is None else f"the {scheme} scheme"
     out = [
         "# A dajax cell file: the paper's cell (Table 1, with the assumptions of docs/model.md)",
-        f"# for the {scheme} scheme. Every key is optional: a missing one keeps the paper's",
-        "# value. Numbers are in the unit the comment gives; a string in another unit of the",
-        '# same kind is converted (dt = "0.5 ms", x_end = ["1.8 m", "0 m", "5 deg"]).',
-        "# Use: dajax tune --config cell.toml (a flag given on the command line overrides it).",
+        f"# for {what}. Every key is optional: a missing one keeps the paper's value (the",
+        "# default, for [run] and [sweep]). Numbers are in the unit the comment gives; a string",
+        '# in another unit of the same kind is converted (dt = "0.5 ms", x_end = ["1.8 m",',
+        '# "0 m", "5 deg"]). Use: dajax tune --config cell.toml (a flag given on the command line',
+        "# overrides the file).",
     ]
     table = None
     for name, field in FIELDS.items():
@@ -496,8 +516,15 @@ def paper_cell_toml(scheme: str = "force_position") -> str:
                 obj = getattr(obj, part)
             value = obj
         unit = "" if field.units is None or field.units == ("1",) else _unit_text(field.units)
+        comment = field.comment
+        off = robust or (scheme is None and name in _PER_SCHEME)
+        if scheme is None and name in _PER_SCHEME:
+            comment = {
+                "system.K_pp": "contact stiffness; absent: the paper's, x 10 in the force schemes",
+                "run.schemes": "absent: tune both, simulate and sweep force_position",
+            }[name]
         line = f"{key} = {_toml_value(value)}"
-        out.append(f"{'# ' if robust else ''}{line:<44} # {unit}{field.comment}")
+        out.append(f"{'# ' if off else ''}{line:<44} # {unit}{comment}")
     return "\n".join(out) + "\n"
 
 

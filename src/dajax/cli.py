@@ -132,7 +132,7 @@ def _load_gains(path, scheme: str, force: bool = False, cell_fingerprint: str | 
     own = data.get("fingerprint")
     if recorded is not None and cell_fingerprint is not None and own != cell_fingerprint:
         print(
-            f"dajax: note: {path} records gains tuned for another system or scenario than "
+            f"dajax: note: {path} records gains for another system or scenario than "
             "this run's (its fingerprint differs); running them on this one",
             file=sys.stderr,
         )
@@ -162,12 +162,13 @@ def _simulate(args) -> int:
     from .metrics import trajectory_metrics
     from .plot import damping_comparison_figure, save_figure, trajectory_figure
     from .runs import fingerprint, gains_record, versions, write_json
-    from .simulation import check_trajectory_memory, rollout
+    from .simulation import rollout
 
     cell = _cell(args)
+    _check_cell(cell, "simulate")  # (a bad cell fails here, before a folder)
+    _robust_note(cell, "simulate")
     scheme = _one_scheme(cell, "simulate")
     scenario, system, weights = cell.scenario(), cell.system(scheme), cell.weights()
-    check_trajectory_memory(scenario)  # (before a run folder is made)
     key = jax.random.key(cell.get("run.seed"))
     if args.gains:
         own = fingerprint(system, scenario)
@@ -235,10 +236,10 @@ def _config(args) -> int:
         sys.stdout.write(paper_cell_toml(args.scheme))
         return 0
     cell = read_cell(args.check)
-    for scheme in cell.get("run.schemes"):  # (builds every object: cross-field errors too)
-        cell.system(scheme)
-    cell.scenario(), cell.weights()
-    print(f"{args.check}: a valid cell file; it sets (SI units):")
+    # (what each command would refuse before its run folder, for every scheme it lists)
+    for command in ("tune", "sweep"):
+        _check_cell(cell, command, cell.get("run.schemes"))
+    print(f"{args.check}: a valid cell file for tune, sweep and simulate; it sets (SI units):")
     for name, value in cell.values.items():
         print(f"  {name} = {value}   ({cell.where(name)})")
     return 0
@@ -411,6 +412,54 @@ def _said(cell, name: str) -> str:
     return f"{name} = {value:g} ({origin})"
 
 
+def _check_cell(cell, command: str, schemes=None) -> None:
+    """What a cell must pass for ``command`` ("simulate", "tune" or "sweep") before a run
+    folder is made, beyond its keys' own checks: its objects build, and its start and end
+    poses are in reach for each scheme it runs; for tune, robust LM needs the mean risk and
+    the work must fit in memory; for sweep, the grid's ranges are the right way up and fit."""
+    from .simulation import check_start, check_trajectory_memory
+
+    if schemes is None:
+        schemes = cell.get("run.schemes") if command == "tune" else [_one_scheme(cell, command)]
+    scenario, _ = cell.scenario(), cell.weights()
+    for scheme in schemes:
+        try:
+            check_start(cell.system(scheme), scenario)
+        except ValueError as err:
+            name = "scenario.x_end" if "end pose" in str(err) else "scenario.x_start"
+            raise ValueError(
+                f"{cell.where(name)}: {err}" if name in cell.values else str(err)
+            ) from None
+    if command in ("simulate", "tune"):  # (they keep trajectories)
+        check_trajectory_memory(scenario)
+    if command == "tune" and cell.robust:
+        if cell.get("run.optimizer") == "lm" and cell.get("robust.risk") != "mean":
+            raise ValueError(
+                f"{cell.where('run.optimizer')}: optimizer lm needs a sum of squares, and the "
+                f"{cell.get('robust.risk')} risk over plants ({cell.where('robust.risk')}) is "
+                'not one; use risk = "mean", or the lbfgs or adam optimizer'
+            )
+        plants = cell.get("robust.plants")
+        _check_fits(  # (reverse mode keeps each plant's 12 states at every step)
+            plants * (scenario.n_steps + 1) * 12 * 8.0,
+            f"robust tuning over {plants} plants ({cell.where('robust.plants')}) for "
+            f"{scenario.n_steps} steps",
+            "use fewer plants or a shorter horizon",
+        )
+    if command == "sweep":
+        for name in ("omega", "zeta"):
+            low, high = (_said(cell, f"sweep.{name}_{end}") for end in ("min", "max"))
+            if cell.get(f"sweep.{name}_min") > cell.get(f"sweep.{name}_max"):
+                raise ValueError(f"{low} is above {high}")
+        n_sets = cell.get("sweep.n_omega") * cell.get("sweep.n_zeta")
+        _check_fits(  # (12 gains and the cost, 8 bytes each, per set)
+            n_sets * 13 * 8.0,
+            f"a sweep of {n_sets:.4g} gain sets ({_said(cell, 'sweep.n_omega')} by "
+            f"{_said(cell, 'sweep.n_zeta')})",
+            "use a coarser grid",
+        )
+
+
 def _check_fits(need: float, what: str, hint: str) -> None:
     """Refuse, before a run folder is made, work whose arrays alone (``need`` bytes, a lower
     bound) exceed this machine's memory."""
@@ -424,14 +473,18 @@ def _check_fits(need: float, what: str, hint: str) -> None:
         )
 
 
-def _one_scheme(cell, command: str) -> str:
-    """The one scheme ``simulate`` or ``sweep`` runs: the cell's, if it names one."""
+def _robust_note(cell, command: str) -> None:
+    """Say that ``simulate`` and ``sweep`` run the cell itself, not its [robust] plants."""
     if cell.robust:
         print(
             f"dajax {command}: note: the cell's [robust] table is for dajax tune; "
             f"this {command} runs the cell itself",
             file=sys.stderr,
         )
+
+
+def _one_scheme(cell, command: str) -> str:
+    """The one scheme ``simulate`` or ``sweep`` runs: the cell's, if it names one."""
     schemes = cell.get("run.schemes")
     if len(schemes) != 1:
         raise ValueError(
@@ -640,29 +693,14 @@ _SIMULATE_SPEC = {
 def _tune_config(args) -> tuple:
     """(folder, config, cell) of a new run, or of the run named by ``--resume``."""
     from .runs import versions, write_json
-    from .simulation import check_trajectory_memory
 
     if args.resume:
         folder, config = _resumed_config(args, "tune", _TUNE_SPEC)
         return folder, config, _recorded_cell(config, f"--resume {folder}")
     cell = _cell(args)
-    if cell.robust and cell.get("run.optimizer") == "lm" and cell.get("robust.risk") != "mean":
-        raise ValueError(
-            f"{cell.where('run.optimizer')}: optimizer lm needs a sum of squares, and the "
-            f"{cell.get('robust.risk')} risk over plants ({cell.where('robust.risk')}) is not "
-            'one; use risk = "mean", or the lbfgs or adam optimizer'
-        )
+    _check_cell(cell, "tune")  # (a bad cell fails here, before a folder)
     schemes, scenario, weights = cell.get("run.schemes"), cell.scenario(), cell.weights()
-    systems = {s: cell.system(s) for s in schemes}  # (a bad cell fails here, before a folder)
-    check_trajectory_memory(scenario)  # (its before/after rollouts keep trajectories)
-    if cell.robust:  # (reverse mode keeps each plant's 12 states at every step)
-        plants = cell.get("robust.plants")
-        _check_fits(
-            plants * (scenario.n_steps + 1) * 12 * 8.0,
-            f"robust tuning over {plants} plants ({cell.where('robust.plants')}) for "
-            f"{scenario.n_steps} steps",
-            "use fewer plants or a shorter horizon",
-        )
+    systems = {s: cell.system(s) for s in schemes}
     folder = _new_run_folder(args, "tune")
     config = {
         "command": "tune",
@@ -906,19 +944,10 @@ def _sweep_config(args) -> tuple:
         folder, config = _resumed_config(args, "sweep", spec)
         return folder, config, _recorded_cell(config, f"--resume {folder}")
     cell = _cell(args)
+    _check_cell(cell, "sweep")  # (a bad cell fails here, before a folder)
+    _robust_note(cell, "sweep")
     scheme = _one_scheme(cell, "sweep")
-    for name in ("omega", "zeta"):
-        low, high = (_said(cell, f"sweep.{name}_{end}") for end in ("min", "max"))
-        if cell.get(f"sweep.{name}_min") > cell.get(f"sweep.{name}_max"):
-            raise ValueError(f"{low} is above {high}")
-    scenario, system = cell.scenario(), cell.system(scheme)  # (bad values fail before a folder)
-    n_sets = cell.get("sweep.n_omega") * cell.get("sweep.n_zeta")
-    _check_fits(  # (12 gains and the cost, 8 bytes each, per set)
-        n_sets * 13 * 8.0,
-        f"a sweep of {n_sets:.4g} gain sets ({_said(cell, 'sweep.n_omega')} by "
-        f"{_said(cell, 'sweep.n_zeta')})",
-        "use a coarser grid",
-    )
+    scenario, system = cell.scenario(), cell.system(scheme)
     folder = _new_run_folder(args, "sweep")
     grid = {
         name: np.geomspace(*(cell.get(f"sweep.{name}_{end}") for end in ("min", "max")), n)
@@ -1208,7 +1237,10 @@ def build_parser() -> argparse.ArgumentParser:
     )
     what.add_argument("--check", metavar="TOML", help="read a cell file and print what it sets")
     cfg_p.add_argument(
-        "--scheme", choices=SCHEMES, default="force_position", help="the scheme of --paper's cell"
+        "--scheme",
+        choices=SCHEMES,
+        help="write K_pp and run.schemes of this scheme (default: neither, so that each "
+        "command uses the paper's for its schemes)",
     )
     cfg_p.set_defaults(run=_config)
     fig_p = add("figures", "regenerate every figure the README shows")
@@ -1249,6 +1281,9 @@ def main(argv=None) -> int:
             raise
         print(_memory_line(args, err), file=sys.stderr)
         return 1
+    except BrokenPipeError:  # (stdout closed early, as by `| head`: nothing left to say)
+        sys.stdout = open(os.devnull, "w")  # (so that the interpreter's flush at exit is quiet)
+        return 0
     except OSError as err:
         print(f"dajax {args.command}: error: {err}", file=sys.stderr)
         return 1
