@@ -547,6 +547,7 @@ CLI = [
     ("--config: a horizon of 1e400", "cell.toml: a horizon of 1e400", "config --check cell.toml", r"dajax config: error: cell.toml line 2: scenario.horizon is too large, got an integer of 401 digits"),
     ("--config: a seed of 2**63", "cell.toml: a seed of 2**63", "simulate --config cell.toml", r"dajax simulate: error: cell.toml line 2: run.seed must be an integer from 0 to 2147483647, got 9223372036854775808"),
     ("config --check: a zeta range upside down", "cell.toml: zeta range upside down", "config --check cell.toml", r"dajax config: error: sweep.zeta_min = 2 \(cell.toml line 2\) is above sweep.zeta_max = 1 \(cell.toml line 3\)"),
+    ("config --check with --scheme", "cell.toml: a short horizon", "config --check cell.toml --scheme position_position", r"dajax config: error: --scheme goes with --paper; --check checks the file's own schemes"),
     ("--config with --resume", "none", "tune --resume run --config cell.toml", r"dajax tune: error: --resume run takes the run's settings from its config.json; drop --config"),
     ("config without --paper or --check", "none", "config", r"dajax config: error: one of the arguments --paper --check is required"),
     ("sweep --resume: no run", "none", "sweep --resume run", r"dajax sweep: error: --resume run: not a sweep run folder \(no config.json\)"),

@@ -235,6 +235,8 @@ def _config(args) -> int:
     if args.paper:
         sys.stdout.write(paper_cell_toml(args.scheme))
         return 0
+    if args.scheme is not None:
+        raise ValueError("--scheme goes with --paper; --check checks the file's own schemes")
     cell = read_cell(args.check)
     # (what each command would refuse before its run folder, for every scheme it lists)
     for command in ("tune", "sweep"):
