@@ -336,14 +336,15 @@ def _key_lines(text: str) -> dict[str, int]:
     written one key per line (as the template is)."""
     lines, table = {}, ""
     for number, line in enumerate(text.splitlines(), 1):
-        header = re.match(r"\s*\[\[?\s*([A-Za-z0-9_.\- ]+?)\s*\]", line)
+        header = re.match(r"\s*\[\[?\s*([A-Za-z0-9_.\-\"' ]+?)\s*\]", line)
         if header:
-            table = re.sub(r"\s+", "", header.group(1))
+            table = re.sub(r"[\s\"']+", "", header.group(1))  # (quoted parts too)
             lines.setdefault(table, number)
             continue
-        key = re.match(r"\s*([A-Za-z0-9_.\-]+)\s*=", line)
+        key = re.match(r"\s*([A-Za-z0-9_.\-\"' ]+?)\s*=", line)
         if key:
-            name = f"{table}.{key.group(1)}" if table else key.group(1)
+            bare = re.sub(r"[\s\"']+", "", key.group(1))
+            name = f"{table}.{bare}" if table else bare
             lines.setdefault(name, number)
     return lines
 
@@ -418,6 +419,11 @@ def _checked(name: str, value, where: str):
     if len(units) == 1:
         return _number(name, value, units[0], rule, where)
     if field.per_joint and not isinstance(value, list):
+        if isinstance(value, str) and len(set(units)) > 1:  # (one unit cannot fit them all)
+            raise ValueError(
+                f"{where}: {name} has entries in {', '.join(units)}: give a plain number for "
+                f"every joint, or a list of 3, got {value!r}"
+            )
         return [_number(name, value, u, rule, where) for u in units]
     if not isinstance(value, list) or len(value) != len(units):
         shown = ", ".join(units)
