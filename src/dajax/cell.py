@@ -93,7 +93,7 @@ def _fields() -> dict[str, Field]:
         "system.K_pp": Field(
             ("N/m", "N/m", "N m/rad"),
             "positive",
-            "contact stiffness (paper: stiff, x 10 in the force schemes)",
+            "contact stiffness",
         ),
         "system.tau_max_a": Field(
             ("N m",) * 3, "limit", "follower's torque limits", per_joint=True
@@ -526,7 +526,8 @@ def paper_cell_toml(scheme: str | None = None) -> str:
         off = robust or (scheme is None and name in _PER_SCHEME)
         if scheme is None and name in _PER_SCHEME:
             comment = {
-                "system.K_pp": "contact stiffness; absent: the paper's, x 10 in the force schemes",
+                "system.K_pp": "contact stiffness; absent: the paper's, this in the force "
+                "schemes, 100, 100, 10 in the position schemes",
                 "run.schemes": "absent: tune both, simulate and sweep force_position",
             }[name]
         line = f"{key} = {_toml_value(value)}"
