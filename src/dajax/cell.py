@@ -214,6 +214,18 @@ class Cell:
         paper = name.startswith(("system.", "scenario.", "cost."))
         return self.origins.get(name, "the paper's value" if paper else "the default")
 
+    def said(self, name: str, unit: str = "") -> str:
+        """A setting as an error message names it: ``--flag value unit`` when the command line
+        set it (``(its default)`` when a flag's default did), ``table.key = value unit (file
+        line N)`` otherwise."""
+        value, origin = self.get(name), self.where(name)
+        shown = f"{value:g}" if isinstance(value, int | float) else str(value)
+        shown += f" {unit}" if unit else ""
+        if origin.startswith("--"):
+            flag = origin.removesuffix("'s default")
+            return f"{flag} {shown}" + (" (its default)" if flag != origin else "")
+        return f"{name} = {shown} ({origin})"
+
     def get(self, name: str, default=None):
         """The value of ``name``; else ``default``, else :data:`RUN_DEFAULTS`'s."""
         if name in self.values:
@@ -258,10 +270,9 @@ class Cell:
         move = float(self.get("scenario.motion_time", Scenario.motion_time))
         if 0 < horizon < math.inf and move > horizon * (1 + 1e-6):  # (else Scenario's error)
             raise ValueError(
-                f"{self.where('scenario.horizon')}: the horizon {horizon:g} s is shorter than "
-                f"the leader's move, motion_time {move:g} s "
-                f"({self.where('scenario.motion_time')}); give a motion_time of at most "
-                f"{horizon:g} s, or a longer horizon"
+                f"the horizon, {self.said('scenario.horizon', 's')}, is shorter than the "
+                f"leader's move, {self.said('scenario.motion_time', 's')}; give a move of at "
+                f"most {horizon:g} s, or a longer horizon"
             )
 
     def weights(self):

@@ -277,15 +277,14 @@ def _cases_title(scheme: str, cases) -> str:
 def _animate(args) -> int:
     import jax
 
-    from .cell import Cell
     from .gains import paper_gains
     from .simulation import rollout
 
     if args.run_folder:
         out, (cell, jobs) = Path(args.out or args.run_folder), _run_animations(args)
     else:
-        cell = Cell({}, {})
-        scenario = _scenario(args)
+        cell = _cell(args)
+        scenario = cell.scenario()
         cases = {f"{args.preset} preset": paper_gains(args.preset, args.scheme)}
         name = f"animation_{args.scheme}-{args.preset}"
         if args.gains:
@@ -390,8 +389,7 @@ def _cell(args):
     flag the command has overriding it where given, and filling in where the file is silent."""
     from .cell import Cell, read_cell
 
-    given = getattr(args, "config", None) is not None
-    cell = read_cell(args.config) if given else Cell({}, {})
+    cell = read_cell(args.config) if getattr(args, "config", None) is not None else Cell({}, {})
     values, origins = {}, {}
     for flag, (name, value) in _CELL_FLAGS.items():
         if not hasattr(args, flag[2:].replace("-", "_")):
@@ -399,19 +397,7 @@ def _cell(args):
         if flag in args.given or name not in cell.values:
             values[name] = value(args)
             origins[name] = flag if flag in args.given else f"{flag}'s default"
-    if not given:
-        _check_move(args)  # (in the command line's own words)
     return cell.with_values(values, origins)
-
-
-def _said(cell, name: str) -> str:
-    """A setting as an error message names it: ``--flag value`` when the command line set it,
-    ``table.key = value (file line N)`` when a cell file did."""
-    value, origin = cell.get(name), cell.where(name)
-    if origin.startswith("--"):
-        flag = origin.removesuffix("'s default")
-        return f"{flag} {value:g}" + (" (its default)" if flag != origin else "")
-    return f"{name} = {value:g} ({origin})"
 
 
 def _check_cell(cell, command: str, schemes=None) -> None:
@@ -450,14 +436,14 @@ def _check_cell(cell, command: str, schemes=None) -> None:
         )
     if command == "sweep":
         for name in ("omega", "zeta"):
-            low, high = (_said(cell, f"sweep.{name}_{end}") for end in ("min", "max"))
+            low, high = (cell.said(f"sweep.{name}_{end}") for end in ("min", "max"))
             if cell.get(f"sweep.{name}_min") > cell.get(f"sweep.{name}_max"):
                 raise ValueError(f"{low} is above {high}")
         n_sets = cell.get("sweep.n_omega") * cell.get("sweep.n_zeta")
         _check_fits(  # (12 gains and the cost, 8 bytes each, per set)
             n_sets * 13 * 8.0,
-            f"a sweep of {n_sets:.4g} gain sets ({_said(cell, 'sweep.n_omega')} by "
-            f"{_said(cell, 'sweep.n_zeta')})",
+            f"a sweep of {n_sets:.4g} gain sets ({cell.said('sweep.n_omega')} by "
+            f"{cell.said('sweep.n_zeta')})",
             "use a coarser grid",
         )
 
@@ -528,23 +514,6 @@ def _recorded_cell(config: dict, where: str):
     return Cell(
         {k: _checked(k, v, origin) for k, v in recorded.items()}, dict.fromkeys(recorded, origin)
     )
-
-
-def _scenario(args):
-    """The paper's scenario with the command's ``--horizon``, ``--dt`` and ``--motion-time``;
-    a horizon shorter than the move is refused, as ``Scenario`` refuses it."""
-    _check_move(args)
-    return _paper_scenario(args.horizon, args.dt, args.motion_time)
-
-
-def _check_move(args) -> None:
-    """Refuse a ``--horizon`` shorter than ``--motion-time``."""
-    if args.horizon > 0 and args.motion_time > args.horizon:  # (else Scenario's own error)
-        raise ValueError(
-            f"--horizon {args.horizon:g} s is shorter than the leader's move, --motion-time "
-            f"{args.motion_time:g} s (default: the paper's {PAPER_MOTION_TIME:g} s); give a "
-            f"--motion-time of at most {args.horizon:g}, or a longer --horizon"
-        )
 
 
 #: The paper's move [s]: the default of ``--motion-time``.
