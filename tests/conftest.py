@@ -5,9 +5,21 @@ ignored by git; ``DAJAX_TEST_JAX_CACHE`` moves it, ``none`` turns it off), so a 
 worker compiled is loaded by the other and by the subprocesses tests start, and a second run
 of the suite compiles little. It changes no result: a cached executable is the one XLA would
 compile.
+
+The suite compiles with XLA's CPU fusion emitters off (``--xla_cpu_use_fusion_emitters=false``
+added to ``XLA_FLAGS``, here and so in every subprocess and notebook kernel a test starts):
+about 60 % of the suite's time is XLA compiling, and this codegen compiles a tuner's gradient
+program in about 35 % less time. It computes the same programs; results differ from the
+default codegen's by rounding only (measured: 6e-13 relative on a gradient of the 3 s cost),
+far inside every tolerance here. A test marked ``default_codegen`` (one whose claim is
+bit-for-bit equality of two different programs, which depends on how XLA fuses them) runs
+in a subprocess under XLA's default codegen. ``DAJAX_TEST_DEFAULT_CODEGEN=1`` runs the whole
+suite under the default codegen.
 """
 
 import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import NamedTuple
 
@@ -15,6 +27,11 @@ import jax
 import pytest
 
 jax.config.update("jax_enable_x64", True)
+FAST_COMPILE = "--xla_cpu_use_fusion_emitters=false"
+DEFAULT_CODEGEN = os.environ.get("DAJAX_TEST_DEFAULT_CODEGEN") == "1"
+if not DEFAULT_CODEGEN and "xla_cpu_use_fusion_emitters" not in os.environ.get("XLA_FLAGS", ""):
+    # (read when JAX first starts its CPU backend, after this module is imported)
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {FAST_COMPILE}".strip()
 _CACHE = os.environ.get(
     "DAJAX_TEST_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".jax_cache")
 )
@@ -81,3 +98,29 @@ def pytest_collection_modifyitems(items):
     (They also compile first, and the tests that share their problems load those from the
     compilation cache.)"""
     items.sort(key=lambda item: "test_notebook_runs" not in item.nodeid)
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers",
+        "default_codegen: run in a subprocess under XLA's default CPU codegen (a claim of "
+        "bit-for-bit equality between two programs)",
+    )
+
+
+def pytest_pyfunc_call(pyfuncitem):
+    """A ``default_codegen`` test, in a fast-compile process, runs in a subprocess of its own
+    under XLA's default codegen; it passes when that run passes."""
+    if DEFAULT_CODEGEN or pyfuncitem.get_closest_marker("default_codegen") is None:
+        return None
+    flags = os.environ.get("XLA_FLAGS", "").replace(FAST_COMPILE, "").strip()
+    env = {**os.environ, "XLA_FLAGS": flags, "DAJAX_TEST_DEFAULT_CODEGEN": "1"}
+    root = Path(__file__).resolve().parents[1]
+    command = [sys.executable, "-m", "pytest", "-q", "-n", "0", "-p", "no:cacheprovider"]
+    proc = subprocess.run(
+        [*command, pyfuncitem.nodeid], cwd=root, env=env, capture_output=True, text=True,
+        timeout=600,
+    )  # fmt: skip
+    if proc.returncode != 0:
+        pytest.fail(f"under XLA's default codegen:\n{proc.stdout[-4000:]}{proc.stderr[-2000:]}")
+    return True
