@@ -35,6 +35,7 @@ from .integrator import PoleReport, pole_report, rk4_growth
 from .kinematics import joint_positions, pose_jacobian, pose_jdot_qdot
 from .metrics import trajectory_metrics
 from .objectives import Evaluation, Objective, objective
+from .pareto import DEFAULT_TRADES, TRADED_TERMS, ParetoFront, ParetoPoint, pareto_front
 from .reductions import Every, Reduced, Sample, reduce_rollout
 from .robust import (
     RISKS,
@@ -74,6 +75,7 @@ from .tuning import OPTIMIZERS, TuneCheckpoint, TuneResult, tune
 
 __all__ = [
     "DAMPING_CASES",
+    "DEFAULT_TRADES",
     "FOLLOWER_LAWS",
     "FORCE_SCHEMES",
     "LEADER_PRESET",
@@ -82,6 +84,7 @@ __all__ = [
     "SCHEMES",
     "SPREAD_GROUPS",
     "TERMS",
+    "TRADED_TERMS",
     "Arm",
     "BestCell",
     "CostWeights",
@@ -92,6 +95,8 @@ __all__ = [
     "InitialState",
     "Measurement",
     "Objective",
+    "ParetoFront",
+    "ParetoPoint",
     "Payload",
     "PlantReport",
     "PoleReport",
@@ -129,6 +134,7 @@ __all__ = [
     "paper_gains",
     "paper_scenario",
     "paper_system",
+    "pareto_front",
     "pose_jacobian",
     "pose_jdot_qdot",
     "reduce_rollout",

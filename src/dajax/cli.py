@@ -24,6 +24,7 @@ from .animation import FPS
 from .cell import FIELDS as CELL_FIELDS
 from .cell import RUN_DEFAULTS
 from .gains import DAMPING_CASES
+from .pareto import DEFAULT_TRADES, TRADED_TERMS
 from .system import SCHEMES
 from .tuning import OPTIMIZERS
 
@@ -661,39 +662,50 @@ _SIMULATE_SPEC = {
 }
 
 
-def _tune_config(args) -> tuple:
-    """(folder, config, cell) of a new run, or of the run named by ``--resume``."""
+def _start_run(args, command: str, cell, settings: dict) -> tuple:
+    """Make the run folder of a new ``command`` run and write its config.json: the command's
+    own ``settings`` and what every run records (the cell, its scenario and weights, the
+    float type, the cell file and the versions). Returns (folder, config, cell)."""
     from .runs import versions, write_json
 
-    if args.resume:
-        folder, config = _resumed_config(args, "tune", _TUNE_SPEC)
-        return folder, config, _recorded_cell(config, f"--resume {folder}")
-    cell = _cell(args)
-    _check_cell(cell, "tune")  # (a bad cell fails here, before a folder)
-    schemes, scenario, weights = cell.get("run.schemes"), cell.scenario(), cell.weights()
-    systems = {s: cell.system(s) for s in schemes}
-    folder = _new_run_folder(args, "tune")
+    folder = _new_run_folder(args, command)
+    scenario = cell.scenario()
     config = {
-        "command": "tune",
-        "schemes": schemes,
-        "presets": cell.get("run.presets"),
-        "steps": cell.get("run.steps"),
-        "optimizer": cell.get("run.optimizer"),
-        "grad_checkpoint": cell.get("run.grad_checkpoint") or None,
+        "command": command,
+        **settings,
         "horizon": scenario.horizon,
         "dt": scenario.dt,
         "float32": args.float32,
         "config_file": args.config,
         "cell": cell.values,
         "scenario": scenario,
-        "weights": weights,
-        "systems": systems,
-        "robust": _robust_settings(cell) if cell.robust else None,
+        "weights": cell.weights(),
         "versions": versions(),
     }
     write_json(folder / "config.json", config)
     args.folder = folder
     return folder, config, cell
+
+
+def _tune_config(args) -> tuple:
+    """(folder, config, cell) of a new run, or of the run named by ``--resume``."""
+
+    if args.resume:
+        folder, config = _resumed_config(args, "tune", _TUNE_SPEC)
+        return folder, config, _recorded_cell(config, f"--resume {folder}")
+    cell = _cell(args)
+    _check_cell(cell, "tune")  # (a bad cell fails here, before a folder)
+    schemes = cell.get("run.schemes")
+    settings = {
+        "schemes": schemes,
+        "presets": cell.get("run.presets"),
+        "steps": cell.get("run.steps"),
+        "optimizer": cell.get("run.optimizer"),
+        "grad_checkpoint": cell.get("run.grad_checkpoint") or None,
+        "systems": {s: cell.system(s) for s in schemes},
+        "robust": _robust_settings(cell) if cell.robust else None,
+    }
+    return _start_run(args, "tune", cell, settings)
 
 
 def _robust_settings(cell) -> dict:
@@ -901,7 +913,6 @@ def _sweep_config(args) -> tuple:
     """(folder, config, cell) of a new sweep, or of the one named by ``--resume``."""
     import numpy as np
 
-    from .runs import versions, write_json
 
     if args.resume:
         axis = (_list_of(_positive_number), "a non-empty list of numbers > 0")
@@ -918,30 +929,17 @@ def _sweep_config(args) -> tuple:
     _check_cell(cell, "sweep")  # (a bad cell fails here, before a folder)
     _robust_note(cell, "sweep")
     scheme = _one_scheme(cell, "sweep")
-    scenario, system = cell.scenario(), cell.system(scheme)
-    folder = _new_run_folder(args, "sweep")
     grid = {
         name: np.geomspace(*(cell.get(f"sweep.{name}_{end}") for end in ("min", "max")), n)
         for name, n in (("omega", cell.get("sweep.n_omega")), ("zeta", cell.get("sweep.n_zeta")))
     }
-    config = {
-        "command": "sweep",
+    settings = {
         "scheme": scheme,
         **grid,
-        "horizon": scenario.horizon,
-        "dt": scenario.dt,
         "chunk_size": cell.get("sweep.chunk_size"),
-        "float32": args.float32,
-        "config_file": args.config,
-        "cell": cell.values,
-        "system": system,
-        "weights": cell.weights(),
-        "scenario": scenario,
-        "versions": versions(),
+        "system": cell.system(scheme),
     }
-    write_json(folder / "config.json", config)
-    args.folder = folder
-    return folder, config, cell
+    return _start_run(args, "sweep", cell, settings)
 
 
 def _sweep(args) -> int:
@@ -1028,6 +1026,166 @@ def _sweep(args) -> int:
         )
     if best.note:
         print(f"note: {best.note} (--omega-min/--omega-max, --zeta-min/--zeta-max)")
+    print(f"run folder: {folder}")
+    return 0
+
+
+def _pareto_config(args) -> tuple:
+    """(folder, config, cell) of a new front, or of the one named by ``--resume``."""
+
+    if args.resume:
+        spec = {
+            **_RUN_SPEC,
+            "scheme": (_one_of(SCHEMES), f"one of {', '.join(SCHEMES)}"),
+            "preset": (_one_of(DAMPING_CASES), f"one of {', '.join(DAMPING_CASES)}"),
+            "trades": (_list_of(_positive_number), "a non-empty list of numbers > 0"),
+            "terms": (_list_of(_one_of(TRADED_TERMS)), f"a list of {', '.join(TRADED_TERMS)}"),
+            "optimizer": (_one_of(OPTIMIZERS), " or ".join(OPTIMIZERS)),
+            "steps": (_positive_int, "an integer > 0"),
+        }
+        folder, config = _resumed_config(args, "pareto", spec)
+        return folder, config, _recorded_cell(config, f"--resume {folder}")
+    cell = _cell(args)
+    scheme = _one_scheme(cell, "pareto")
+    _check_cell(cell, "simulate", [scheme])  # (a bad cell fails here, before a folder)
+    _robust_note(cell, "pareto")
+    presets = cell.get("run.presets")
+    if len(presets) != 1:
+        raise ValueError(
+            f"{cell.where('run.presets')}: run.presets lists {len(presets)} presets; "
+            "dajax pareto starts from one: choose it with --preset"
+        )
+    settings = {
+        "scheme": scheme,
+        "preset": presets[0],
+        "trades": sorted({*(args.trades or DEFAULT_TRADES), 1.0}),
+        "terms": list(args.trade_terms),
+        "optimizer": cell.get("run.optimizer"),
+        "steps": cell.get("run.steps"),
+        "system": cell.system(scheme),
+    }
+    return _start_run(args, "pareto", cell, settings)
+
+
+def _pareto_rows(points) -> list[dict]:
+    """The done points of a front as rows: trade, metrics in mm / N / N m, cost, gains."""
+    rows = []
+    for p in sorted(points, key=lambda p: p.trade):
+        row = {
+            "trade": p.trade,
+            "tracking_rms_mm": 1e3 * p.tracking_rms,
+            "force_rms_N": p.force_rms,
+            "effort_rms_Nm": p.effort_rms,
+            "cost": p.cost,
+            "diverged": p.diverged,
+            "evaluations": p.evaluations,
+        }
+        for name, values in p.gains.to_dict().items():
+            row.update({f"{name}_{i + 1}": float(v) for i, v in enumerate(values)})
+        rows.append(row)
+    return rows
+
+
+def _pareto(args) -> int:
+    import jax
+
+    from .gains import Gains, paper_gains
+    from .pareto import pareto_front, scores
+    from .plot import pareto_figure, save_figure
+    from .runs import atomic_write_text, write_json
+
+    folder, config, cell = _pareto_config(args)
+    scheme = config["scheme"]
+    scenario, system = cell.scenario(), cell.system(scheme)
+    key = jax.random.key(cell.get("run.seed"))
+    points_file = folder / "points.json"
+    known = {}
+    if points_file.exists():  # (a resumed run: the points it finished)
+        redo = "delete it to re-tune every point"
+        for entry in _read_json(points_file, redo, ("points",))["points"]:
+            try:
+                known[float(entry["trade"])] = Gains.from_dict(entry["gains"])
+            except (KeyError, TypeError, ValueError) as err:
+                raise ValueError(f"{points_file}: a bad point ({err}); {redo}") from None
+    done = []
+
+    def save(point):  # (after each point: an interrupted run keeps what it finished)
+        done.append(point)
+        rows = _pareto_rows(done)
+        saved = [
+            {"trade": p.trade, "gains": p.gains.to_dict(), "message": p.tune_message}
+            for p in sorted(done, key=lambda p: p.trade)
+        ]
+        write_json(points_file, {"points": saved})
+        header = list(rows[0])
+        lines = [",".join(header)] + [",".join(repr(r[k]) for k in header) for r in rows]
+        atomic_write_text(folder / "pareto.csv", "\n".join(lines) + "\n")
+        if not args.quiet:
+            print(
+                f"trade {point.trade:<8.4g} tracking RMS {1e3 * point.tracking_rms:.4g} mm, "
+                f"force RMS {point.force_rms:.4g} N, effort RMS {point.effort_rms:.4g} N m "
+                f"({point.tune_message})",
+                file=sys.stderr,
+            )
+
+    front = pareto_front(
+        system,
+        scenario,
+        scheme,
+        paper_gains(config["preset"], scheme, system.K_pp),
+        trades=config["trades"],
+        terms=config["terms"],
+        weights=cell.weights(),
+        key=key,
+        known=known,
+        on_point=save,
+        optimizer=config["optimizer"],
+        steps=config["steps"],
+    )
+    presets = {
+        case: scores(system, paper_gains(case, scheme, system.K_pp), scenario, scheme, key=key)
+        for case in DAMPING_CASES
+    }
+    fig = pareto_figure(
+        front,
+        presets,
+        title=f"{scheme}: tracking, force and effort ({' and '.join(config['terms'])} "
+        "weights x trade)",
+    )
+    save_figure(fig, folder / "pareto.png")
+    rows = _pareto_rows(front.points)
+    for row, on in zip(rows, front.on_front):
+        row["on_front"] = bool(on)
+    write_json(
+        folder / "pareto.json",
+        {
+            "points": rows,
+            "default": front.default,
+            "presets": {
+                case: {
+                    "tracking_rms_mm": 1e3 * v["tracking_rms"],
+                    "force_rms_N": v["force_rms"],
+                    "effort_rms_Nm": v["effort_rms"],
+                }
+                for case, v in presets.items()
+            },
+        },
+    )
+    print(
+        f"{'trade':>8} {'tracking RMS [mm]':>18} {'force RMS [N]':>14} {'effort RMS [N m]':>17}  front"
+    )
+    for i, row in enumerate(rows):
+        mark = "yes" if row["on_front"] else ("diverged" if row["diverged"] else "no")
+        mark += "  (default weights)" if i == front.default else ""
+        print(
+            f"{row['trade']:>8.4g} {row['tracking_rms_mm']:>18.4g} {row['force_rms_N']:>14.4g} "
+            f"{row['effort_rms_Nm']:>17.4g}  {mark}"
+        )
+    for case, v in presets.items():
+        print(
+            f"{case + ' preset':>18} {1e3 * v['tracking_rms']:>8.4g} {v['force_rms']:>14.4g} "
+            f"{v['effort_rms']:>17.4g}"
+        )
     print(f"run folder: {folder}")
     return 0
 
@@ -1119,6 +1277,7 @@ def build_parser() -> argparse.ArgumentParser:
     for name, help_ in (
         ("tune", "tune the gains from the paper's presets"),
         ("sweep", "sweep the follower's (omega, zeta) and draw a heatmap"),
+        ("pareto", "trace the trade between tracking, force and effort by re-tuning"),
     ):
         p = add(name, help_)
         p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
@@ -1183,6 +1342,40 @@ def build_parser() -> argparse.ArgumentParser:
         help="gain sets per compiled call",
     )
     sweep_p.set_defaults(run=_sweep)
+    par_p = sub.choices["pareto"]
+    par_p.add_argument("--scheme", choices=SCHEMES, default="force_position", help="control scheme")
+    par_p.add_argument(
+        "--preset",
+        choices=DAMPING_CASES,
+        default="critical",
+        help="preset the first tuning starts from",
+    )
+    par_p.add_argument(
+        "--trades",
+        nargs="+",
+        type=_positive(float),
+        metavar="T",
+        help="factors on the traded weights; 1, the default weighting, is always added "
+        f"(default: {len(DEFAULT_TRADES)} from {min(DEFAULT_TRADES):g} to "
+        f"{max(DEFAULT_TRADES):g}, evenly spaced in log)",
+    )
+    par_p.add_argument(
+        "--trade-terms",
+        nargs="+",
+        choices=TRADED_TERMS,
+        default=["force", "moment"],
+        help="cost terms whose weights the factors multiply",
+    )
+    par_p.add_argument(
+        "--steps",
+        type=_positive(int),
+        default=RUN_DEFAULTS["run.steps"],
+        help="tuner steps per point",
+    )
+    par_p.add_argument(
+        "--optimizer", choices=OPTIMIZERS, default="lm", help="the tuner of each point"
+    )
+    par_p.set_defaults(run=_pareto)
     anim_p = add("animate", "write a GIF (and an MP4, with ffmpeg) of the arms moving")
     anim_p.add_argument(
         "run_folder", nargs="?", metavar="RUN", help="a tune or simulate run: its final gains"

@@ -31,6 +31,7 @@ __all__ = [
     "animate",
     "before_after_figure",
     "damping_comparison_figure",
+    "pareto_figure",
     "save_animation",
     "save_figure",
     "sweep_heatmap",
@@ -595,6 +596,82 @@ def before_after_figure(
     axes[-1].set_xlabel("time t [s]")
     axes[-1].set_xlim(0.0, t_end)
     fig.suptitle(title or f"{labels[0]} vs {labels[1]}")
+    return fig
+
+
+def pareto_figure(
+    front, presets: dict[str, dict] | None = None, title: str | None = None
+) -> Figure:
+    """The trade between tracking, force regulation and effort of a
+    :class:`~dajax.ParetoFront`: each tuned point's tracking RMS [mm] against its force RMS
+    [N] (left) and its effort RMS [N m] (right), coloured by its trade factor (log scale)
+    and joined in the order of the factors. Points on the front are edged in black, the
+    others faded; the default weighting's optimum is ringed by a star. ``presets[label]``:
+    a dict with ``tracking_rms`` [m], ``force_rms`` [N] and ``effort_rms`` [N m] (as
+    :func:`dajax.pareto.scores` gives), marked in black. Tracking is on a log axis. Returns
+    the Figure (2 axes)."""
+    from matplotlib.colors import LogNorm
+    from matplotlib.lines import Line2D
+
+    trade, on_front, default = front.column("trade"), np.asarray(front.on_front), front.default
+    tracking = 1e3 * front.column("tracking_rms")
+    norm = LogNorm(trade.min(), trade.max()) if trade.max() > trade.min() else None
+    fig = _figure((11.0, 4.6))
+    axes = fig.subplots(1, 2, sharey=True)
+    markers = dict(zip((presets or {}), "sD^v"))
+    coloured = None  # (a scatter of the points, for the colour bar)
+    for ax, column, xlabel in (
+        (axes[0], "force_rms", "force RMS $|(f_x, f_y) - f_d|$ [N]"),
+        (axes[1], "effort_rms", "effort RMS $|\\tau_{fb}|$ [N m]"),
+    ):
+        x = front.column(column)
+        ax.plot(x, tracking, color="0.6", lw=1.0, zorder=1)
+        for on, style in ((True, dict(edgecolors="k", alpha=1.0)), (False, dict(alpha=0.45))):
+            pick = on_front == on
+            points = ax.scatter(
+                x[pick], tracking[pick], c=trade[pick], cmap="viridis", norm=norm, s=46,
+                linewidths=1.0, zorder=3, **style,
+            )  # fmt: skip
+            coloured = points if pick.any() else coloured
+        ax.scatter(
+            x[default], tracking[default], marker="*", s=300, facecolors="none",
+            edgecolors="crimson", linewidths=1.5, zorder=4,
+        )  # fmt: skip
+        for label, values in (presets or {}).items():
+            ax.scatter(
+                values[column], 1e3 * values["tracking_rms"], marker=markers[label],
+                color="k", s=36, zorder=4,
+            )  # fmt: skip
+        ax.set(yscale="log", xlabel=xlabel)
+        ax.grid(True, which="both", alpha=0.3)
+    _plain_log_ticks(axes[0].yaxis)
+    axes[0].set_ylabel("tracking RMS [mm]")
+    dot = dict(ls="none", markersize=7)
+    handles = [
+        Line2D(
+            [], [], marker="o", color="C2", markeredgecolor="k", label="tuned, on the front", **dot
+        ),
+        Line2D([], [], marker="o", color="C2", alpha=0.45, label="tuned, dominated", **dot),
+        Line2D(
+            [],
+            [],
+            marker="*",
+            color="crimson",
+            markerfacecolor="none",
+            markersize=14,
+            ls="none",
+            label="default weights' optimum",
+        ),  # fmt: skip
+        *(
+            Line2D([], [], marker=m, color="k", label=f"{label} preset", **dot)
+            for label, m in markers.items()
+        ),
+    ]
+    axes[0].legend(handles=handles, fontsize="small", loc="center right")
+    if norm is not None and coloured is not None:
+        bar = fig.colorbar(coloured, ax=axes, shrink=0.9)
+        bar.set_label("trade factor on the traded weights")
+    fig.suptitle(title or "tracking, force and effort of the tuned gains")
     return fig
 
 

@@ -1,0 +1,189 @@
+"""The trade between tracking and force regulation, made visible: a Pareto front traced by
+re-tuning along a sequence of weightings.
+
+:func:`pareto_front` multiplies the weights of the cost's force terms (by default ``force``
+and ``moment``) by a *trade* factor ``t`` and re-tunes the gains at each ``t``: ``t = 1``
+is the default weighting, ``t > 1`` buys force regulation with tracking, ``t < 1`` the
+reverse. The walk starts at ``t = 1`` from the user's gains, then goes up and down the
+sequence, each point warm-started from its neighbour's optimum (a small change of the
+weights moves the optimum a little, so each re-tuning is short). Each optimum is scored by
+its tracking RMS [m], force RMS [N] and effort RMS [N m]; the points no other point beats in
+all three are the front.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import NamedTuple
+
+import numpy as np
+
+from ._validate import check_number
+from .costs import TERMS, CostWeights, check_weights
+from .gains import Gains
+from .metrics import trajectory_metrics
+from .objectives import objective
+from .scenario import Scenario
+from .simulation import rollout
+from .sweeping import stack_gains
+from .system import DualArm
+from .tuning import tune
+
+#: The default trade factors: 9 points, 1/100 to 100, evenly spaced in log, 1 included.
+DEFAULT_TRADES = tuple(float(t) for t in np.geomspace(1e-2, 1e2, 9))
+#: The cost terms whose weights may be traded.
+TRADED_TERMS = tuple(t for t in TERMS if t != "divergence")
+
+
+class ParetoPoint(NamedTuple):
+    """One weighting's optimum: ``trade`` (the factor on the traded weights), ``weights``
+    (the :class:`~dajax.CostWeights` it was tuned at), ``gains``, ``cost`` (at its own
+    weights), ``tracking_rms`` [m], ``force_rms`` [N], ``effort_rms`` [N m] (RMS of the six
+    feedback torques' norm), ``diverged``, ``tune_message`` and ``evaluations`` (the tuner's
+    objective evaluations; 0 for a point passed in as known)."""
+
+    trade: float
+    weights: CostWeights
+    gains: Gains
+    cost: float
+    tracking_rms: float
+    force_rms: float
+    effort_rms: float
+    diverged: bool
+    tune_message: str
+    evaluations: int
+
+
+class ParetoFront(NamedTuple):
+    """The points of :func:`pareto_front`, sorted by trade, and which of them are the front.
+
+    ``points``: list of :class:`ParetoPoint`; ``on_front`` (n,) bool: not diverged, and no
+    other such point has tracking, force and effort RMS all at most its own with one of them
+    lower (effort counts: a higher force weight can buy both tracking and force with feedback
+    effort); ``default``: the index of ``trade = 1``, the default weighting's optimum."""
+
+    points: list
+    on_front: np.ndarray
+    default: int
+
+    @property
+    def gains(self) -> Gains:
+        """The points' gains as one batch (leaves (n, 3))."""
+        return stack_gains([p.gains for p in self.points])
+
+    def column(self, name: str) -> np.ndarray:
+        """One field of every point, as an array (n,): e.g. ``"tracking_rms"``."""
+        return np.array([getattr(p, name) for p in self.points])
+
+
+def effort_rms(tr) -> float:
+    """RMS over the rows of the norm of both arms' six feedback torques [N m]."""
+    tau = np.concatenate([np.asarray(tr.tau_fb_a), np.asarray(tr.tau_fb_b)], axis=-1)
+    return float(np.sqrt(np.mean(np.sum(tau**2, axis=-1))))
+
+
+def scores(system, gains, scenario, scheme, *, model=None, key=None) -> dict:
+    """``tracking_rms`` [m], ``force_rms`` [N], ``effort_rms`` [N m] and ``diverged`` of one
+    rollout of ``gains`` (as :func:`~dajax.rollout` takes them)."""
+    tr = rollout(system, gains, scenario, scheme, model=model, key=key)
+    m = trajectory_metrics(tr, scenario.w_d)
+    return {
+        "tracking_rms": m["tracking_rms"],
+        "force_rms": m["force_rms"],
+        "effort_rms": effort_rms(tr),
+        "diverged": m["diverged"],
+    }
+
+
+def traded_weights(base: CostWeights, trade: float, terms: Sequence[str]) -> CostWeights:
+    """``base`` with the weight of each of ``terms`` multiplied by ``trade``."""
+    return dataclasses.replace(base, **{k: getattr(base, k) * trade for k in terms})
+
+
+def non_dominated(objectives: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(n,) bool: the valid points of ``objectives`` (n, k), each column to be minimised,
+    that no other valid point beats (<= in every column, < in one)."""
+    objectives, out = np.asarray(objectives, float), np.zeros(len(valid), bool)
+    for i in np.flatnonzero(valid):
+        at_most = np.all(objectives <= objectives[i], axis=1)
+        better = valid & at_most & np.any(objectives < objectives[i], axis=1)
+        out[i] = not better.any()
+    return out
+
+
+def _check_trades(trades) -> tuple[float, ...]:
+    values = np.asarray(trades, dtype=float)
+    if values.ndim != 1 or values.size == 0:
+        raise ValueError(f"trades must be a non-empty sequence of numbers, got {trades!r}")
+    for t in values:
+        check_number("a trade factor", t, low=0, strict=True)
+    values = np.unique(np.append(values, 1.0))  # (sorted; the default weighting always in)
+    return tuple(float(t) for t in values)
+
+
+def _walk(trades: tuple[float, ...]) -> list[tuple[int, int | None]]:
+    """(index to tune, index to start from; None: the user's gains), from ``t = 1`` up the
+    sequence, then from ``t = 1`` down."""
+    one = trades.index(1.0)
+    up = [(i, i - 1) for i in range(one + 1, len(trades))]
+    down = [(i, i + 1) for i in range(one - 1, -1, -1)]
+    return [(one, None), *up, *down]
+
+
+def pareto_front(
+    system: DualArm,
+    scenario: Scenario,
+    scheme,
+    init_gains: Gains,
+    *,
+    trades: Sequence[float] = DEFAULT_TRADES,
+    terms: Sequence[str] = ("force", "moment"),
+    weights: CostWeights | None = None,
+    model: DualArm | None = None,
+    key=None,
+    known: dict | None = None,
+    on_point: Callable | None = None,
+    **tune_options,
+) -> ParetoFront:
+    """Re-tune ``scheme``'s gains at each trade factor and score each optimum.
+
+    ``trades``: the factors (> 0; 1 is added if absent) that multiply the weights of
+    ``terms`` (names of :data:`~dajax.TERMS`) in ``weights`` (default :class:`CostWeights`).
+    ``init_gains``: where the tuning at ``t = 1`` starts. ``model`` and ``key`` as in
+    :func:`~dajax.objective`. ``tune_options`` go to :func:`~dajax.tune` (default
+    ``optimizer="lm"``, ``steps=30``). ``known``: ``{trade: gains}`` already tuned (a resumed
+    run): those points are scored, not re-tuned. ``on_point(point)`` receives each
+    :class:`ParetoPoint` as it is done. Bad arguments raise ``ValueError``.
+    """
+    trades = _check_trades(trades)
+    if isinstance(terms, str) or not terms or any(k not in TRADED_TERMS for k in terms):
+        raise ValueError(
+            f"terms must be a list of cost terms to trade, from {', '.join(TRADED_TERMS)}; "
+            f"got {terms!r}"
+        )
+    base = check_weights(weights)
+    known = {float(t): g for t, g in (known or {}).items()}
+    tune_options = {"optimizer": "lm", "steps": 30, **tune_options}
+    points: list[ParetoPoint | None] = [None] * len(trades)
+    for index, start in _walk(trades):
+        trade = trades[index]
+        w = traded_weights(base, trade, terms)
+        problem = objective(system, scenario, scheme, weights=w, model=model, key=key)
+        if trade in known:
+            gains, message, evaluations = known[trade], "known (not re-tuned)", 0
+        else:
+            begin = init_gains if start is None else points[start].gains
+            result = tune(problem, begin, **tune_options)
+            gains, message = result.gains, result.message
+            evaluations = int(result.history["evaluations"][-1])
+        value = float(problem(gains)[0])
+        score = scores(system, gains, scenario, scheme, model=model, key=problem.key)
+        points[index] = ParetoPoint(
+            trade, w, gains, value, **score, tune_message=message, evaluations=evaluations
+        )
+        if on_point is not None:
+            on_point(points[index])
+    measured = np.array([(p.tracking_rms, p.force_rms, p.effort_rms) for p in points])
+    valid = ~np.array([p.diverged for p in points]) & np.all(np.isfinite(measured), axis=1)
+    return ParetoFront(points, non_dominated(measured, valid), trades.index(1.0))
