@@ -103,7 +103,7 @@ def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
     assert template.returncode == 0, template.stderr
     text = template.stdout.replace("horizon = 3.0 ", 'horizon = "100 ms"')
     text = text.replace("motion_time = 2.0 ", "motion_time = 0.1")
-    text = text.replace('optimizer = "lbfgs"', 'optimizer = "adam"')
+    text = text.replace('optimizer = "auto"', 'optimizer = "adam"')
     text = text.replace(
         'presets = ["overdamped", "critical", "underdamped"]', 'presets = ["critical"]'
     )

@@ -101,3 +101,33 @@ def test_levenberg_marquardt_from_a_diverging_start_stays_finite_and_never_raise
 def test_levenberg_marquardt_needs_residuals():
     with pytest.raises(ValueError, match='optimizer="lm" needs an objective with residuals'):
         dajax.tune(lambda g: jax.numpy.sum(g.K_pb), dajax.paper_gains("critical"), optimizer="lm")
+
+
+def test_auto_picks_levenberg_marquardt_where_it_can_and_lbfgs_elsewhere():
+    """The default optimizer: LM for an objective with residuals from a start that does not
+    diverge; L-BFGS from a diverging start (which LM does not escape) and for an objective
+    without residuals."""
+    preset = dajax.tune(_objective(), dajax.paper_gains("overdamped"), steps=2)
+    assert preset.optimizer == "lm"
+    assert preset.message.startswith(
+        "lm (auto: the objective has residuals and the start does not diverge); "
+    )
+    explicit = dajax.tune(_objective(), dajax.paper_gains("overdamped"), optimizer="lm", steps=2)
+    np.testing.assert_array_equal(preset.history["cost"], explicit.history["cost"])
+    assert explicit.optimizer == "lm" and "auto" not in explicit.message
+    diverging = dajax.tune(_objective(), SLOW_FORCE_LOOP, steps=1)
+    assert diverging.optimizer == "lbfgs" and "(auto: the start diverges)" in diverging.message
+
+    def force_only(tr):
+        return dajax.cost_terms(tr, w_d=SHORT.w_d)["force"]
+
+    assert not _objective(cost=force_only).has_residuals
+    assert _objective(cost=force_only, residuals=lambda tr: tr.wrench.ravel()).has_residuals
+    plants = dajax.sample_systems(dajax.paper_system(), jax.random.key(0), 2, 0.1)
+    for risk, has in (("mean", True), ("cvar", False), ("worst", False)):
+        robust = dajax.robust_objective(plants, SHORT, "force_position", risk=risk)
+        assert robust.has_residuals is has
+    plain = dajax.tune(
+        lambda g: jax.numpy.sum((g.K_pb - 3.0) ** 2), dajax.paper_gains("critical"), steps=1
+    )
+    assert plain.optimizer == "lbfgs" and "(auto: the objective has no residuals)" in plain.message

@@ -178,7 +178,7 @@ TABLES = tuple(dict.fromkeys(name.rsplit(".", 1)[0] for name in FIELDS))
 RUN_DEFAULTS = {
     "run.schemes": ["force_position", "position_position"],
     "run.presets": ["overdamped", "critical", "underdamped"],
-    "run.optimizer": "lbfgs",
+    "run.optimizer": "auto",
     "run.steps": 30,
     "run.grad_checkpoint": 0,
     "run.seed": 0,

@@ -88,7 +88,8 @@ def tune_from_preset(
     scenario = paper_scenario() if scenario is None else scenario
     system, start = paper_system(scheme), paper_gains(case, scheme)
     label = f"tune {scheme}" if progress else False
-    result = tune(objective(system, scenario, scheme), start, steps=steps, progress=label)
+    problem = objective(system, scenario, scheme)
+    result = tune(problem, start, optimizer="lbfgs", steps=steps, progress=label)
     before = rollout(system, start, scenario, scheme)
     after = rollout(system, result.gains, scenario, scheme)
     return result, before, after
@@ -121,8 +122,23 @@ def animation_still(scheme: str, before: Trajectory, after: Trajectory, t: float
     return anim.figure
 
 
+def pareto_of_preset(scheme: str, case: str = "critical", *, scenario=None, **options):
+    """``(front, figure)``: :func:`dajax.pareto_front` of ``scheme`` from the ``case`` preset
+    (``options`` go to it: default trade factors and tuner), and its figure with the three
+    presets marked."""
+    from .pareto import pareto_front, scores
+    from .plot import pareto_figure
+
+    scenario = paper_scenario() if scenario is None else scenario
+    system = paper_system(scheme)
+    front = pareto_front(system, scenario, scheme, paper_gains(case, scheme), **options)
+    presets = {c: scores(system, paper_gains(c, scheme), scenario, scheme) for c in DAMPING_CASES}
+    title = f"{scheme}: tracking, force and effort, re-tuned along the force weights' factor"
+    return front, pareto_figure(front, presets, title=title)
+
+
 def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = False) -> list[Path]:
-    """Write every README figure into ``out`` and return their paths (about 2-3 min on 2 cores).
+    """Write every README figure into ``out`` and return their paths (about 5-6 min on 2 cores).
 
     damping_<scheme>.png: the three presets side by side (the paper's Figs. 2-4);
     trajectory_<scheme>.png: the critical preset, paper-style; tuned_<scheme>.png and
@@ -131,7 +147,8 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
     frame of :func:`dajax.plot.animate` at ``STILL_TIME``;
     sweep_<scheme>.png: follower (omega, zeta) cost maps with the tuned gains' mean implied
     damping starred, and for force_position the decoupled variant's divergence region as the
-    boundary line. Schemes: force_position and position_position."""
+    boundary line; pareto_<scheme>.png: :func:`pareto_of_preset` from the critical preset.
+    Schemes: force_position and position_position."""
     from .plot import (
         before_after_figure,
         damping_comparison_figure,
@@ -194,4 +211,5 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
             ),  # fmt: skip
             f"sweep_{scheme}.png",
         )
+        save(pareto_of_preset(scheme)[1], f"pareto_{scheme}.png")
     return written

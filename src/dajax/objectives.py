@@ -107,6 +107,11 @@ class Objective:
         e = self.evaluate(gains)
         return e.cost, e.terms
 
+    @property
+    def has_residuals(self) -> bool:
+        """Whether :meth:`residuals` exists: the standard cost, or a custom one with its own."""
+        return self.cost is None or self.residuals_fn is not None
+
     def residuals(self, gains: Gains) -> jax.Array:
         """The residuals (m,) of the cost at ``gains``: :func:`~dajax.cost_residuals` of the
         rollout, or the custom cost's ``residuals(trajectory)``."""

@@ -152,7 +152,8 @@ def pareto_front(
     ``terms`` (names of :data:`~dajax.TERMS`) in ``weights`` (default :class:`CostWeights`).
     ``init_gains``: where the tuning at ``t = 1`` starts. ``model`` and ``key`` as in
     :func:`~dajax.objective`. ``tune_options`` go to :func:`~dajax.tune` (default
-    ``optimizer="lm"``, ``steps=30``). ``known``: ``{trade: gains}`` already tuned (a resumed
+    ``steps=30``; its default optimizer, "auto", is Levenberg-Marquardt from a start that does
+    not diverge). ``known``: ``{trade: gains}`` already tuned (a resumed
     run): those points are scored, not re-tuned. ``on_point(point)`` receives each
     :class:`ParetoPoint` as it is done. Bad arguments raise ``ValueError``.
     """
@@ -164,7 +165,7 @@ def pareto_front(
         )
     base = check_weights(weights)
     known = {float(t): g for t, g in (known or {}).items()}
-    tune_options = {"optimizer": "lm", "steps": 30, **tune_options}
+    tune_options = {"steps": 30, **tune_options}
     points: list[ParetoPoint | None] = [None] * len(trades)
     for index, start in _walk(trades):
         trade = trades[index]

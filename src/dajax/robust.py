@@ -147,6 +147,11 @@ class RobustObjective:
     def evaluate(self, gains: Gains) -> Evaluation:
         return self._per_plant("evaluate", gains)
 
+    @property
+    def has_residuals(self) -> bool:
+        """Whether :meth:`residuals` exists: the mean risk of objectives that have them."""
+        return self.risk == "mean" and self.per_plant.has_residuals
+
     def residuals(self, gains: Gains) -> jax.Array:
         """For the mean risk, the residuals (n m,) whose sum of squares is the mean cost: each
         plant's, divided by sqrt(n), stacked (for ``tune(..., optimizer="lm")``). The CVaR and

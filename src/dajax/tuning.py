@@ -22,8 +22,9 @@ from .gains import Gains, check_gain_set
 from .least_squares import lm_init, lm_step
 from .runs import StoredTree, fingerprint
 
-#: The optimisers :func:`tune` knows by name (any optax transformation works too).
-OPTIMIZERS = ("lbfgs", "adam", "lm")
+#: The optimisers :func:`tune` knows by name (any optax transformation works too): "auto"
+#: (the default) picks "lm" or "lbfgs" for the problem (see :func:`tune`).
+OPTIMIZERS = ("auto", "lbfgs", "adam", "lm")
 #: History columns besides the objective's own terms: first "cost", last these two.
 BOOKKEEPING = ("grad_norm", "evaluations")
 _GAIN_NAMES = ("K_pb", "K_db", "K_pf", "K_df")
@@ -42,6 +43,8 @@ class TuneResult(NamedTuple):
     the first, which changes nothing and would repeat). start_diverged, diverged: whether
     ``init_gains`` and the returned gains diverge, when the objective reports a
     ``"divergence"`` term (the fraction of the horizon lost); None when it does not.
+    optimizer: the optimiser that ran ("lbfgs", "adam", "lm"; "custom" for an optax
+    transformation), which "auto" names.
     """
 
     gains: Gains
@@ -53,6 +56,7 @@ class TuneResult(NamedTuple):
     skipped: int = 0
     start_diverged: bool | None = None
     diverged: bool | None = None
+    optimizer: str = ""
 
 
 class TuneCheckpoint(NamedTuple):
@@ -222,6 +226,21 @@ def _tune_value(params, arrays, *, static):
     return _value_and_aux(combine(arrays, static), _exp_gains(params))
 
 
+def _auto(objective, start, arrays, static) -> tuple[str, str]:
+    """The optimiser "auto" picks, and why: "lm" for an objective with residuals whose start
+    has a finite cost and does not diverge (Levenberg-Marquardt reached every problem of the
+    README's comparison with the least work), else "lbfgs" (which escapes a diverging start,
+    and needs only a gradient)."""
+    if not getattr(objective, "has_residuals", callable(getattr(objective, "residuals", None))):
+        return "lbfgs", "the objective has no residuals"
+    value, aux = _tune_value(start, arrays, static=static)
+    if not np.isfinite(float(value)):
+        return "lbfgs", "the start's cost is not finite"
+    if float(aux.get("divergence", 0.0)) > 0:
+        return "lbfgs", "the start diverges"
+    return "lm", "the objective has residuals and the start does not diverge"
+
+
 def _aux_names(objective, init_gains) -> tuple[str, ...]:
     """The aux terms the objective returns, in :data:`~dajax.TERMS` order, then sorted."""
     _, aux = jax.eval_shape(lambda g: _value_and_aux(objective, g), init_gains)
@@ -233,7 +252,7 @@ def tune(
     objective: Callable,
     init_gains: Gains,
     *,
-    optimizer="lbfgs",
+    optimizer="auto",
     steps: int = 50,
     learning_rate: float = 0.05,
     max_step: float | None = None,
@@ -254,9 +273,11 @@ def tune(
     object. An ``objective.fingerprint`` string, if present, is stored in the checkpoints, and
     ``resume`` refuses a checkpoint of another problem.
 
-    optimizer: "lbfgs" (default; optax.lbfgs with its zoom line search), "adam", "lm"
-    (Levenberg-Marquardt on the objective's ``residuals(gains)``, with a forward-mode Jacobian
-    in the 12 log-gains: :mod:`dajax.least_squares`), or any optax transformation. The step
+    optimizer: "auto" (default: "lm" when the objective has ``residuals`` and the start does
+    not diverge, else "lbfgs"; ``TuneResult.optimizer`` and the message say which), "lbfgs"
+    (optax.lbfgs with its zoom line search), "adam", "lm" (Levenberg-Marquardt on the
+    objective's ``residuals(gains)``, with a forward-mode Jacobian in the 12 log-gains:
+    :mod:`dajax.least_squares`), or any optax transformation. The step
     in log-gains is clipped to ``max_step`` (global norm; default None: 1.0, and for "lm"
     no bound, since its damping already sizes its steps and a Gauss-Newton step bounded to 1
     measured 2-5x slower; given, an "lm" step is the damped one that fits in the ball). A
@@ -275,9 +296,7 @@ def tune(
     steps = check_number("steps", steps, low=1, strict=False, integer=True)
     if not callable(learning_rate):  # (an optax schedule is fine too)
         learning_rate = check_number("learning_rate", learning_rate, low=0, strict=True)
-    if max_step is None:
-        max_step = np.inf if optimizer == "lm" else 1.0
-    else:
+    if max_step is not None:
         max_step = check_number("max_step", max_step, low=0, strict=True)
     rtol = check_number("rtol", rtol, low=0, strict=False)
     patience = check_number("patience", patience, low=1, strict=False, integer=True)
@@ -286,6 +305,13 @@ def tune(
             f"unknown optimizer {optimizer!r}; valid: {', '.join(OPTIMIZERS)} "
             "or an optax.GradientTransformation"
         )
+    arrays, static = partition(objective)
+    start = _log_gains(init_gains)
+    chosen = None  # (why "auto" chose, for the message)
+    if optimizer == "auto":
+        optimizer, chosen = _auto(objective, start, arrays, static)
+    if max_step is None:
+        max_step = np.inf if optimizer == "lm" else 1.0
     tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
     if optimizer == "lm" and not callable(getattr(objective, "residuals", None)):
         raise ValueError(
@@ -295,7 +321,6 @@ def tune(
     if optimizer == "lm":
         jax.eval_shape(objective.residuals, init_gains)  # (its own errors, before compiling)
     names = ("cost", *_aux_names(objective, init_gains), *BOOKKEEPING)
-    arrays, static = partition(objective)
     own = getattr(objective, "fingerprint", None)
     problem = None
     if own is not None:
@@ -312,7 +337,6 @@ def tune(
         value, aux = _tune_value(params, arrays, static=static)
         return float(value), (float(aux["divergence"]) if "divergence" in aux else None)
 
-    start = _log_gains(init_gains)
     # (with strong types: the step returns strongly typed scalars, and a weakly typed fresh
     # state would compile the step a second time at step 2)
     dtype = jax.tree.leaves(start)[0].dtype
@@ -387,7 +411,10 @@ def tune(
             if converged
             else f"stopped after {steps} steps"
         )
+    name = optimizer if isinstance(optimizer, str) else "custom"
     msg = f"{stop}; cost {initial:.4g} -> {best_cost:.4g}"
+    if chosen is not None:
+        msg = f"{name} (auto: {chosen}); {msg}"
     if not np.isfinite(best_cost):
         msg += "; no gains met had a finite cost, so these are the start gains"
     if start_lost is not None and (start_lost > 0 or best_lost > 0):
@@ -407,6 +434,7 @@ def tune(
         skipped=skipped,
         start_diverged=None if start_lost is None else start_lost > 0,
         diverged=None if best_lost is None else best_lost > 0,
+        optimizer=name,
     )
 
 
