@@ -5,6 +5,7 @@ the modules hold the implementation and are named for what they hold.
 """
 
 from ._version import __version__
+from .certificates import Certificate, certify
 from .controllers import FOLLOWER_LAWS, Measurement, follower_law
 from .costs import (
     TERMS,
@@ -87,6 +88,7 @@ __all__ = [
     "TRADED_TERMS",
     "Arm",
     "BestCell",
+    "Certificate",
     "CostWeights",
     "DualArm",
     "Evaluation",
@@ -148,6 +150,7 @@ __all__ = [
     "SATURATION_KNEE",
     "stack_gains",
     "best_cell",
+    "certify",
     "sweep",
     "total_energy",
     "trajectory_metrics",

@@ -913,7 +913,6 @@ def _sweep_config(args) -> tuple:
     """(folder, config, cell) of a new sweep, or of the one named by ``--resume``."""
     import numpy as np
 
-
     if args.resume:
         axis = (_list_of(_positive_number), "a non-empty list of numbers > 0")
         spec = {
@@ -1190,6 +1189,68 @@ def _pareto(args) -> int:
     return 0
 
 
+def _certificate_line(label: str, c) -> str:
+    verdict = "stable" if c.stable else "NOT stable"
+    growth = (
+        f"spectral radius {c.growth.max():.4f} per period"
+        if c.digital
+        else f"spectral abscissa {c.growth.max():.4g} 1/s"
+    )
+    line = (
+        f"{label:<34} {verdict:<10} margin {c.margin:+.3f} (least damped mode: zeta "
+        f"{c.zeta:.3f} at {c.omega:.3g} rad/s, pose {c.worst + 1} of {len(c.times)}); {growth}"
+    )
+    if c.coupling_margin is not None:
+        line += f"; coupling margin {c.coupling_margin:+.3f}"
+    if c.residual.max() > 1e-6:
+        line += f"; no equilibrium found at some pose (residual {c.residual.max():.2g})"
+    return line
+
+
+def _certify(args) -> int:
+    from .certificates import certify
+    from .gains import paper_gains
+
+    if args.path is None:  # the presets
+        cell = _cell(args)
+        targets = [
+            (f"{scheme} {case} preset", scheme, paper_gains(case, scheme, cell.system(scheme).K_pp))
+            for scheme in cell.get("run.schemes")
+            for case in DAMPING_CASES
+        ]
+    elif Path(args.path).is_dir():  # a tune run: its tuned gains, on its recorded cell
+        folder = Path(args.path)
+        config = _read_json(folder / "config.json", "not a tune run folder", ("command",))
+        if config["command"] != "tune":
+            raise ValueError(f"{folder}: not a tune run (its command is {config['command']!r})")
+        cell = _recorded_cell(config, str(folder))
+        files = sorted(folder.glob("gains_*.json"))
+        if not files:
+            raise ValueError(f"{folder}: no gains_*.json (the run has not finished a tuning)")
+        targets = []
+        for f in files:
+            scheme = f.stem[len("gains_") :].rsplit("-", 1)[0]
+            targets.append((f"{f.stem[len('gains_') :]} tuned", scheme, _load_gains(f, scheme)))
+    else:  # a gains file, on the flags' cell (or --config's)
+        cell = _cell(args)
+        data = _read_gains_file(args.path)
+        scheme = data.get("scheme") or _one_scheme(cell, "certify")
+        targets = [(Path(args.path).name, scheme, _load_gains(args.path, scheme))]
+    scenario = cell.scenario()
+    mode = (
+        f"digital control, {scenario.control_period_steps} steps of {scenario.dt:g} s"
+        if scenario.control_period_steps
+        else "continuous control"
+    )
+    print(f"frozen poses along the {float(scenario.motion_time):g} s move, {mode}:")
+    unstable = 0
+    for label, scheme, gains in targets:
+        c = certify(cell.system(scheme), gains, scenario, scheme, poses=args.poses)
+        unstable += not c.stable
+        print(_certificate_line(label, c))
+    return 0 if unstable == 0 else 3
+
+
 def _positive(kind):
     def parse(text):
         try:
@@ -1313,7 +1374,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--optimizer",
         choices=OPTIMIZERS,
         default=RUN_DEFAULTS["run.optimizer"],
-        help="L-BFGS, Adam or Levenberg-Marquardt (lm)",
+        help="auto (lm where the cost is a sum of squares and the preset does not diverge, "
+        "else lbfgs), L-BFGS, Adam or Levenberg-Marquardt (lm)",
     )
     tune_p.add_argument(
         "--grad-checkpoint",
@@ -1373,7 +1435,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="tuner steps per point",
     )
     par_p.add_argument(
-        "--optimizer", choices=OPTIMIZERS, default="lm", help="the tuner of each point"
+        "--optimizer", choices=OPTIMIZERS, default="auto", help="the tuner of each point"
     )
     par_p.set_defaults(run=_pareto)
     anim_p = add("animate", "write a GIF (and an MP4, with ffmpeg) of the arms moving")
@@ -1394,6 +1456,23 @@ def build_parser() -> argparse.ArgumentParser:
     anim_p.add_argument("--fps", type=_positive(float), default=FPS, help="frames per second")
     anim_p.add_argument("--out", help="folder for the files (default RUN, or the current folder)")
     anim_p.set_defaults(run=_animate)
+    cert_p = add("certify", "the stability certificate of gains: presets, a tune run or a file")
+    cert_p.add_argument(
+        "path",
+        nargs="?",
+        metavar="RUN_OR_GAINS",
+        help="a tune run folder (its tuned gains) or a gains JSON file (default: the presets)",
+    )
+    cert_p.add_argument(
+        "--schemes", nargs="+", choices=SCHEMES, default=RUN_DEFAULTS["run.schemes"],
+        help="schemes of the presets",
+    )  # fmt: skip
+    cert_p.add_argument("--poses", type=_positive(int), default=5, help="frozen poses on the move")
+    cert_p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
+    cert_p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
+    cert_p.add_argument("--motion-time", **motion_time)
+    cert_p.add_argument("--config", **config)
+    cert_p.set_defaults(run=_certify)
     cfg_p = add("config", "write the paper's cell file, or check one")
     what = cfg_p.add_mutually_exclusive_group(required=True)
     what.add_argument(

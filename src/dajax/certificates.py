@@ -1,0 +1,190 @@
+"""Stability certificates: the closed loop linearised about its equilibria along the move.
+
+A rollout that did not diverge is evidence, not proof. :func:`certify` freezes the leader's
+reference at poses along the move (the start, points between, and the end, where the hold
+is), finds the closed loop's equilibrium at each (Newton's method on the vector field: the
+leader at rest where its controller holds it, the follower where the contact wrench is the
+one its law regulates to), and linearises there, both arms, the contact and both controllers
+as they are, with the model the controllers believe in:
+
+- continuous control: the eigenvalues ``lambda`` of the Jacobian of the closed-loop vector
+  field (``jax.jacfwd``);
+- digital control (``control_period_steps = p``): the eigenvalues ``z`` of the Jacobian of
+  the sampled-data map over one period, the torques held while RK4 integrates the plant for
+  ``p`` steps of ``dt``: the zero-order hold exactly, as the rollout integrates it.
+
+The margin is the smallest damping ratio of any mode at any pose, ``zeta = -Re s / |s|``
+with ``s = lambda`` (continuous) or ``s = log(z) / (p dt)`` (digital): dimensionless, in
+[-1, 1], > 0 exactly when every mode decays. A frozen pose is a heuristic for the moving
+system: the move's velocities and accelerations are not in the linearisation, so a
+certificate speaks for the hold and for slow moves; a fast move can still diverge where the
+frozen poses do not (see the README).
+"""
+
+from __future__ import annotations
+
+from functools import partial
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ._validate import check_number
+from .controllers import follower_law, leader_reference
+from .dynamics import contact_pose
+from .gains import Gains
+from .kinematics import inverse_kinematics
+from .scenario import Scenario
+from .simulation import (
+    _closed_loop,
+    _contact,
+    _controller,
+    _rk4_step,
+    _split,
+    _start,
+    check_rollout_inputs,
+    held_torque_field,
+)
+from .stability import force_coupling_matrix
+from .system import DualArm
+
+#: Newton iterations for each pose's equilibrium (quadratic convergence: 8 reach rounding
+#: from the preload's start; the residual is reported).
+NEWTON_ITERATIONS = 12
+#: An eigenvalue smaller than this fraction of the largest counts as zero (damping ratio 0).
+NEUTRAL = 1e-9
+
+
+class Certificate(NamedTuple):
+    """The linearised closed loop at each frozen pose, and the verdict.
+
+    ``times`` (P,) [s]: where along the move each pose's reference is frozen (the last is
+    the end, where the reference holds). ``eigenvalues`` (P, 12) complex: ``lambda`` [1/s]
+    (continuous) or ``z`` (digital, per period). ``growth`` (P,): the spectral abscissa
+    ``max Re lambda`` [1/s] (continuous) or the spectral radius ``max |z|`` (digital).
+    ``damping`` (P,): each pose's smallest damping ratio. ``worst``: the index of the pose
+    with the smallest. ``zeta``, ``omega`` [rad/s]: the damping ratio and natural frequency
+    ``|s|`` of the least damped mode there. ``margin``: ``zeta`` (> 0 when stable). ``stable``:
+    ``margin > 0``. ``residual`` (P,): the largest ``|x'|`` left at each equilibrium (a large
+    one: no equilibrium found, and the verdict at that pose is void). ``coupling_margin``:
+    for the force schemes, ``1 - lambda_max(K_pf^-1 G)`` at the worst pose of the hold
+    (:mod:`dajax.stability`'s threshold for any gains: > 0 when the force loop's stiffness
+    exceeds the leader's coupling ``G`` along every direction; with an isotropic
+    ``K_pf = omega_f^2`` it is ``1 - (omega_threshold / omega_f)^2``); None otherwise.
+    ``digital``: whether the sampled-data map was used."""
+
+    times: np.ndarray
+    eigenvalues: np.ndarray
+    growth: np.ndarray
+    damping: np.ndarray
+    worst: int
+    zeta: float
+    omega: float
+    margin: float
+    stable: bool
+    residual: np.ndarray
+    coupling_margin: float | None
+    digital: bool
+
+
+def _damping(s: jax.Array) -> jax.Array:
+    """The damping ratios ``-Re s / |s|`` (..., n) of the poles ``s``; 0 for a pole that is
+    zero to :data:`NEUTRAL` of the largest."""
+    size = jnp.abs(s)
+    zero = size <= NEUTRAL * jnp.max(size, axis=-1, keepdims=True)
+    return jnp.where(zero, 0.0, -s.real / jnp.where(zero, 1.0, size))
+
+
+@partial(jax.jit, static_argnames=("scheme", "n_poses"))
+def _certify(system, gains, scenario, model, scheme, n_poses: int):
+    start = _start(system, model, scenario)
+    law = follower_law(scheme)
+    times = jnp.linspace(0.0, scenario.motion_time, n_poses).astype(start.x0.dtype)
+    period = scenario.control_period_steps
+
+    def at(t):
+        hold = leader_reference(start.qr0, start.qrf, scenario.motion_time, t).q
+        control = _controller(system, model, gains, scenario, law, hold, hold)
+        field = _closed_loop(system, control)
+
+        def f(x):
+            return field(0.0, x)[0]
+
+        # Newton from the leader at the held joints and the follower preloading with w_d.
+        follower = system.follower
+        pose_a = contact_pose(system, hold) + scenario.w_d / system.K_pp
+        q_a, _ = inverse_kinematics(follower.lengths, follower.base, pose_a)
+        zero = jnp.zeros_like(hold)
+        x = jnp.concatenate([q_a, zero, hold, zero])
+        x = jax.lax.fori_loop(
+            0, NEWTON_ITERATIONS, lambda _, x: x - jnp.linalg.solve(jax.jacfwd(f)(x), f(x)), x
+        )
+        residual = jnp.max(jnp.abs(f(x)))
+        if period == 0:
+            poles = jnp.linalg.eigvals(jax.jacfwd(f)(x))
+            return poles, jnp.max(poles.real), poles, x, residual
+
+        def sampled(x):
+            q_a, _, q_b, _ = state = _split(x)
+            tau_a, tau_b = control(0.0, state, _contact(system, q_a, q_b))[:2]
+            plant = held_torque_field(system, tau_a, tau_b)
+
+            def step(y, k):
+                return _rk4_step(plant, k * scenario.dt, y, scenario.dt)[0], None
+
+            return jax.lax.scan(step, x, jnp.arange(period))[0]
+
+        z = jnp.linalg.eigvals(jax.jacfwd(sampled)(x))
+        return z, jnp.max(jnp.abs(z)), jnp.log(z) / (period * scenario.dt), x, residual
+
+    eigenvalues, growth, poles, states, residual = jax.vmap(at)(times)
+    return times, eigenvalues, growth, _damping(poles), poles, states, residual
+
+
+def certify(
+    system: DualArm,
+    gains: Gains,
+    scenario: Scenario,
+    scheme,
+    *,
+    model: DualArm | None = None,
+    poses: int = 5,
+) -> Certificate:
+    """The :class:`Certificate` of one gain set: the closed loop linearised at ``poses``
+    frozen poses evenly spaced in time along the move (the first at the start, the last at
+    the end, where the reference holds), under the scenario's control (continuous, or digital
+    with its period). ``model``: what the controllers believe (default the plant).
+    Measurement noise and torque limits: the noise is left out; the limits' smooth saturation
+    is linearised as it is (inside the knee, the identity). Raises ``ValueError`` for the
+    inputs :func:`dajax.rollout` refuses and for ``poses`` < 2."""
+    check_rollout_inputs(system, gains, scenario, scheme, model, None, jax.random.key(0))
+    poses = check_number("poses", poses, low=2, strict=False, integer=True)
+    model = system if model is None else model
+    times, eigenvalues, growth, damping, poles, states, residual = _certify(
+        system, gains, scenario, model, scheme, poses
+    )
+    damping, poles = np.asarray(damping), np.asarray(poles)
+    worst = int(np.argmin(damping.min(axis=1)))
+    mode = int(np.argmin(damping[worst]))
+    zeta = float(damping[worst, mode])
+    coupling = None
+    if scheme == "force_position":
+        q_b = np.asarray(states)[-1, 6:9]
+        G = np.asarray(force_coupling_matrix(system, jnp.asarray(q_b)))
+        ratio = np.linalg.eigvals(G / np.asarray(gains.K_pf)[:, None]).real
+        coupling = float(1.0 - ratio.max())
+    return Certificate(
+        times=np.asarray(times),
+        eigenvalues=np.asarray(eigenvalues),
+        growth=np.asarray(growth),
+        damping=damping.min(axis=1),
+        worst=worst,
+        zeta=zeta,
+        omega=float(np.abs(poles[worst, mode])),
+        margin=zeta,
+        stable=bool(zeta > 0),
+        residual=np.asarray(residual),
+        coupling_margin=coupling,
+        digital=scenario.control_period_steps > 0,
+    )
