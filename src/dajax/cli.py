@@ -1197,7 +1197,7 @@ def _certificate_line(label: str, c) -> str:
         else f"spectral abscissa {c.growth.max():.4g} 1/s"
     )
     line = (
-        f"{label:<34} {verdict:<10} margin {c.margin:+.3f} (least damped mode: zeta "
+        f"{label:<36} {verdict:<10} margin {c.margin:+.3f} (least damped mode: zeta "
         f"{c.zeta:.3f} at {c.omega:.3g} rad/s, pose {c.worst + 1} of {len(c.times)}); {growth}"
     )
     if c.coupling_margin is not None:
