@@ -6,8 +6,6 @@ python tune/report.py
 import json
 from pathlib import Path
 
-import dajax
-
 
 def fmt(x, digits=4):
     return "–" if x is None else f"{x:.{digits}g}"
@@ -28,38 +26,45 @@ def main():
             )
     print()
     print(
-        "| problem | preset cost | L-BFGS cost (rollout-eq.) | Adam cost (rollout-eq.) | "
-        "CMA-ES at L-BFGS budget | random at L-BFGS budget | best known | "
-        "budget to within 1 %: L-BFGS / Adam / CMA-ES / random |"
+        "| problem | preset cost | best known | LM: cost, rollout-eq. (whole call) | "
+        "L-BFGS | Adam | CMA-ES: evaluations to 1 % | Optuna TPE | random | CMA-ES / LM |"
     )
-    print("|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for problem, e in compare["problems"].items():
-        b = e["budget_to_within_1pct"]
+        b = e["to_within_1pct"]
+
+        def whole(m, e=e):
+            r = e[m]
+            mark = "" if r["whole_call_within_1pct"] is not None else " (not within 1 %)"
+            return f"{fmt(r['final_cost'])}, {r['rollout_equivalents']:.0f}{mark}"
+
+        lm = e["lm"]["whole_call_within_1pct"]
+        ratio = "–" if lm is None or b["cma-es"] is None else f"{b['cma-es'] / lm:.2g}×"
         print(
-            f"| {problem} | {fmt(e['lbfgs']['initial_cost'])} | "
-            f"{fmt(e['lbfgs']['final_cost'])} ({e['lbfgs']['rollout_equivalents']:.0f}) | "
-            f"{fmt(e['adam']['final_cost'])} ({e['adam']['rollout_equivalents']:.0f}) | "
-            f"{fmt(e['cma-es']['best_at_gradient_budget'])} | "
-            f"{fmt(e['random']['best_at_gradient_budget'])} | {fmt(e['best_known'])} | "
-            f"{' / '.join(fmt(b[m], 3) for m in (*dajax.OPTIMIZERS, 'cma-es', 'random'))} |"
+            f"| {problem} | {fmt(e['lm']['initial_cost'])} | {fmt(e['best_known'])} | "
+            f"{whole('lm')} | {whole('lbfgs')} | {whole('adam')} | "
+            f"{fmt(b['cma-es'], 4)} | {fmt(b['optuna'], 4)} | {fmt(b['random'], 4)} | {ratio} |"
         )
     print()
     print(
-        "| problem | cost factor | tracking RMS [mm] preset → tuned (factor) | "
+        "| problem | cost factor (LM) | tracking RMS [mm] preset → tuned (factor) | "
         "force RMS [N] preset → tuned (factor) |"
     )
     print("|---|---|---|---|")
     for problem, e in compare["problems"].items():
-        m0, m1 = e["lbfgs"]["preset_metrics"], e["lbfgs"]["tuned_metrics"]
+        m0, m1 = e["preset_metrics"], e["lm"]["tuned_metrics"]
         print(
-            f"| {problem} | {e['lbfgs']['initial_cost'] / e['lbfgs']['final_cost']:.3g}× | "
+            f"| {problem} | {e['lm']['initial_cost'] / e['lm']['final_cost']:.3g}× | "
             f"{1e3 * m0['tracking_rms']:.3g} → {1e3 * m1['tracking_rms']:.3g} "
             f"({m0['tracking_rms'] / m1['tracking_rms']:.3g}×) | "
             f"{m0['force_rms']:.3g} → {m1['force_rms']:.3g} "
             f"({m0['force_rms'] / m1['force_rms']:.3g}×) |"
         )
-    ratios = {p: e["grad_to_forward_ratio"] for p, e in compare["problems"].items()}
-    print(f"\nvalue-and-grad / forward time ratio used for the budget: {ratios}")
+    times = {
+        p: "/".join(f"{1e3 * e[m]['t_forward_s']:.1f}" for m in ("lm", "lbfgs", "adam"))
+        for p, e in compare["problems"].items()
+    }
+    print(f"\none forward rollout [ms] for LM / L-BFGS / Adam, each timed around its call: {times}")
 
 
 if __name__ == "__main__":
