@@ -26,7 +26,9 @@ def _gains(scheme, omega, zeta=1.0):
     ],
 )
 def test_the_presets_are_certified_stable_at_every_pose(scheme, margins):
-    system, scenario = dajax.paper_system(scheme), dajax.paper_scenario()
+    # (the long run's scenario: a certificate does not depend on the horizon, and the
+    # force_position program is then the one the grid test below compiles)
+    system, scenario = dajax.paper_system(scheme), dajax.paper_scenario(horizon=LONG)
     for case, margin in zip(dajax.DAMPING_CASES, margins):
         c = dajax.certify(system, dajax.paper_gains(case, scheme), scenario, scheme)
         assert c.stable and c.margin == pytest.approx(margin, abs=1e-4), (case, c.margin)
@@ -95,7 +97,7 @@ def test_bad_arguments_are_refused():
 
 
 def test_dajax_certify_prints_the_presets_and_refuses_unstable_gains(run_cli, tmp_path):
-    done = run_cli("certify", "--schemes", "force_position")
+    done = run_cli("certify", "--schemes", "force_position", "--horizon", LONG)  # (as above)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert lines[0] == "frozen poses along the 2 s move, continuous control:"
@@ -107,6 +109,6 @@ def test_dajax_certify_prints_the_presets_and_refuses_unstable_gains(run_cli, tm
     gains = {k: np.asarray(v).tolist() for k, v in _gains("force_position", 30.0).to_dict().items()}
     path = tmp_path / "slow.json"
     path.write_text(json.dumps({**gains, "scheme": "force_position"}))
-    slow = run_cli("certify", path)
+    slow = run_cli("certify", path, "--horizon", LONG)
     assert slow.returncode == 3, slow.stderr
     assert "slow.json" in slow.stdout and "NOT stable" in slow.stdout
