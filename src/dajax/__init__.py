@@ -32,6 +32,7 @@ from .gains import (
     implied_damping,
     paper_gains,
 )
+from .gradient_quality import GradientCheck, gradient_check
 from .integrator import PoleReport, pole_report, rk4_growth
 from .kinematics import joint_positions, pose_jacobian, pose_jdot_qdot
 from .metrics import trajectory_metrics
@@ -94,6 +95,7 @@ __all__ = [
     "Evaluation",
     "Every",
     "Gains",
+    "GradientCheck",
     "InitialState",
     "Measurement",
     "Objective",
@@ -125,6 +127,7 @@ __all__ = [
     "evaluate_on_plants",
     "follower_dynamics",
     "follower_law",
+    "gradient_check",
     "force_position_threshold",
     "implied_damping",
     "initial_state",
