@@ -65,3 +65,10 @@ def test_bad_arguments_are_refused(options, match):
         dajax.gradient_check(_smooth, dajax.paper_gains("critical"), **options)
     with pytest.raises(ValueError, match="objective must be a callable"):
         dajax.gradient_check(3, dajax.paper_gains("critical"))
+
+
+def test_float32_uses_its_own_step_and_tolerance():
+    gains = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), dajax.paper_gains("critical"))
+    c = dajax.gradient_check(_smooth, gains)
+    assert c.ok and c.tolerance == pytest.approx(1e-2)  # (measured mismatch: at most 7e-4)
+    assert c.step == pytest.approx(float(np.finfo(np.float32).eps) ** (1 / 3))

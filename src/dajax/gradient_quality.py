@@ -28,7 +28,8 @@ from ._validate import check_number
 from .gains import Gains, check_gain_set
 
 #: The relative disagreement between a mode and the Richardson estimate beyond which a
-#: gradient is called untrustworthy (float64; in float32 the bound is 1e4 times this).
+#: gradient is called untrustworthy (float64; in float32, 100 times this: its rounding of
+#: about 1e-7 over h = 5e-3 leaves differences good to about 1e-4 at best).
 TOLERANCE = 1e-4
 
 
@@ -71,7 +72,7 @@ def gradient_check(
     function of a :class:`~dajax.Gains` returning a scalar or ``(scalar, aux)``, as
     :func:`~dajax.tune` takes) at ``gains``, along ``directions`` random unit directions in
     log-gain space (drawn with ``seed``). ``tolerance``: the relative mismatch allowed
-    (default :data:`TOLERANCE`, times 1e4 in float32). Bad arguments raise ``ValueError``."""
+    (default :data:`TOLERANCE`, times 100 in float32). Bad arguments raise ``ValueError``."""
     if not callable(objective):
         raise ValueError(f"objective must be a callable objective(gains), got {objective!r}")
     check_gain_set(gains, "gains", "check one gain set at a time")
@@ -80,7 +81,7 @@ def gradient_check(
     y0, unravel = ravel_pytree(jax.tree.map(jnp.log, gains))
     eps = float(jnp.finfo(y0.dtype).eps)
     if tolerance is None:
-        tolerance = TOLERANCE * (1e4 if y0.dtype == jnp.float32 else 1.0)
+        tolerance = TOLERANCE * (100.0 if y0.dtype == jnp.float32 else 1.0)
     tolerance = check_number("tolerance", tolerance, low=0, strict=True)
 
     def phi(y):
