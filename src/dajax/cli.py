@@ -24,7 +24,7 @@ from .animation import FPS
 from .cell import FIELDS as CELL_FIELDS
 from .cell import RUN_DEFAULTS
 from .gains import DAMPING_CASES
-from .pareto import DEFAULT_TRADES, TRADED_TERMS
+from .pareto import DEFAULT_TRADES, TRADED_TERMS, trade_factors
 from .system import SCHEMES
 from .tuning import OPTIMIZERS
 
@@ -1057,7 +1057,7 @@ def _pareto_config(args) -> tuple:
     settings = {
         "scheme": scheme,
         "preset": presets[0],
-        "trades": sorted({*(args.trades or DEFAULT_TRADES), 1.0}),
+        "trades": list(trade_factors(args.trades or DEFAULT_TRADES)),
         "terms": list(args.trade_terms),
         "optimizer": cell.get("run.optimizer"),
         "steps": cell.get("run.steps"),
@@ -1091,7 +1091,7 @@ def _pareto(args) -> int:
     from .gains import Gains, paper_gains
     from .pareto import pareto_front, scores
     from .plot import pareto_figure, save_figure
-    from .runs import atomic_write_text, write_json
+    from .runs import write_json, write_rows_csv
 
     folder, config, cell = _pareto_config(args)
     scheme = config["scheme"]
@@ -1116,9 +1116,7 @@ def _pareto(args) -> int:
             for p in sorted(done, key=lambda p: p.trade)
         ]
         write_json(points_file, {"points": saved})
-        header = list(rows[0])
-        lines = [",".join(header)] + [",".join(repr(r[k]) for k in header) for r in rows]
-        atomic_write_text(folder / "pareto.csv", "\n".join(lines) + "\n")
+        write_rows_csv(folder / "pareto.csv", rows)
         if not args.quiet:
             print(
                 f"trade {point.trade:<8.4g} tracking RMS {1e3 * point.tracking_rms:.4g} mm, "
@@ -1229,8 +1227,9 @@ def _certify(args) -> int:
             raise ValueError(f"{folder}: no gains_*.json (the run has not finished a tuning)")
         targets = []
         for f in files:
-            scheme = f.stem[len("gains_") :].rsplit("-", 1)[0]
-            targets.append((f"{f.stem[len('gains_') :]} tuned", scheme, _load_gains(f, scheme)))
+            label = f.stem.removeprefix("gains_")  # (<scheme>-<preset>)
+            scheme = label.rsplit("-", 1)[0]
+            targets.append((f"{label} tuned", scheme, _load_gains(f, scheme)))
     else:  # a gains file, on the flags' cell (or --config's)
         cell = _cell(args)
         data = _read_gains_file(args.path)
@@ -1309,6 +1308,17 @@ def build_parser() -> argparse.ArgumentParser:
         default=PAPER_MOTION_TIME,
         help="duration of the leader's move [s], at most --horizon",
     )
+
+    def add_scenario(command):
+        """The scenario's flags: --horizon, --dt and --motion-time, each > 0."""
+        command.add_argument(
+            "--horizon", type=_positive(float), default=3.0, help="simulated time [s]"
+        )
+        command.add_argument(
+            "--dt", type=_positive(float), default=1e-3, help="integration step [s]"
+        )
+        command.add_argument("--motion-time", **motion_time)
+
     sim = add(
         "simulate", "simulate the presets (the paper's cell, or --config's) and print their metrics"
     )
@@ -1341,9 +1351,7 @@ def build_parser() -> argparse.ArgumentParser:
         ("pareto", "trace the trade between tracking, force and effort by re-tuning"),
     ):
         p = add(name, help_)
-        p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
-        p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
-        p.add_argument("--motion-time", **motion_time)
+        add_scenario(p)
         p.add_argument("--config", **config)
         p.add_argument("--out", help="run folder (default runs/<name>)")
         p.add_argument("--name", help="run name under runs/")
@@ -1363,19 +1371,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tune_p.add_argument(
         "--preset", choices=[*DAMPING_CASES, "all"], default="all", help="preset to start from"
-    )
-    tune_p.add_argument(
-        "--steps",
-        type=_positive(int),
-        default=RUN_DEFAULTS["run.steps"],
-        help="tuner steps per run",
-    )
-    tune_p.add_argument(
-        "--optimizer",
-        choices=OPTIMIZERS,
-        default=RUN_DEFAULTS["run.optimizer"],
-        help="auto (lm where the cost is a sum of squares and the preset does not diverge, "
-        "else lbfgs), L-BFGS, Adam or Levenberg-Marquardt (lm)",
     )
     tune_p.add_argument(
         "--grad-checkpoint",
@@ -1428,15 +1423,18 @@ def build_parser() -> argparse.ArgumentParser:
         default=["force", "moment"],
         help="cost terms whose weights the factors multiply",
     )
-    par_p.add_argument(
-        "--steps",
-        type=_positive(int),
-        default=RUN_DEFAULTS["run.steps"],
-        help="tuner steps per point",
-    )
-    par_p.add_argument(
-        "--optimizer", choices=OPTIMIZERS, default="auto", help="the tuner of each point"
-    )
+    for command, per in ((tune_p, "run"), (par_p, "point")):
+        command.add_argument(
+            "--steps", type=_positive(int), default=RUN_DEFAULTS["run.steps"],
+            help=f"tuner steps per {per}",
+        )  # fmt: skip
+        command.add_argument(
+            "--optimizer",
+            choices=OPTIMIZERS,
+            default=RUN_DEFAULTS["run.optimizer"],
+            help="auto (lm where the cost is a sum of squares and the start does not diverge, "
+            "else lbfgs), L-BFGS, Adam or Levenberg-Marquardt (lm)",
+        )
     par_p.set_defaults(run=_pareto)
     anim_p = add("animate", "write a GIF (and an MP4, with ffmpeg) of the arms moving")
     anim_p.add_argument(
@@ -1450,9 +1448,7 @@ def build_parser() -> argparse.ArgumentParser:
     anim_p.add_argument(
         "--force", action="store_true", help="run --gains recorded for another scheme anyway"
     )
-    anim_p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
-    anim_p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
-    anim_p.add_argument("--motion-time", **motion_time)
+    add_scenario(anim_p)
     anim_p.add_argument("--fps", type=_positive(float), default=FPS, help="frames per second")
     anim_p.add_argument("--out", help="folder for the files (default RUN, or the current folder)")
     anim_p.set_defaults(run=_animate)
@@ -1468,9 +1464,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="schemes of the presets",
     )  # fmt: skip
     cert_p.add_argument("--poses", type=_positive(int), default=5, help="frozen poses on the move")
-    cert_p.add_argument("--horizon", type=_positive(float), default=3.0, help="simulated time [s]")
-    cert_p.add_argument("--dt", type=_positive(float), default=1e-3, help="integration step [s]")
-    cert_p.add_argument("--motion-time", **motion_time)
+    add_scenario(cert_p)
     cert_p.add_argument("--config", **config)
     cert_p.set_defaults(run=_certify)
     cfg_p = add("config", "write the paper's cell file, or check one")

@@ -112,7 +112,9 @@ def non_dominated(objectives: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return out
 
 
-def _check_trades(trades) -> tuple[float, ...]:
+def trade_factors(trades) -> tuple[float, ...]:
+    """The factors :func:`pareto_front` tunes at: ``trades`` (each a finite number > 0, else
+    ``ValueError``) with 1 added, sorted, without repeats."""
     values = np.asarray(trades, dtype=float)
     if values.ndim != 1 or values.size == 0:
         raise ValueError(f"trades must be a non-empty sequence of numbers, got {trades!r}")
@@ -157,7 +159,7 @@ def pareto_front(
     run): those points are scored, not re-tuned. ``on_point(point)`` receives each
     :class:`ParetoPoint` as it is done. Bad arguments raise ``ValueError``.
     """
-    trades = _check_trades(trades)
+    trades = trade_factors(trades)
     if isinstance(terms, str) or not terms or any(k not in TRADED_TERMS for k in terms):
         raise ValueError(
             f"terms must be a list of cost terms to trade, from {', '.join(TRADED_TERMS)}; "
@@ -173,12 +175,12 @@ def pareto_front(
         problem = objective(system, scenario, scheme, weights=w, model=model, key=key)
         if trade in known:
             gains, message, evaluations = known[trade], "known (not re-tuned)", 0
+            value = float(problem(gains)[0])
         else:
             begin = init_gains if start is None else points[start].gains
             result = tune(problem, begin, **tune_options)
-            gains, message = result.gains, result.message
+            gains, message, value = result.gains, result.message, result.final_cost
             evaluations = int(result.history["evaluations"][-1])
-        value = float(problem(gains)[0])
         score = scores(system, gains, scenario, scheme, model=model, key=problem.key)
         points[index] = ParetoPoint(
             trade, w, gains, value, **score, tune_message=message, evaluations=evaluations

@@ -81,15 +81,25 @@ def write_json(path, data) -> Path:
     return atomic_write_text(path, json.dumps(to_jsonable(data), indent=2) + "\n")
 
 
+def write_rows_csv(path, rows: list[dict], names: list[str] | None = None) -> Path:
+    """A CSV file (atomically) of ``rows``, dicts with the same keys (the header, in order;
+    ``names`` when there are no rows): floats as ``repr`` (they read back exactly), anything
+    else as ``str``."""
+    names = list(rows[0]) if rows else list(names or [])
+    buf = io.StringIO()
+    writer = csv.writer(buf)
+    writer.writerow(names)
+    for row in rows:
+        writer.writerow([repr(v) if isinstance(v, float) else str(v) for v in row.values()])
+    return atomic_write_text(path, buf.getvalue())
+
+
 def write_history_csv(path, history: dict) -> Path:
     """One row per step, one column per history entry."""
     names = list(history)
-    buf = io.StringIO()
-    writer = csv.writer(buf)
-    writer.writerow(["step", *names])
-    for i in range(len(history[names[0]]) if names else 0):
-        writer.writerow([i, *(repr(float(history[n][i])) for n in names)])
-    return atomic_write_text(path, buf.getvalue())
+    n = len(history[names[0]]) if names else 0
+    rows = [{"step": i, **{k: float(history[k][i]) for k in names}} for i in range(n)]
+    return write_rows_csv(path, rows, ["step", *names])
 
 
 def versions() -> dict[str, str]:
