@@ -34,6 +34,7 @@ from .gains import (
 )
 from .gradient_quality import GradientCheck, GradientWarning, gradient_check
 from .integrator import PoleReport, pole_report, rk4_growth
+from .jobs import in_job, is_lead, start_job
 from .kinematics import joint_positions, pose_jacobian, pose_jdot_qdot
 from .metrics import trajectory_metrics
 from .objectives import Evaluation, Objective, objective
@@ -76,6 +77,9 @@ from .system import FORCE_SCHEMES, SCHEMES, Arm, DualArm, Payload, paper_system
 from .tuning import OPTIMIZERS, TuneCheckpoint, TuneResult, tune
 
 __all__ = [
+    "start_job",
+    "in_job",
+    "is_lead",
     "DAMPING_CASES",
     "DEFAULT_TRADES",
     "FOLLOWER_LAWS",

@@ -610,7 +610,7 @@ def _resumed_config(args, command: str, spec: dict) -> tuple[Path, dict]:
     ``--no-animation`` and a ``--float32`` that matches the run are refused: the settings come
     from its config.json."""
     folder = Path(args.resume)
-    extra = sorted(args.given - {"--resume", "--quiet", "--float32", "--no-animation"})
+    extra = sorted(args.given - {"--resume", "--quiet", "--float32", "--no-animation", *_JOB_FLAGS})
     if extra:
         raise ValueError(
             f"--resume {folder} takes the run's settings from its config.json; "
@@ -639,6 +639,9 @@ def _resumed_config(args, command: str, spec: dict) -> tuple[Path, dict]:
     args.folder = folder
     return folder, config
 
+
+#: The flags of a multi-process job (they say where a process runs, not what it computes).
+_JOB_FLAGS = ("--coordinator", "--num-processes", "--process-id", "--detect-job")
 
 _RUN_SPEC = {
     "horizon": (_positive_number, "a number > 0"),
@@ -963,6 +966,32 @@ def _resuming(checkpoint: Path, what: str, run):
     return call
 
 
+def _job_run(args, start) -> tuple:
+    """``start(args)`` -> (folder, config, cell) of a new or resumed run; in a multi-process
+    job only process 0 calls it (it alone writes the folder), and the others read the run
+    it made or named from its config.json, after it says which folder (or the error that
+    stopped it, which they raise too)."""
+    from .jobs import broadcast_text, in_job, is_lead
+
+    if not in_job():
+        return start(args)
+    said = None
+    if is_lead():
+        try:
+            folder, config, cell = start(args)
+            said = json.dumps({"folder": str(folder)})
+        except ValueError as err:
+            said = json.dumps({"error": str(err)})
+    said = json.loads(broadcast_text(said))
+    if "error" in said:
+        raise ValueError(said["error"])
+    if is_lead():
+        return folder, config, cell
+    folder = args.folder = Path(said["folder"])
+    config = json.loads((folder / "config.json").read_text())
+    return folder, config, _recorded_cell(config, str(folder))
+
+
 def _sweep_config(args) -> tuple:
     """(folder, config, cell) of a new sweep, or of the one named by ``--resume``."""
     import numpy as np
@@ -1001,11 +1030,12 @@ def _sweep(args) -> int:
 
     from .gains import LEADER_PRESET
     from .integrator import pole_report
+    from .jobs import is_lead
     from .plot import save_figure, sweep_heatmap
     from .runs import save_checkpoint, write_json
     from .sweeping import SweepCheckpoint, best_cell, damping_grid, sweep
 
-    folder, config, cell = _sweep_config(args)
+    folder, config, cell = _job_run(args, _sweep_config)
     scheme = config["scheme"]
     scenario, system = cell.scenario(), cell.system(scheme)
     omega, zeta = (np.asarray(config[k], dtype=float) for k in ("omega", "zeta"))
@@ -1014,6 +1044,9 @@ def _sweep(args) -> int:
     )
     checkpoint = folder / "checkpoint.npz"
     restart = "delete it to restart the sweep"
+    resume = _load_run_checkpoint(checkpoint, SweepCheckpoint, restart)
+    if resume is not None and is_lead():
+        print(f"resuming: {resume.done} of {gains.K_pb.shape[0]} gain sets already done")
     result = _resuming(checkpoint, restart, sweep)(
         system,
         gains,
@@ -1023,9 +1056,11 @@ def _sweep(args) -> int:
         key=jax.random.key(cell.get("run.seed")),
         chunk_size=config["chunk_size"],
         progress=not args.quiet,
-        resume=_load_run_checkpoint(checkpoint, SweepCheckpoint, restart),
-        on_chunk=lambda ck: save_checkpoint(checkpoint, ck),
+        resume=resume,
+        on_chunk=lambda ck: save_checkpoint(checkpoint, ck) if is_lead() else None,
     )
+    if not is_lead():  # (process 0 writes the results; this process computed its part)
+        return 0
     shape = (omega.size, zeta.size)
     cost = result.cost.reshape(shape)
     diverged = result.diverged.reshape(shape)
@@ -1526,6 +1561,26 @@ def build_parser() -> argparse.ArgumentParser:
         default=RUN_DEFAULTS["sweep.chunk_size"],
         help="gain sets per compiled call",
     )
+    job = sweep_p.add_argument_group(
+        "multi-process job (one dajax sweep per process, the same command in each; process 0 "
+        "writes the run folder, which every process must see)"
+    )
+    for flag, variable, kind, meaning in (
+        ("--coordinator", "DAJAX_COORDINATOR", str, "process 0's HOST:PORT"),
+        ("--num-processes", "DAJAX_NUM_PROCESSES", int, "the job's number of processes"),
+        ("--process-id", "DAJAX_PROCESS_ID", int, "this process's number, 0 to N - 1"),
+    ):
+        job.add_argument(
+            flag,
+            type=kind,
+            metavar=flag[2:].split("-")[-1].upper(),
+            help=f"{meaning} (default: ${variable}, else JAX's detection with --detect-job)",
+        )
+    job.add_argument(
+        "--detect-job",
+        action="store_true",
+        help="join the job JAX detects from its cluster's environment (Slurm, Open MPI, ...)",
+    )
     sweep_p.set_defaults(run=_sweep)
     par_p = sub.choices["pareto"]
     par_p.add_argument("--scheme", choices=SCHEMES, default="force_position", help="control scheme")
@@ -1634,6 +1689,10 @@ def main(argv=None) -> int:
             # The command line is an application: it picks float64 unless told otherwise.
             # (Importing the dajax package never changes JAX's configuration.)
             jax.config.update("jax_enable_x64", True)
+        if args.command == "sweep":
+            from .jobs import start_job
+
+            start_job(args.coordinator, args.num_processes, args.process_id, detect=args.detect_job)
         return args.run(args)
     except ValueError as err:
         if _out_of_memory(err):

@@ -8,6 +8,7 @@ and gravity alone: those are measured well on a real cell, masses and stiffness 
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 from typing import NamedTuple
 
@@ -19,6 +20,7 @@ from ._pytree import pytree_dataclass
 from .certificates import Certificate, certify
 from .costs import CostWeights
 from .gains import Gains, check_gain_set
+from .jobs import everywhere, spread
 from .objectives import Evaluation, Objective, check_problem
 from .runs import fingerprint
 from .scenario import Scenario
@@ -139,14 +141,17 @@ class RobustObjective:
     alpha: float = 0.9
 
     def _per_plant(self, method: str, gains: Gains):
-        """``method`` of the per-plant objective, vmapped over the plants (and keys); the
+        """``method`` of the per-plant objective, vmapped over the plants (and keys), which a
+        multi-process job splits over its devices (:func:`~dajax.jobs.spread`); the
         scenario, model and weights are shared."""
         o = self.per_plant
+        o = dataclasses.replace(o, system=spread(o.system), key=spread(o.key))
         axes = Objective(0, None, None, None, None if o.key is None else 0, *_statics(o))
         return jax.vmap(lambda obj: getattr(obj, method)(gains), in_axes=(axes,))(o)
 
     def evaluate(self, gains: Gains) -> Evaluation:
-        return self._per_plant("evaluate", gains)
+        # (gathered: in a job every process holds every plant's, and reduces them alike)
+        return everywhere(self._per_plant("evaluate", gains))
 
     def certify(self, gains: Gains) -> Certificate:
         """The stability :class:`~dajax.Certificate` of ``gains`` on the plant where it is

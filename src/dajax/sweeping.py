@@ -1,5 +1,6 @@
 """Batched evaluation of many gain sets: ``vmap`` over the batch, chunks to bound memory,
-and the batch sharded over all local devices when there are several."""
+and the batch sharded over all local devices when there are several, or over every device
+of a multi-process job (:mod:`dajax.jobs`)."""
 
 from __future__ import annotations
 
@@ -13,6 +14,7 @@ from ._progress import Progress
 from ._validate import check_number
 from .costs import CostWeights
 from .gains import Gains, check_gain_set, damping_fields
+from .jobs import everywhere, in_job, is_lead, spread
 from .objectives import Objective, objective
 from .runs import fingerprint
 from .scenario import Scenario
@@ -161,7 +163,7 @@ def damping_grid(
 
 @jax.jit
 def _evaluate_batch(objective: Objective, gains: Gains):
-    return jax.vmap(objective.evaluate)(gains)
+    return everywhere(jax.vmap(objective.evaluate)(spread(gains)))
 
 
 def _check_batch(gains_batch: Gains) -> int:
@@ -197,7 +199,11 @@ def sweep(
     noise). The batch runs in chunks of ``chunk_size`` gain sets (default 256, rounded up to a
     multiple of the device count), each one compiled call of a vmapped rollout; the last
     chunk is padded so that nothing recompiles. With several local devices each chunk is
-    sharded over all of them along the batch axis. ``on_chunk(checkpoint)`` receives a
+    sharded over all of them along the batch axis. In a multi-process job
+    (:func:`~dajax.start_job`) every process calls ``sweep`` with the same arguments; each
+    chunk is then split over every device of the job, and every process gets the whole
+    result (and the same checkpoints: let one process write them, e.g. where
+    :func:`~dajax.is_lead`). The progress bar is process 0's. ``on_chunk(checkpoint)`` receives a
     :class:`SweepCheckpoint` after every chunk; passing one back as ``resume`` (with the same
     arguments) evaluates only the gain sets after it, and the result equals an uninterrupted
     sweep's. Bad arguments raise ``ValueError``.
@@ -206,10 +212,9 @@ def sweep(
     chunk_size = 256 if chunk_size is None else chunk_size
     chunk = min(check_number("chunk_size", chunk_size, low=1, strict=False, integer=True), n)
     problem = objective(system, scenario, scheme, weights=weights, cost=cost, model=model, key=key)
-    devices = jax.local_devices()
-    chunk = -(-chunk // len(devices)) * len(devices)
-    sharding = None
-    if len(devices) > 1:
+    chunk = -(-chunk // jax.device_count()) * jax.device_count()
+    devices, sharding = jax.local_devices(), None
+    if len(devices) > 1 and not in_job():  # (in a job, _evaluate_batch spreads the chunk)
         mesh = jax.sharding.Mesh(np.array(devices), ("batch",))
         sharding = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     host = jax.tree.map(np.asarray, gains_batch)
@@ -228,7 +233,7 @@ def sweep(
         results.append(resume.result)
     done = 0 if resume is None else resume.done
     label = scheme if isinstance(scheme, str) else "custom law"
-    with Progress(n, f"sweep {label}", enabled=progress) as bar:
+    with Progress(n, f"sweep {label}", enabled=progress and is_lead()) as bar:
         bar.update(done)
         for start in range(done, n, chunk):
             idx = np.minimum(np.arange(start, start + chunk), n - 1)  # pad with the last row

@@ -3,9 +3,8 @@ positive), one compiled step reused across calls."""
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable
-from functools import partial
+from functools import cache, partial
 from typing import NamedTuple
 
 import jax
@@ -112,7 +111,9 @@ class TuneCheckpoint(NamedTuple):
             if shapes != [(3,)] * 4:
                 raise ValueError(f"{which} must be four (3,) arrays, got shapes {shapes}")
             # log-gains: any finite reals (a Gains built directly would require > 0)
-            return jax.tree.unflatten(_GAINS_TREEDEF, [arrays[f"{which}/{n}"] for n in _GAIN_NAMES])
+            return jax.tree.unflatten(
+                _gains_treedef(), [arrays[f"{which}/{n}"] for n in _GAIN_NAMES]
+            )
 
         n_opt = sum(k.startswith("opt_state/") for k in arrays)
         history = {k: list(meta["history"][k]) for k in meta["history_order"]}
@@ -136,7 +137,11 @@ class TuneCheckpoint(NamedTuple):
         )
 
 
-_GAINS_TREEDEF = jax.tree.structure(Gains(*(np.ones(3),) * 4))
+@cache
+def _gains_treedef():
+    # (on first use, not at import: a Gains holds JAX arrays, and making one starts JAX's
+    # backend, which must wait for a multi-process job's jax.distributed.initialize)
+    return jax.tree.structure(Gains(*(np.ones(3),) * 4))
 
 
 def _int(value, name: str) -> int:
@@ -153,7 +158,7 @@ def _exp_gains(log_gains: Gains) -> Gains:
     return jax.tree.map(jnp.exp, log_gains)
 
 
-@functools.cache
+@cache
 def _optimizer(name_or_tx, learning_rate: float, max_step: float):
     """``(transformation, needs_value_fn)``; cached, so that equal settings give the very same
     (hashable) transformation and the jitted step is reused across :func:`tune` calls."""

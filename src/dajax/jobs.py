@@ -1,0 +1,129 @@
+"""Multi-process jobs (multi-controller JAX): joining one, and spreading a batch over it.
+
+In a job, every process runs the same program and :func:`jax.distributed.initialize` has
+joined them; ``jax.devices()`` then lists every process's devices. dajax spreads a batch (the
+gain sets of a sweep, the plants and noise keys of a robust objective) over all of them with a
+sharding constraint inside the compiled program, and gathers what the host reads back with
+one more, so that XLA's collectives (Gloo on CPU) move the data: every process then holds
+the same results, and a reduction over the batch (a risk measure, a Jacobian's normal
+equations) is computed over all of it. With one process every function here is the
+identity, so a single process computes exactly what it computed without them.
+"""
+
+from __future__ import annotations
+
+import functools
+import os
+
+import jax
+import numpy as np
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+#: The environment variables :func:`start_job` reads for an argument that is not given.
+JOB_ENVIRONMENT = {
+    "coordinator_address": "DAJAX_COORDINATOR",
+    "num_processes": "DAJAX_NUM_PROCESSES",
+    "process_id": "DAJAX_PROCESS_ID",
+}
+
+
+def job_settings(coordinator_address=None, num_processes=None, process_id=None) -> dict:
+    """The settings :func:`start_job` would use: each argument, else its environment
+    variable (:data:`JOB_ENVIRONMENT`), else None (left to JAX's detection). Raises
+    ``ValueError`` naming a value that is not an address or a count."""
+    given = dict(
+        coordinator_address=coordinator_address, num_processes=num_processes, process_id=process_id
+    )
+    settings = {}
+    for name, value in given.items():
+        where = name
+        if value is None and os.environ.get(JOB_ENVIRONMENT[name], "") != "":
+            value, where = os.environ[JOB_ENVIRONMENT[name]], JOB_ENVIRONMENT[name]
+        if value is not None and name != "coordinator_address":
+            try:
+                value = int(value)
+            except (TypeError, ValueError):
+                raise ValueError(f"{where} must be an integer, got {value!r}") from None
+            if value < (1 if name == "num_processes" else 0):
+                low = "at least 1" if name == "num_processes" else ">= 0"
+                raise ValueError(f"{where} must be {low}, got {value}")
+        if name == "coordinator_address" and value is not None:
+            host, _, port = str(value).rpartition(":")
+            if not host or not port.isdigit():
+                raise ValueError(f"{where} must be HOST:PORT, got {value!r}")
+        settings[name] = value
+    n, i = settings["num_processes"], settings["process_id"]
+    if n is not None and i is not None and i >= n:
+        raise ValueError(f"process_id {i} is not below num_processes {n}")
+    return settings
+
+
+def start_job(
+    coordinator_address: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+    *,
+    detect: bool = False,
+) -> bool:
+    """Join a multi-process job (:func:`jax.distributed.initialize`), before anything else
+    uses JAX; returns whether this process is in a job of several.
+
+    Each argument left None is read from its environment variable (:data:`JOB_ENVIRONMENT`).
+    When none is set anywhere, nothing happens unless ``detect``: then JAX detects the job
+    from its cluster's environment (Slurm, Open MPI, ...). ``coordinator_address``: process
+    0's ``HOST:PORT``, reachable from every process."""
+    settings = job_settings(coordinator_address, num_processes, process_id)
+    if all(v is None for v in settings.values()) and not detect:
+        return False
+    jax.distributed.initialize(**settings)
+    return jax.process_count() > 1
+
+
+def in_job() -> bool:
+    """Whether this process is one of several in a job."""
+    return jax.process_count() > 1
+
+
+def is_lead() -> bool:
+    """Whether this process is the job's process 0 (the one that writes run folders), or the
+    only process."""
+    return jax.process_index() == 0
+
+
+@functools.cache
+def _job_mesh(devices: tuple) -> Mesh:
+    return Mesh(np.array(devices), ("batch",))
+
+
+def _constrained(tree, spec: PartitionSpec):
+    if not in_job():
+        return tree
+    sharding = NamedSharding(_job_mesh(tuple(jax.devices())), spec)
+    return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
+
+
+def spread(tree):
+    """Inside a traced function: ``tree``'s leaves (each with a leading batch axis) split
+    along that axis over every device of the job, so that each process computes its part
+    (unevenly when the batch does not divide: XLA pads). The identity outside a job."""
+    return _constrained(tree, PartitionSpec("batch"))
+
+
+def everywhere(tree):
+    """Inside a traced function: ``tree``'s leaves gathered whole onto every device of the
+    job (what the host of each process reads back). The identity outside a job."""
+    return _constrained(tree, PartitionSpec())
+
+
+def broadcast_text(text: str | None) -> str:
+    """Process 0's ``text`` on every process of the job (the others pass anything, e.g.
+    None); ``text`` itself outside a job. Every process must call it, in the same order."""
+    if not in_job():
+        return text
+    from jax.experimental import multihost_utils
+
+    data = np.frombuffer((text or "").encode(), np.uint8) if is_lead() else np.zeros(0, np.uint8)
+    size = int(multihost_utils.broadcast_one_to_all(np.int64(data.size)))
+    padded = np.zeros(size, np.uint8)
+    padded[: min(size, data.size)] = data[:size]
+    return bytes(np.asarray(multihost_utils.broadcast_one_to_all(padded))).decode()
