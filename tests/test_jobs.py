@@ -118,7 +118,7 @@ def test_a_job_computes_what_one_process_computes(n, one_process, tmp_path):
 
 
 SWEEP = (
-    "-m dajax.cli sweep --horizon 0.2 --motion-time 0.2 --n-omega 20 --n-zeta 10 "
+    "-m dajax.cli sweep --horizon 0.2 --motion-time 0.2 --n-omega 30 --n-zeta 10 "
     "--chunk-size 2 --quiet"
 )
 
@@ -126,7 +126,7 @@ SWEEP = (
 def test_a_sweep_job_that_loses_a_process_stops_and_resumes_without_redoing_a_chunk(
     tmp_path, run_cli
 ):
-    """``dajax sweep`` in a job of 2 (100 chunks of one gain set per process): when the
+    """``dajax sweep`` in a job of 2 (150 chunks of one gain set per process): when the
     first checkpoint appears, process 0 (the writer, and the job's coordinator) is frozen,
     the checkpoint read and the process killed; the other stops by itself. The job started
     again with --resume begins after the checkpoint's gain sets, and ends with the
@@ -148,10 +148,10 @@ def test_a_sweep_job_that_loses_a_process_stops_and_resumes_without_redoing_a_ch
         assert procs[1].returncode != 0
     finally:
         _stop(procs)
-    assert 0 < done < 200
+    assert 0 < done < 300
 
     outputs = _finish(_start(2, [*SWEEP.split()[:3], "--resume", str(folder), "--quiet"]))
-    assert f"resuming: {done} of 200 gain sets already done" in outputs[0]
+    assert f"resuming: {done} of 300 gain sets already done" in outputs[0]
     assert "resuming" not in outputs[1] and "best:" not in outputs[1]
     assert sorted(p.name for p in folder.iterdir()) == [
         "checkpoint.npz",
