@@ -51,3 +51,17 @@ def test_an_interrupted_write_leaves_no_temporary_file(tmp_path):
         assert not tmp.exists()
         tmp.write_bytes(b"{}")  # (a writer still running: the test's own, to finish)
     assert not runs._IN_FLIGHT and target.read_bytes() == b"old"
+
+
+def test_a_killed_writer_s_partial_file_is_removed_and_nothing_else(tmp_path):
+    """SIGKILL leaves an atomic write's temporary file behind; resuming a run removes such
+    files, named as atomic_path names them, and nothing else."""
+    with runs.atomic_path(tmp_path / "checkpoint.npz") as tmp:
+        left = tmp.name  # (the name an unfinished write has)
+    partial = tmp_path / left
+    partial.write_bytes(b"PK half")
+    kept = [tmp_path / n for n in ("checkpoint.npz", ".notes.tmp", ".a.b.0123456789ab.tmpx")]
+    for path in kept[1:]:
+        path.write_text("mine")
+    assert runs.remove_stale_partial_files(tmp_path) == [partial]
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(p.name for p in kept)

@@ -630,6 +630,10 @@ def _resumed_config(args, command: str, spec: dict) -> tuple[Path, dict]:
             f"--resume {folder}: not a {command} run (its config.json's command is {found!r})"
         )
     _check_config(f"--resume {folder}", config, spec)
+    from .runs import remove_stale_partial_files
+
+    for stale in remove_stale_partial_files(folder):
+        print(f"dajax: removed {stale}, a file a stopped run left half-written", file=sys.stderr)
     if config.get("float32", False) != args.float32:
         flag = "--float32 " if config.get("float32", False) else ""
         raise ValueError(
@@ -1046,7 +1050,10 @@ def _sweep(args) -> int:
     restart = "delete it to restart the sweep"
     resume = _load_run_checkpoint(checkpoint, SweepCheckpoint, restart)
     if resume is not None and is_lead():
-        print(f"resuming: {resume.done} of {gains.K_pb.shape[0]} gain sets already done")
+        print(
+            f"resuming: {resume.done} of {gains.K_pb.shape[0]} gain sets already done",
+            file=sys.stderr,
+        )
     result = _resuming(checkpoint, restart, sweep)(
         system,
         gains,

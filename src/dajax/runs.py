@@ -14,6 +14,7 @@ import dataclasses
 import io
 import json
 import os
+import re
 import secrets
 import zipfile
 from pathlib import Path
@@ -53,6 +54,20 @@ def remove_partial_files() -> None:
     stop without unwinding (``os._exit``), which would leave them behind."""
     for tmp in list(_IN_FLIGHT):
         tmp.unlink(missing_ok=True)
+
+
+def remove_stale_partial_files(folder) -> list[Path]:
+    """Delete the temporary files that atomic writes into ``folder`` left unfinished when
+    their process was killed (SIGKILL leaves no chance to clean up); returns them. For a run
+    folder that is being resumed, which no other process writes to."""
+    stale = [p for p in Path(folder).glob(".*.tmp") if _PARTIAL.fullmatch(p.name)]
+    for p in stale:
+        p.unlink(missing_ok=True)
+    return stale
+
+
+#: The name of :func:`atomic_path`'s temporary file: ``.<name>.<12 hex digits><suffix>``.
+_PARTIAL = re.compile(r"\..+\.[0-9a-f]{12}\.tmp")
 
 
 @contextlib.contextmanager
