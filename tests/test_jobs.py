@@ -151,8 +151,8 @@ def test_a_sweep_job_that_loses_a_process_stops_and_resumes_without_redoing_a_ch
     assert 0 < done < 300
 
     outputs = _finish(_start(2, [*SWEEP.split()[:3], "--resume", str(folder), "--quiet"]))
-    assert f"resuming: {done} of 300 gain sets already done" in outputs[0]
-    assert "resuming" not in outputs[1] and "best:" not in outputs[1]
+    assert f"resumed: {done} of 300 gain sets were already done" in outputs[0]
+    assert "resumed" not in outputs[1] and "best:" not in outputs[1]
     assert sorted(p.name for p in folder.iterdir()) == [
         "checkpoint.npz",
         "config.json",

@@ -31,7 +31,9 @@ def main(argv=None):
     parser.add_argument(
         "--motion-time", type=float, default=2.0, help="the leader's move [s], at most --horizon"
     )
-    parser.add_argument("--chunk-size", type=int, default=256)
+    parser.add_argument(
+        "--chunk-size", type=int, default=None, help="gain sets per call (default: sweep's)"
+    )
     parser.add_argument("--tuned", help="gains JSON of a tuned run to mark")
     parser.add_argument("--out", default=None)
     parser.add_argument("--replot", action="store_true", help="redraw from the saved grid")

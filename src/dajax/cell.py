@@ -188,7 +188,7 @@ RUN_DEFAULTS = {
     "sweep.zeta_min": 0.1,
     "sweep.zeta_max": 5.0,
     "sweep.n_zeta": 16,
-    "sweep.chunk_size": 256,
+    "sweep.chunk_size": 64,
     "robust.plants": 16,
     "robust.spread_links": 0.2,
     "robust.spread_payload": 0.2,

@@ -1049,11 +1049,17 @@ def _sweep(args) -> int:
     checkpoint = folder / "checkpoint.npz"
     restart = "delete it to restart the sweep"
     resume = _load_run_checkpoint(checkpoint, SweepCheckpoint, restart)
-    if resume is not None and is_lead():
-        print(
-            f"resuming: {resume.done} of {gains.K_pb.shape[0]} gain sets already done",
-            file=sys.stderr,
-        )
+    said = resume is None or not is_lead()  # (the resumed count: once the sweep took it)
+
+    def on_chunk(ck):
+        nonlocal said
+        if not said:
+            done, n = resume.done, gains.K_pb.shape[0]
+            print(f"resumed: {done} of {n} gain sets were already done", file=sys.stderr)
+            said = True
+        if is_lead():
+            save_checkpoint(checkpoint, ck)
+
     result = _resuming(checkpoint, restart, sweep)(
         system,
         gains,
@@ -1064,7 +1070,7 @@ def _sweep(args) -> int:
         chunk_size=config["chunk_size"],
         progress=not args.quiet,
         resume=resume,
-        on_chunk=lambda ck: save_checkpoint(checkpoint, ck) if is_lead() else None,
+        on_chunk=on_chunk,
     )
     if not is_lead():  # (process 0 writes the results; this process computed its part)
         return 0

@@ -20,6 +20,12 @@ from .runs import fingerprint
 from .scenario import Scenario
 from .system import DualArm, check_scheme
 
+#: The default chunk: gain sets per device in one compiled call. 64 ran fastest on the 2-core
+#: machine (benchmarks/jobs.py: 202 sets/s at 64 sets a device, 96-120 at 128 and more; the
+#: 10^4-set sweep of tune/sweep_gains.py, 2 devices: 51-58 s in chunks of 64 or 128, 66 s in
+#: chunks of 256).
+CHUNK_PER_DEVICE = 64
+
 
 class SweepResult(NamedTuple):
     """Per gain set: total ``cost`` (B,), ``terms`` (dict of (B,) arrays: the cost terms, or a
@@ -196,8 +202,9 @@ def sweep(
 
     The cost of a set is that of :func:`~dajax.objective` with the same ``weights``, ``cost``
     (any ``cost(trajectory)``), ``model`` and noise ``key`` (one key: every set sees the same
-    noise). The batch runs in chunks of ``chunk_size`` gain sets (default 256, rounded up to a
-    multiple of the device count), each one compiled call of a vmapped rollout; the last
+    noise). The batch runs in chunks of ``chunk_size`` gain sets (default
+    :data:`CHUNK_PER_DEVICE` per device; rounded up to a multiple of the device count), each
+    one compiled call of a vmapped rollout; the last
     chunk is padded so that nothing recompiles. With several local devices each chunk is
     sharded over all of them along the batch axis. In a multi-process job
     (:func:`~dajax.start_job`) every process calls ``sweep`` with the same arguments; each
@@ -209,7 +216,7 @@ def sweep(
     sweep's. Bad arguments raise ``ValueError``.
     """
     n = _check_batch(gains_batch)
-    chunk_size = 256 if chunk_size is None else chunk_size
+    chunk_size = CHUNK_PER_DEVICE * jax.device_count() if chunk_size is None else chunk_size
     chunk = min(check_number("chunk_size", chunk_size, low=1, strict=False, integer=True), n)
     problem = objective(system, scenario, scheme, weights=weights, cost=cost, model=model, key=key)
     chunk = -(-chunk // jax.device_count()) * jax.device_count()
