@@ -92,12 +92,16 @@ def run_cli(capsys):
     return run
 
 
+#: Tests that run longest (notebooks and jobs of several processes): started first.
+FIRST = ("test_notebook_runs", "test_jobs.py::test_a_")
+
+
 def pytest_collection_modifyitems(items):
-    """Start the slowest tests (the notebooks, up to two minutes each in quick mode) first, so
+    """Start the slowest tests (:data:`FIRST`: up to two minutes each) first, so
     that with pytest-xdist they do not leave one worker busy at the end while the others idle.
     (They also compile first, and the tests that share their problems load those from the
     compilation cache.)"""
-    items.sort(key=lambda item: "test_notebook_runs" not in item.nodeid)
+    items.sort(key=lambda item: not any(slow in item.nodeid for slow in FIRST))
 
 
 def pytest_configure(config):

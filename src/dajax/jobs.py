@@ -64,6 +64,7 @@ def start_job(
     process_id: int | None = None,
     *,
     detect: bool = False,
+    heartbeat_timeout: int | None = None,
 ) -> bool:
     """Join a multi-process job (:func:`jax.distributed.initialize`), before anything else
     uses JAX; returns whether this process is in a job of several.
@@ -71,10 +72,15 @@ def start_job(
     Each argument left None is read from its environment variable (:data:`JOB_ENVIRONMENT`).
     When none is set anywhere, nothing happens unless ``detect``: then JAX detects the job
     from its cluster's environment (Slurm, Open MPI, ...). ``coordinator_address``: process
-    0's ``HOST:PORT``, reachable from every process."""
+    0's ``HOST:PORT``, reachable from every process. ``heartbeat_timeout`` [s]: how long the
+    job waits for a silent process before every process stops (JAX's default: 100 s); a
+    process whose peer died mid-collective may stop sooner, when Gloo sees the closed
+    connection."""
     settings = job_settings(coordinator_address, num_processes, process_id)
     if all(v is None for v in settings.values()) and not detect:
         return False
+    if heartbeat_timeout is not None:
+        settings["heartbeat_timeout_seconds"] = int(heartbeat_timeout)
     jax.distributed.initialize(**settings)
     return jax.process_count() > 1
 
