@@ -92,8 +92,10 @@ def run_cli(capsys):
     return run
 
 
-#: Tests that run longest (notebooks and jobs of several processes): started first.
-FIRST = ("test_notebook_runs", "test_jobs.py::test_a_")
+#: Tests that run longest (the notebooks): started first. (Starting tests/test_jobs.py's
+#: jobs first too made a fresh clone's suite slower, 495.9 s against 441.1 s: its fixture
+#: then ran on both workers at once, beside the notebooks.)
+FIRST = ("test_notebook_runs",)
 
 
 def pytest_collection_modifyitems(items):
