@@ -5,11 +5,11 @@ Each job runs this script in every process (``--worker``), joined by ``dajax.sta
 measures, float64, the paper's force_position case on a 1 s move:
 
 * startup: from the process's start to the job joined (Python, JAX and dajax imported);
-* compile: the first sweep of one chunk (tracing, compiling, one chunk's rollouts);
+* first call: the first sweep of one chunk (tracing, compiling, and one chunk's rollouts);
 * the sweeps of B gain sets (one chunk: B = 16 ... 1024 in chunks of at most 256), timed after
   the compile, with every process holding every result at the end (the gather included);
-* the gather alone: the same chunk's results moved to every process, without the rollouts
-  (one jitted ``everywhere`` of arrays of the results' shapes).
+* the gather alone: five arrays of a chunk's length split over the job's devices and gathered
+  onto every process (one jitted ``everywhere(spread(...))``), without the rollouts.
 
 Process 0 prints one row per job and batch; the machine's core count is the ceiling of any
 speed-up. Usage: ``python benchmarks/jobs.py [--processes 1 2 4] [--json FILE]``.
@@ -38,7 +38,7 @@ def worker(batches, out: str) -> None:
     import numpy as np
 
     import dajax
-    from dajax.jobs import everywhere
+    from dajax.jobs import everywhere, spread
 
     dajax.start_job()
     joined = time.perf_counter() - T0
@@ -67,7 +67,8 @@ def worker(batches, out: str) -> None:
         )
         rows.append({"sets": b, "seconds": s, "sets_per_s": b / s})
     results = {k: jnp.zeros((chunk,)) for k in ("cost", "tracking", "force", "effort", "rate")}
-    gather = jax.jit(lambda r: everywhere(r))
+    # (split as the sweep's results are, then gathered onto every process)
+    gather = jax.jit(lambda r: everywhere(spread(r)))
     jax.block_until_ready(gather(results))
     gather_s = min(timed(lambda: jax.block_until_ready(gather(results))) for _ in range(5))
     record = {
@@ -136,7 +137,7 @@ def main() -> None:
         f"{os.cpu_count()} cores; float64, force_position, 1 s move; sets/s (speed-up over 1 process)"
     )
     print(
-        "| processes x devices | startup s | compile s | gather ms | "
+        "| processes x devices | startup s | first call s | gather ms | "
         + " | ".join(f"{b} sets" for b in args.batches)
         + " |"
     )

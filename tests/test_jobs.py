@@ -28,8 +28,16 @@ from dajax.runs import read_arrays
 #: How long a job may take before the test kills it [s] (a cold one takes about 40 s).
 JOB_TIMEOUT = 150
 
+
+def _host_is_loopback() -> bool:
+    try:
+        return socket.gethostbyname(socket.gethostname()).startswith("127.")
+    except OSError:
+        return False
+
+
 pytestmark = pytest.mark.skipif(
-    not socket.gethostbyname(socket.gethostname()).startswith("127."),
+    not _host_is_loopback(),
     reason="this host's name does not resolve to a loopback address, which Gloo would use",
 )
 
@@ -98,7 +106,7 @@ def one_process():
 
 @pytest.mark.parametrize("n", [2, 3])
 def test_a_job_computes_what_one_process_computes(n, one_process, tmp_path):
-    """A sweep of 9 gain sets in chunks of 4 (every chunk split over the processes), the
+    """A sweep of 9 gain sets in chunks of 4 (6 with 3 processes; every chunk split over the processes), the
     costs of 5 plants (split unevenly), and with 2 processes also the CVaR over them and its
     gradient and 2 steps of robust tuning (Levenberg-Marquardt, whose residuals are split
     too; left out with 3 to keep the suite short): each process gets the same bits as every
@@ -187,6 +195,7 @@ def test_importing_dajax_starts_no_backend_so_a_job_can_be_joined_after_it():
         (dict(num_processes=0), None, "num_processes must be at least 1, got 0"),
         (dict(process_id=-1), None, "process_id must be >= 0, got -1"),
         (dict(num_processes=2, process_id=2), None, "process_id 2 is not below num_processes 2"),
+        (dict(num_processes=2), ("DAJAX_PROCESS_ID", "5"), "DAJAX_PROCESS_ID 5 is not below"),
         (dict(coordinator_address="localhost"), None, "must be HOST:PORT, got 'localhost'"),
         ({}, ("DAJAX_PROCESS_ID", "x"), "DAJAX_PROCESS_ID must be an integer, got 'x'"),
     ],

@@ -972,9 +972,9 @@ def _resuming(checkpoint: Path, what: str, run):
 
 def _job_run(args, start) -> tuple:
     """``start(args)`` -> (folder, config, cell) of a new or resumed run; in a multi-process
-    job only process 0 calls it (it alone writes the folder), and the others read the run
-    it made or named from its config.json, after it says which folder (or the error that
-    stopped it, which they raise too)."""
+    job only process 0 calls it (it alone writes the folder) and says which folder, or the
+    error that stopped it, which the others raise too; they then read the run's config.json,
+    and every process checks that all read the same one."""
     from .jobs import broadcast_text, in_job, is_lead
 
     if not in_job():
@@ -984,16 +984,34 @@ def _job_run(args, start) -> tuple:
         try:
             folder, config, cell = start(args)
             said = json.dumps({"folder": str(folder)})
-        except ValueError as err:
-            said = json.dumps({"error": str(err)})
+        except BaseException as err:  # (the others must hear of it, whatever it is)
+            broadcast_text(json.dumps({"error": f"process 0: {err}"}))
+            raise
     said = json.loads(broadcast_text(said))
     if "error" in said:
         raise ValueError(said["error"])
+    folder = args.folder = Path(said["folder"])
+    try:
+        text = (folder / "config.json").read_text()
+    except OSError as err:
+        text = f"unreadable: {err}"
+    _same_in_every_process(f"{folder / 'config.json'}", text)
     if is_lead():
         return folder, config, cell
-    folder = args.folder = Path(said["folder"])
-    config = json.loads((folder / "config.json").read_text())
+    config = json.loads(text)
     return folder, config, _recorded_cell(config, str(folder))
+
+
+def _same_in_every_process(what: str, text: str) -> None:
+    """Raise ``ValueError`` in every process of a job unless all of them read the same
+    ``text`` from ``what``; nothing outside a job."""
+    from .jobs import all_agree
+
+    if not all_agree(text):
+        raise ValueError(
+            f"the processes of the job read different contents from {what}: the run folder "
+            "must be on a filesystem that every process sees, and no other run may write it"
+        )
 
 
 def _sweep_config(args) -> tuple:
@@ -1048,7 +1066,14 @@ def _sweep(args) -> int:
     )
     checkpoint = folder / "checkpoint.npz"
     restart = "delete it to restart the sweep"
-    resume = _load_run_checkpoint(checkpoint, SweepCheckpoint, restart)
+    try:
+        resume = _load_run_checkpoint(checkpoint, SweepCheckpoint, restart)
+        seen = "none" if resume is None else f"{resume.done} {resume.problem}"
+    except ValueError as err:  # (raised below, by every process alike)
+        resume, seen = err, f"error: {err}"
+    _same_in_every_process(str(checkpoint), seen)
+    if isinstance(resume, ValueError):
+        raise resume
     said = resume is None or not is_lead()  # (the resumed count: once the sweep took it)
 
     def on_chunk(ck):

@@ -34,7 +34,7 @@ def job_settings(coordinator_address=None, num_processes=None, process_id=None) 
     given = dict(
         coordinator_address=coordinator_address, num_processes=num_processes, process_id=process_id
     )
-    settings = {}
+    settings, said = {}, {}
     for name, value in given.items():
         where = name
         if value is None and os.environ.get(JOB_ENVIRONMENT[name], "") != "":
@@ -51,10 +51,13 @@ def job_settings(coordinator_address=None, num_processes=None, process_id=None) 
             host, _, port = str(value).rpartition(":")
             if not host or not port.isdigit():
                 raise ValueError(f"{where} must be HOST:PORT, got {value!r}")
-        settings[name] = value
+        settings[name], said[name] = value, where
     n, i = settings["num_processes"], settings["process_id"]
     if n is not None and i is not None and i >= n:
-        raise ValueError(f"process_id {i} is not below num_processes {n}")
+        raise ValueError(
+            f"{said['process_id']} {i} is not below {said['num_processes']} {n} (processes are "
+            "numbered 0 to N - 1)"
+        )
     return settings
 
 
@@ -119,6 +122,21 @@ def everywhere(tree):
     """Inside a traced function: ``tree``'s leaves gathered whole onto every device of the
     job (what the host of each process reads back). The identity outside a job."""
     return _constrained(tree, PartitionSpec())
+
+
+def all_agree(text: str) -> bool:
+    """Whether every process of the job passed the same ``text`` (True outside a job). Every
+    process gets the same answer, so that all of them can stop together. Every process must
+    call it, in the same order."""
+    if not in_job():
+        return True
+    import hashlib
+
+    from jax.experimental import multihost_utils
+
+    digest = np.frombuffer(hashlib.sha256(text.encode()).digest()[:8], np.int64)
+    seen = np.asarray(multihost_utils.process_allgather(digest))
+    return bool(np.all(seen == seen[0]))
 
 
 def broadcast_text(text: str | None) -> str:

@@ -60,14 +60,15 @@ def remove_stale_partial_files(folder) -> list[Path]:
     """Delete the temporary files that atomic writes into ``folder`` left unfinished when
     their process was killed (SIGKILL leaves no chance to clean up); returns them. For a run
     folder that is being resumed, which no other process writes to."""
-    stale = [p for p in Path(folder).glob(".*.tmp") if _PARTIAL.fullmatch(p.name)]
+    stale = [p for p in Path(folder).glob(".*") if _PARTIAL.fullmatch(p.name)]
     for p in stale:
         p.unlink(missing_ok=True)
     return stale
 
 
-#: The name of :func:`atomic_path`'s temporary file: ``.<name>.<12 hex digits><suffix>``.
-_PARTIAL = re.compile(r"\..+\.[0-9a-f]{12}\.tmp")
+#: The name of :func:`atomic_path`'s temporary file: ``.<name>.<12 hex digits><suffix>``,
+#: the suffix ``.tmp`` or ``.tmp.<ext>`` (an animation's writer needs its extension).
+_PARTIAL = re.compile(r"\..+\.[0-9a-f]{12}\.tmp(\.\w+)?")
 
 
 @contextlib.contextmanager
