@@ -63,7 +63,9 @@ def test_a_killed_writer_s_partial_file_is_removed_and_nothing_else(tmp_path):
     with runs.atomic_path(tmp_path / "arms.gif", suffix=".tmp.gif") as tmp:
         gif = tmp_path / tmp.name  # (an animation's writer keeps the extension)
     gif.write_bytes(b"GIF half")
-    kept = [tmp_path / n for n in ("checkpoint.npz", ".notes.tmp", ".a.b.0123456789ab.tmpx")]
+    kept = [
+        tmp_path / n for n in ("checkpoint.npz", "arms.gif", ".notes.tmp", ".a.b.0123456789ab.tmpx")
+    ]
     for path in kept[1:]:
         path.write_text("mine")
     assert sorted(runs.remove_stale_partial_files(tmp_path)) == sorted([partial, gif])
