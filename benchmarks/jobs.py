@@ -86,6 +86,8 @@ def worker(batches, out: str) -> None:
 
 
 def job(n: int, devices: int, batches, out: str) -> dict:
+    from dajax.jobs import local_job_environment
+
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
@@ -94,16 +96,10 @@ def job(n: int, devices: int, batches, out: str) -> dict:
     for i in range(n):
         env = {
             **os.environ,
-            "DAJAX_COORDINATOR": f"127.0.0.1:{port}",
-            "DAJAX_NUM_PROCESSES": str(n),
-            "DAJAX_PROCESS_ID": str(i),
-            "JAX_COORDINATOR_BIND_ADDRESS": f"127.0.0.1:{port}",
-            "JAX_PLATFORMS": "cpu",
+            # (one process joins no job: the sweep as a user runs it today)
+            **(local_job_environment(n, i, port) if n > 1 else {"JAX_PLATFORMS": "cpu"}),
             "XLA_FLAGS": f"{flags} --xla_force_host_platform_device_count={devices}".strip(),
         }
-        if n == 1:  # (one process joins no job: the sweep as a user runs it today)
-            for name in ("DAJAX_COORDINATOR", "DAJAX_NUM_PROCESSES", "DAJAX_PROCESS_ID"):
-                env.pop(name)
         argv = [sys.executable, __file__, "--worker", out, "--batches", *map(str, batches)]
         procs.append(subprocess.Popen(argv, env=env, start_new_session=True))
     try:

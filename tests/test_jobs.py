@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 
 from dajax import in_job, is_lead, start_job
-from dajax.jobs import JOB_ENVIRONMENT, job_settings
+from dajax.jobs import JOB_ENVIRONMENT, job_settings, local_job_environment
 from dajax.runs import read_arrays
 
 #: How long a job may take before the test kills it [s] (a cold one takes about 40 s).
@@ -53,14 +53,7 @@ def _start(n: int, argv: list[str], **popen) -> list[subprocess.Popen]:
     port = _free_port()
     procs = []
     for i in range(n):
-        env = {
-            **os.environ,
-            "DAJAX_COORDINATOR": f"127.0.0.1:{port}",
-            "DAJAX_NUM_PROCESSES": str(n),
-            "DAJAX_PROCESS_ID": str(i),
-            "JAX_COORDINATOR_BIND_ADDRESS": f"127.0.0.1:{port}",
-            "JAX_PLATFORMS": "cpu",
-        }
+        env = {**os.environ, **local_job_environment(n, i, port)}
         procs.append(
             subprocess.Popen(
                 [sys.executable, *argv],

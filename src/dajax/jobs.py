@@ -61,6 +61,20 @@ def job_settings(coordinator_address=None, num_processes=None, process_id=None) 
     return settings
 
 
+def local_job_environment(num_processes: int, process_id: int, port: int) -> dict[str, str]:
+    """The environment variables that make process ``process_id`` of ``num_processes`` on
+    this machine join a job over 127.0.0.1 at ``port`` when it calls :func:`start_job` (the
+    coordinator bound to 127.0.0.1 too, CPU devices only): for tests and benchmarks."""
+    address = f"127.0.0.1:{port}"
+    return {
+        JOB_ENVIRONMENT["coordinator_address"]: address,
+        JOB_ENVIRONMENT["num_processes"]: str(num_processes),
+        JOB_ENVIRONMENT["process_id"]: str(process_id),
+        "JAX_COORDINATOR_BIND_ADDRESS": address,
+        "JAX_PLATFORMS": "cpu",
+    }
+
+
 def start_job(
     coordinator_address: str | None = None,
     num_processes: int | None = None,
