@@ -1,11 +1,13 @@
 """The cost as a sum of squares, and the Levenberg-Marquardt tuner that uses it."""
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import dajax
 from dajax import tuning
+from dajax.least_squares import model_decrease
 
 # (the move of tests/test_tuning.py, whose rollouts are reused)
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
@@ -131,3 +133,49 @@ def test_auto_picks_levenberg_marquardt_where_it_can_and_lbfgs_elsewhere():
         lambda g: jax.numpy.sum((g.K_pb - 3.0) ** 2), dajax.paper_gains("critical"), steps=1
     )
     assert plain.optimizer == "lbfgs" and "(auto: the objective has no residuals)" in plain.message
+
+
+def test_the_model_decrease_is_what_the_gauss_newton_step_gains_and_never_less():
+    """For residuals linear in the parameters the model is exact: ``model_decrease`` equals
+    the decrease of the least-squares step; with a repeated column (a rank-deficient
+    Jacobian) it does not fall below it, so the stopping rule cannot stop early."""
+    rng = np.random.default_rng(5)
+    J, r = rng.normal(size=(40, 5)), rng.normal(size=40)
+    step = np.linalg.lstsq(J, -r, rcond=None)[0]
+    gained = r @ r - np.sum((r + J @ step) ** 2)
+    assert float(model_decrease(r, J)) == pytest.approx(gained, rel=1e-12)
+    J2 = np.concatenate([J, J[:, :1]], axis=1)
+    step2 = np.linalg.lstsq(J2, -r, rcond=None)[0]
+    assert float(model_decrease(r, J2)) >= (r @ r - np.sum((r + J2 @ step2) ** 2)) * (1 - 1e-12)
+
+
+class _LinearInLogGains:
+    """``|A log(g) - b|**2``: residuals linear in the log-gains, so Gauss-Newton is exact."""
+
+    def __init__(self, seed):
+        rng = np.random.default_rng(seed)
+        self.A, self.b = rng.normal(size=(30, 12)), rng.normal(size=30)
+
+    def residuals(self, gains):
+        x = jnp.log(jnp.concatenate([gains.K_pb, gains.K_db, gains.K_pf, gains.K_df]))
+        return self.A @ x - self.b
+
+    def __call__(self, gains):
+        return jnp.sum(self.residuals(gains) ** 2)
+
+
+def test_levenberg_marquardt_stops_once_its_model_says_nothing_is_left():
+    """On an exactly Gauss-Newton problem LM reaches the least-squares minimum, and the model
+    rule stops it at the next step, sooner than the flat-cost rule (3 flat steps), which is
+    what remains with ``model_rtol=0``; the message says which rule stopped it."""
+    objective, start = _LinearInLogGains(9), dajax.paper_gains("critical")
+    x = np.linalg.lstsq(objective.A, objective.b, rcond=None)[0]
+    best = float(np.sum((objective.A @ x - objective.b) ** 2))
+    by_model = dajax.tune(objective, start, optimizer="lm", certify=False)
+    flat = dajax.tune(objective, start, optimizer="lm", model_rtol=0.0, certify=False)
+    for result in (by_model, flat):
+        assert result.converged and result.final_cost == pytest.approx(best, rel=1e-9)
+    assert "Gauss-Newton model" in by_model.message and "flat" in flat.message
+    assert len(by_model.history["cost"]) < len(flat.history["cost"])
+    with pytest.raises(ValueError, match="model_rtol"):
+        dajax.tune(objective, start, optimizer="lm", model_rtol=-1.0)

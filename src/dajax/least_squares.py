@@ -7,6 +7,11 @@ forward mode (one ``jax.jvp`` per parameter, vmapped), solves the damped Gauss-N
 rather than the step cut. A trial that lowers ``f`` is taken and ``lam`` shrinks (Nielsen's
 rule, by the ratio of actual to predicted decrease); one that does not grows ``lam`` and is
 solved again, up to ``MAX_TRIALS`` times, without a new Jacobian.
+
+Each step also reports what the Gauss-Newton model says is left to gain at ``x``: the
+decrease ``|P r|**2`` of the undamped step, with ``P`` the projection onto the Jacobian's
+columns. Near a minimum it is the cost still to gain to first order, so a caller may stop
+once it is small next to the cost (``tune``'s ``model_rtol``).
 """
 
 from __future__ import annotations
@@ -22,19 +27,25 @@ MAX_TRIALS = 10
 
 
 class LMState(NamedTuple):
-    """``damping`` lam and its ``growth`` factor nu (scalars), and ``trials``: how many damped
-    solves the last step tried (each one value of the cost)."""
+    """``damping`` lam and its ``growth`` factor nu (scalars), ``trials``: how many damped
+    solves the last step tried (each one value of the cost), and ``model_decrease``: the cost
+    that the Gauss-Newton model predicted could still be gained where the last step started
+    (inf before the first step)."""
 
     damping: jax.Array
     growth: jax.Array
     trials: jax.Array
+    model_decrease: jax.Array
 
 
 def lm_init(dtype) -> LMState:
     """The starting state: lam = 1e-3, nu = 2."""
     return LMState(
-        jnp.asarray(1e-3, dtype), jnp.asarray(2.0, dtype), jnp.zeros((), jnp.int32)
-    )  # fmt: skip
+        jnp.asarray(1e-3, dtype),
+        jnp.asarray(2.0, dtype),
+        jnp.zeros((), jnp.int32),
+        jnp.asarray(jnp.inf, dtype),
+    )
 
 
 def residuals_and_jacobian(residuals: Callable, x: jax.Array):
@@ -44,13 +55,22 @@ def residuals_and_jacobian(residuals: Callable, x: jax.Array):
     return r, columns.T
 
 
+def model_decrease(r: jax.Array, J: jax.Array) -> jax.Array:
+    """``|P r|**2``: how much the undamped Gauss-Newton step lowers the model ``|r + J dx|**2``
+    (``P``: projection onto the columns of ``J`` (m, n), by a QR factorisation, which needs no
+    solve with the possibly ill-conditioned ``J^T J``)."""
+    q, _ = jnp.linalg.qr(J)
+    return jnp.sum((q.T @ r) ** 2)
+
+
 def lm_step(
     x: jax.Array, state: LMState, value, cost: Callable, residuals: Callable, max_step: float
 ):
     """One step from ``x`` (n,), whose cost is ``value``; ``cost(x)`` is ``sum(residuals(x)**2)``
     (computed as the caller likes). Steps fit in norm ``max_step`` (by more damping). Returns ``(x_new,
     state, grad_norm)``: ``x_new = x`` when no trial lowered the cost; ``grad_norm`` is
-    ``|2 J^T r|``, the cost's gradient norm."""
+    ``|2 J^T r|``, the cost's gradient norm; ``state.model_decrease`` is
+    :func:`model_decrease` at ``x``."""
     r, J = residuals_and_jacobian(residuals, x)
     g = J.T @ r
     A = J.T @ J
@@ -89,4 +109,4 @@ def lm_step(
 
     init = (state.damping, state.growth, jnp.zeros((), jnp.int32), jnp.asarray(False), x)
     lam, nu, n, _, x_new = jax.lax.while_loop(again, trial, init)
-    return x_new, LMState(lam, nu, n), jnp.linalg.norm(2.0 * g)
+    return x_new, LMState(lam, nu, n, model_decrease(r, J)), jnp.linalg.norm(2.0 * g)

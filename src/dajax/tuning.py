@@ -274,6 +274,7 @@ def tune(
     max_step: float | None = None,
     rtol: float = 1e-5,
     patience: int = 3,
+    model_rtol: float = 1e-3,
     progress: bool | str = False,
     on_step: Callable | None = None,
     resume: TuneCheckpoint | None = None,
@@ -302,7 +303,9 @@ def tune(
     non-finite cost or gradient, or a step to non-finite gains, never reaches the optimiser:
     the run stops there (the step is deterministic, so it would only repeat) and returns the
     best gains met, which are always finite and > 0. Stops after ``steps`` steps or once the
-    cost improved by less than ``rtol`` (relative) for ``patience`` steps in a row.
+    cost improved by less than ``rtol`` (relative) for ``patience`` steps in a row; "lm" also
+    stops once its Gauss-Newton model predicts that less than ``model_rtol`` of the cost
+    (relative) is left to gain (:func:`~dajax.least_squares.model_decrease`; 0 turns it off).
     ``on_step(checkpoint)`` receives a :class:`TuneCheckpoint` after every step; passing one
     back as ``resume`` continues the run exactly where it stopped. ``progress``: a bar on
     stderr (True, or its label).
@@ -325,6 +328,7 @@ def tune(
         max_step = check_number("max_step", max_step, low=0, strict=True)
     rtol = check_number("rtol", rtol, low=0, strict=False)
     patience = check_number("patience", patience, low=1, strict=False, integer=True)
+    model_rtol = check_number("model_rtol", model_rtol, low=0, strict=False)
     if not (isinstance(optimizer, optax.GradientTransformation) or optimizer in OPTIMIZERS):
         raise ValueError(
             f"unknown optimizer {optimizer!r}; valid: {', '.join(OPTIMIZERS)} "
@@ -397,7 +401,14 @@ def tune(
     params, opt_state, history = ck.params, ck.opt_state, {k: list(ck.history[k]) for k in names}
     best_params, best_cost, quiet, skipped = ck.best_params, ck.best_cost, ck.quiet, ck.skipped
     evaluations = history["evaluations"][-1] if history["evaluations"] else 0
-    converged = quiet >= patience
+
+    def model_says_done(state, value) -> bool:
+        """LM's Gauss-Newton model predicts less than model_rtol of the cost left to gain."""
+        left = float(state.model_decrease) if tx is None else np.inf
+        return bool(np.isfinite(left) and left <= model_rtol * abs(value))
+
+    last = history["cost"][-1] if history["cost"] else np.inf
+    converged = quiet >= patience or model_says_done(opt_state, last)
     stop = None  # why the run stopped early, if it did
     shortened = ck.shortened  # steps halved to keep require_stable's margin
     label = progress if isinstance(progress, str) else "tune"
@@ -437,7 +448,7 @@ def tune(
                 shortened += halvings > 0
             prev = history["cost"][-2] if len(history["cost"]) > 1 else np.inf
             quiet = quiet + 1 if abs(prev - value) <= rtol * abs(value) else 0
-            converged = quiet >= patience
+            converged = quiet >= patience or model_says_done(new_state, value)
             params, opt_state = new_params, new_state
             bar.update(1, f"cost {value:.4g}")
             if on_step is not None:
@@ -466,6 +477,11 @@ def tune(
     else:
         start_lost = evaluate(start)[1]
     initial = history["cost"][0] if history["cost"] else final_value
+    if stop is None and converged and quiet < patience:
+        stop = (
+            f"converged (the Gauss-Newton model predicts less than model_rtol={model_rtol:g} "
+            "of the cost left to gain)"
+        )
     if stop is None:
         stop = (
             f"converged (cost flat within rtol={rtol:g} for {patience} steps)"
