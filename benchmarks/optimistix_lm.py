@@ -2,8 +2,9 @@
 six README problems (two schemes, three presets, the paper's 3 s move, float64).
 
 Both minimise the same residuals (``objective.residuals``) in the 12 log-gains from the same
-start. dajax's is the whole ``tune`` call with its stopping rule (relative improvement below
-1e-5 for 3 steps, at most 100 steps), timed after a 1-step warm-up call; optimistix's is
+start. dajax's is the whole ``tune`` call with the flat-cost stopping rule alone (relative
+improvement below 1e-5 for 3 steps, ``model_rtol=0``: the tolerance closest to optimistix's
+below; at most 100 steps), timed after a 1-step warm-up call; optimistix's is
 ``optimistix.least_squares`` with ``LevenbergMarquardt(rtol=1e-5, atol=1e-5)`` and at most 100
 steps, jitted, timed at its second call. Times are divided by one jitted forward objective
 timed in the same process ("rollout-equivalents").
@@ -52,7 +53,7 @@ def main() -> None:
             t_forward = median_time(lambda g=preset: forward(g))
             dajax.tune(problem, preset, optimizer="lm", steps=1)  # (compiles)
             t_ours, ours = _seconds(
-                lambda g=preset: dajax.tune(problem, g, optimizer="lm", steps=100)
+                lambda g=preset: dajax.tune(problem, g, optimizer="lm", steps=100, model_rtol=0.0)
             )
             y0, unravel = ravel_pytree(jax.tree.map(jnp.log, preset))
 
