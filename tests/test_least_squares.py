@@ -71,8 +71,10 @@ def test_levenberg_marquardt_lowers_the_cost_at_every_step_and_resumes_exactly(t
     assert full.final_cost < 0.1 * full.initial_cost  # measured: 0.029
     tr = dajax.rollout(dajax.paper_system(), full.gains, SHORT, "force_position")
     assert full.final_cost == pytest.approx(float(dajax.cost(tr, w_d=SHORT.w_d)), rel=1e-12)
+    # The first step: the value, the Jacobian and at least one trial; the next ones take their
+    # value from the last step's accepted trial.
     steps = np.diff(np.concatenate([[0], full.history["evaluations"]]))
-    assert np.all(steps >= 3), steps  # the value, the Jacobian and at least one trial
+    assert steps[0] >= 3 and np.all(steps[1:] >= 2), steps
     # Interrupted after 3 steps and resumed: the same run, and no new compile.
     path = tmp_path / "checkpoint.npz"
     dajax.tune(
@@ -179,3 +181,21 @@ def test_levenberg_marquardt_stops_once_its_model_says_nothing_is_left():
     assert len(by_model.history["cost"]) < len(flat.history["cost"])
     with pytest.raises(ValueError, match="model_rtol"):
         dajax.tune(objective, start, optimizer="lm", model_rtol=-1.0)
+
+
+def test_each_step_records_the_objective_at_its_gains():
+    """A step takes its value and aux from the last step's accepted trial instead of computing
+    them again: each recorded cost and term equals the objective at that step's gains (read
+    from the checkpoints), to 1e-12 relative."""
+    objective, start = _objective(), dajax.paper_gains("critical")
+    seen = []
+    result = dajax.tune(
+        objective, start, optimizer="lm", steps=4, rtol=0.0, model_rtol=0.0, on_step=seen.append
+    )
+    points = [start, *(tuning._exp_gains(ck.params) for ck in seen[:-1])]
+    assert len(points) == len(result.history["cost"]) == 4
+    for k, gains in enumerate(points):
+        value, aux = objective(gains)
+        assert result.history["cost"][k] == pytest.approx(float(value), rel=1e-12), k
+        for name in dajax.TERMS:
+            assert result.history[name][k] == pytest.approx(float(aux[name]), rel=1e-12), name

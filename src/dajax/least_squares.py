@@ -28,23 +28,33 @@ MAX_TRIALS = 10
 
 class LMState(NamedTuple):
     """``damping`` lam and its ``growth`` factor nu (scalars), ``trials``: how many damped
-    solves the last step tried (each one value of the cost), and ``model_decrease``: the cost
+    solves the last step tried (each one value of the cost), ``model_decrease``: the cost
     that the Gauss-Newton model predicted could still be gained where the last step started
-    (inf before the first step)."""
+    (inf before the first step), and the cost's ``value`` and ``extra`` (the caller's pytree,
+    e.g. the objective's aux) at the point the step reached, which the next step starts from
+    instead of computing them again (``known``: false before the first step)."""
 
     damping: jax.Array
     growth: jax.Array
     trials: jax.Array
     model_decrease: jax.Array
+    value: jax.Array
+    extra: object
+    known: jax.Array
 
 
-def lm_init(dtype) -> LMState:
-    """The starting state: lam = 1e-3, nu = 2."""
+def lm_init(dtype, extra=None, value_dtype=None) -> LMState:
+    """The starting state: lam = 1e-3, nu = 2; ``extra``: a pytree shaped as what ``cost``
+    returns beside its value (its values are not used), and ``value_dtype`` the value's
+    (default ``dtype``)."""
     return LMState(
         jnp.asarray(1e-3, dtype),
         jnp.asarray(2.0, dtype),
         jnp.zeros((), jnp.int32),
         jnp.asarray(jnp.inf, dtype),
+        jnp.asarray(jnp.inf, dtype if value_dtype is None else value_dtype),
+        {} if extra is None else extra,
+        jnp.asarray(False),
     )
 
 
@@ -63,14 +73,17 @@ def model_decrease(r: jax.Array, J: jax.Array) -> jax.Array:
     return jnp.sum((q.T @ r) ** 2)
 
 
-def lm_step(
-    x: jax.Array, state: LMState, value, cost: Callable, residuals: Callable, max_step: float
-):
-    """One step from ``x`` (n,), whose cost is ``value``; ``cost(x)`` is ``sum(residuals(x)**2)``
-    (computed as the caller likes). Steps fit in norm ``max_step`` (by more damping). Returns ``(x_new,
-    state, grad_norm)``: ``x_new = x`` when no trial lowered the cost; ``grad_norm`` is
-    ``|2 J^T r|``, the cost's gradient norm; ``state.model_decrease`` is
-    :func:`model_decrease` at ``x``."""
+def lm_step(x: jax.Array, state: LMState, cost: Callable, residuals: Callable, max_step: float):
+    """One step from ``x`` (n,). ``cost(x)`` returns ``(value, extra)``, its value being
+    ``sum(residuals(x)**2)`` (computed as the caller likes); it is called at ``x`` only when
+    ``state`` does not already hold them (the first step). Steps fit in norm ``max_step`` (by
+    more damping). Returns ``(x_new, state, grad_norm, value, extra)``: ``x_new = x`` when no
+    trial lowered the cost; ``grad_norm`` is ``|2 J^T r|``, the cost's gradient norm, and
+    ``value``, ``extra`` and ``state.model_decrease`` (:func:`model_decrease`) are at ``x``;
+    ``state`` holds the value and extra at ``x_new``."""
+    value, extra = jax.lax.cond(
+        state.known, lambda: (state.value, state.extra), lambda: cost(x)
+    )  # fmt: skip
     r, J = residuals_and_jacobian(residuals, x)
     g = J.T @ r
     A = J.T @ J
@@ -94,19 +107,26 @@ def lm_step(
         return lam, dx, -(2.0 * g @ dx + dx @ A @ dx)  # and its predicted decrease
 
     def trial(carry):
-        lam, nu, n, _, _ = carry
+        lam, nu, n, _, reached = carry
         lam, dx, predicted = solve(lam)
-        new_value = cost(x + dx)
+        new_value, new_extra = cost(x + dx)
         better = jnp.isfinite(new_value) & (new_value < value)
         rho = (value - new_value) / predicted
         shrink = jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
         lam = jnp.where(better, lam * shrink, lam * nu)
         nu = jnp.where(better, 2.0, 2.0 * nu)
-        return lam, nu, n + 1, better, jnp.where(better, x + dx, x)
+        candidate = (x + dx, new_value, new_extra)
+        reached = jax.tree.map(lambda a, b: jnp.where(better, a, b), candidate, reached)
+        return lam, nu, n + 1, better, reached
 
     def again(carry):
         return ~carry[3] & (carry[2] < MAX_TRIALS)
 
-    init = (state.damping, state.growth, jnp.zeros((), jnp.int32), jnp.asarray(False), x)
-    lam, nu, n, _, x_new = jax.lax.while_loop(again, trial, init)
-    return x_new, LMState(lam, nu, n, model_decrease(r, J)), jnp.linalg.norm(2.0 * g)
+    start = (state.damping, state.growth, jnp.zeros((), jnp.int32), jnp.asarray(False))
+    lam, nu, n, _, (x_new, value_new, extra_new) = jax.lax.while_loop(
+        again, trial, (*start, (x, value, extra))
+    )
+    new_state = LMState(
+        lam, nu, n, model_decrease(r, J), value_new, extra_new, jnp.asarray(True)
+    )  # fmt: skip
+    return x_new, new_state, jnp.linalg.norm(2.0 * g), value, extra

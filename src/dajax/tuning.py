@@ -224,13 +224,12 @@ def _lm_tune_step(params, state, arrays, *, static, max_step):
     x, unravel = ravel_pytree(params)
 
     def cost(y):
-        return _value_and_aux(objective, _exp_gains(unravel(y)))[0]
+        return _value_and_aux(objective, _exp_gains(unravel(y)))
 
     def residuals(y):
         return objective.residuals(_exp_gains(unravel(y)))
 
-    value, aux = _value_and_aux(objective, _exp_gains(params))
-    x_new, new_state, gnorm = lm_step(x, state, value, cost, residuals, max_step)
+    x_new, new_state, gnorm, value, aux = lm_step(x, state, cost, residuals, max_step)
     new_params = unravel(x_new)
     ok = jnp.isfinite(value) & jnp.isfinite(gnorm) & _all_finite(_exp_gains(new_params))
     new_params, new_state = _kept_if(ok, (new_params, new_state), (params, state))
@@ -391,7 +390,13 @@ def tune(
     # (with strong types: the step returns strongly typed scalars, and a weakly typed fresh
     # state would compile the step a second time at step 2)
     dtype = jax.tree.leaves(start)[0].dtype
-    initial_state = lm_init(dtype) if tx is None else tx.init(start)
+    if tx is None:
+        # (the value and aux that each step hands to the next, shaped as the objective's)
+        shapes = jax.eval_shape(lambda g: _value_and_aux(objective, g), init_gains)
+        zeros = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes[1])
+        initial_state = lm_init(dtype, zeros, shapes[0].dtype)
+    else:
+        initial_state = tx.init(start)
     fresh_state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), initial_state)
     if resume is None:
         resume = TuneCheckpoint(
@@ -418,8 +423,8 @@ def tune(
                 break
             new_params, new_state, value, aux, gnorm, ok = step_fn(params, opt_state)
             value = float(value)
-            if tx is None:  # (the value, the Jacobian, the trials)
-                evaluations += 2 + int(new_state.trials)
+            if tx is None:  # (the value unless the last trial gave it, the Jacobian, the trials)
+                evaluations += 1 + (not bool(opt_state.known)) + int(new_state.trials)
             else:
                 evaluations += 1 + (_linesearch_steps(new_state) if needs_value_fn else 0)
             _record(history, value, aux, float(gnorm), evaluations)
@@ -446,6 +451,8 @@ def tune(
                     bar.update(1, f"cost {value:.4g}")
                     break
                 shortened += halvings > 0
+                if halvings and tx is None:  # (LM's trial value is not this point's)
+                    new_state = new_state._replace(known=jnp.asarray(False))
             prev = history["cost"][-2] if len(history["cost"]) > 1 else np.inf
             quiet = quiet + 1 if abs(prev - value) <= rtol * abs(value) else 0
             converged = quiet >= patience or model_says_done(new_state, value)
