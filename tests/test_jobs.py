@@ -25,8 +25,10 @@ from dajax import in_job, is_lead, start_job
 from dajax.jobs import JOB_ENVIRONMENT, job_settings, local_job_environment
 from dajax.runs import read_arrays
 
-#: How long a job may take before the test kills it [s] (a cold one takes about 40 s).
-JOB_TIMEOUT = 150
+#: How long a job may take before the test kills it [s]: a bound that catches a hang, not a
+#: timing. The 2-process job with tuning took about 40 s cold on 2026-12-17; on 2026-12-20 it
+#: took 86 s alone on a slower machine, and beside the rest of the suite it ran past 150 s.
+JOB_TIMEOUT = 420
 
 
 def _host_is_loopback() -> bool:
