@@ -559,12 +559,15 @@ def _checked_resume(resume, problem: str | None, fresh_state, names) -> TuneChec
             "or noise key) or the optimiser does"
         )
     state = resume.opt_state
+    # (LM's state grew on 2026-12-20: its checkpoints from before are refused here, and kept)
+    other = (
+        "resume: the checkpoint was written by another optimiser, or by an older dajax whose "
+        "optimiser state had another layout"
+    )
     if isinstance(state, StoredTree):
-        state = state.restore(
-            fresh_state, "resume: the checkpoint was written by another optimiser"
-        )
+        state = state.restore(fresh_state, other)
     elif jax.tree.structure(state) != jax.tree.structure(fresh_state):
-        raise ValueError("resume: the checkpoint was written by another optimiser")
+        raise ValueError(other)
     if not isinstance(resume.history, dict) or set(resume.history) != set(names):
         raise ValueError(
             f"resume: the checkpoint's history has columns {sorted(resume.history)}, this "
