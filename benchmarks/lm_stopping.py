@@ -1,8 +1,9 @@
 """What Levenberg-Marquardt's stopping rule costs and gives: the whole ``dajax.tune`` call
 with ``optimizer="lm"`` and ``model_rtol`` 0 (the flat-cost rule alone: relative change
 below 1e-5 for 3 steps), 1e-4 and 1e-3 (the default), on ``tune/compare_tuners.py``'s eight
-problems. Each call is timed after a 1-step warm-up call compiled it, and divided by the
-problem's forward objective timed just before and just after it (rollout-equivalents).
+problems, each timed as ``compare_tuners.gradient_run`` times a tuner (after a 1-step warm-up
+call compiled it, divided by the problem's forward objective timed just before and just
+after it: rollout-equivalents).
 
     python benchmarks/lm_stopping.py [--out runs/lm_stopping.json]
 """
@@ -11,13 +12,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tune"))
-import compare_tuners  # noqa: E402  (its problems, and tune/_setup's flags before JAX)
+import compare_tuners  # noqa: E402  (its problems and timing, and tune/_setup's flags before JAX)
 import jax  # noqa: E402
-from _timing import median_time  # noqa: E402
 
 import dajax  # noqa: E402
 from dajax.runs import versions, write_json  # noqa: E402
@@ -33,23 +32,20 @@ def main(argv=None) -> None:
     for name, (system, scenario, scheme, weights, start) in compare_tuners.problems().items():
         objective = dajax.objective(system, scenario, scheme, weights=weights)
         forward = jax.jit(lambda g, o=objective: o(g)[0])
-        dajax.tune(objective, start, optimizer="lm", steps=1)  # (compiles the step)
         rows = {}
         for tol in TOLERANCES:
-            before = median_time(lambda: forward(start))
-            t0 = time.perf_counter()
-            result = dajax.tune(objective, start, optimizer="lm", model_rtol=tol)
-            seconds = time.perf_counter() - t0
-            t_forward = 0.5 * (before + median_time(lambda: forward(start)))
+            result, paid, _, _ = compare_tuners.gradient_run(
+                objective, start, "lm", forward, model_rtol=tol
+            )
             rows[f"{tol:g}"] = {
                 "final_cost": result.final_cost,
                 "steps": len(result.history["cost"]),
-                "rollout_equivalents": seconds / t_forward,
+                "rollout_equivalents": paid,
                 "message": result.message,
             }
             print(
                 f"{name}: model_rtol={tol:g}: cost {result.final_cost:.5g}, "
-                f"{rows[f'{tol:g}']['steps']} steps, {seconds / t_forward:.0f} rollout-eq.",
+                f"{len(result.history['cost'])} steps, {paid:.0f} rollout-eq.",
                 flush=True,
             )
         report["problems"][name] = rows

@@ -109,14 +109,15 @@ def median_time(fn, *args, repeats=5):
     return float(np.median(times))
 
 
-def gradient_run(objective, start, optimizer, forward):
-    """The whole default tune call, timed after a warm-up that compiled it, in units of one
-    forward rollout timed just before and just after it (the median of both: the machine's
-    speed drifts). Returns (result, rollout-equivalents, curve, forward time [s])."""
+def gradient_run(objective, start, optimizer, forward, **options):
+    """The whole default tune call (with ``options`` for ``dajax.tune``, if any), timed after
+    a warm-up that compiled it, in units of one forward rollout timed just before and just
+    after it (the median of both: the machine's speed drifts). Returns (result,
+    rollout-equivalents, curve, forward time [s])."""
     dajax.tune(objective, start, optimizer=optimizer, steps=1)
     before = median_time(forward, start)
     t0 = time.perf_counter()
-    result = dajax.tune(objective, start, optimizer=optimizer)
+    result = dajax.tune(objective, start, optimizer=optimizer, **options)
     seconds = time.perf_counter() - t0
     t_forward = float(np.median([before, median_time(forward, start)]))
     ratio = seconds / result.history["evaluations"][-1]  # (seconds per evaluation)
