@@ -137,6 +137,37 @@ def test_auto_picks_levenberg_marquardt_where_it_can_and_lbfgs_elsewhere():
     assert plain.optimizer == "lbfgs" and "(auto: the objective has no residuals)" in plain.message
 
 
+class _CountedObjective:
+    """A nonlinear sum of squares in the 12 log-gains that counts its runs (host callbacks)."""
+
+    def __init__(self):
+        self.runs = 0
+
+    def _count(self):
+        self.runs += 1
+
+    def residuals(self, gains):
+        x = jnp.log(jnp.concatenate([jnp.ravel(v) for v in jax.tree.leaves(gains)]))
+        return jnp.concatenate([x - 1.0, 0.3 * (x**2 - 2.0)])
+
+    def __call__(self, gains):
+        jax.debug.callback(self._count)
+        return jnp.sum(self.residuals(gains) ** 2)
+
+
+def test_a_default_call_runs_the_objective_as_often_as_it_counts_and_no_more():
+    """ "auto" scores the start once, LM's first step starts from that value, and the final
+    score is the last accepted trial's: every run of the objective is one of the counted
+    evaluations (besides one Jacobian per step), and none is repeated."""
+    objective = _CountedObjective()
+    result = dajax.tune(objective, dajax.paper_gains("critical"), steps=5, rtol=0.0)
+    jax.effects_barrier()
+    assert result.optimizer == "lm"
+    evaluations, steps = result.history["evaluations"], len(result.history["cost"])
+    assert objective.runs == evaluations[-1] - steps, (objective.runs, evaluations)
+    assert result.final_cost == pytest.approx(float(objective(result.gains)), rel=1e-12)
+
+
 def test_the_model_decrease_is_what_the_gauss_newton_step_gains_and_never_less():
     """For residuals linear in the parameters the model is exact: ``model_decrease`` equals
     the decrease of the least-squares step; with a repeated column (a rank-deficient

@@ -241,19 +241,19 @@ def _tune_value(params, arrays, *, static):
     return _value_and_aux(combine(arrays, static), _exp_gains(params))
 
 
-def _auto(objective, start, arrays, static) -> tuple[str, str]:
+def _auto(objective, start, arrays, static) -> tuple[str, str, tuple | None]:
     """The optimiser "auto" picks, and why: "lm" for an objective with residuals whose start
     has a finite cost and does not diverge (Levenberg-Marquardt reached every problem of the
     README's comparison with the least work), else "lbfgs" (which escapes a diverging start,
-    and needs only a gradient)."""
+    and needs only a gradient). Third: the start's ``(value, aux)`` if it was computed."""
     if not getattr(objective, "has_residuals", callable(getattr(objective, "residuals", None))):
-        return "lbfgs", "the objective has no residuals"
+        return "lbfgs", "the objective has no residuals", None
     value, aux = _tune_value(start, arrays, static=static)
     if not np.isfinite(float(value)):
-        return "lbfgs", "the start's cost is not finite"
+        return "lbfgs", "the start's cost is not finite", (value, aux)
     if float(aux.get("divergence", 0.0)) > 0:
-        return "lbfgs", "the start diverges"
-    return "lm", "the objective has residuals and the start does not diverge"
+        return "lbfgs", "the start diverges", (value, aux)
+    return "lm", "the objective has residuals and the start does not diverge", (value, aux)
 
 
 def _aux_names(objective, init_gains) -> tuple[str, ...]:
@@ -353,9 +353,9 @@ def tune(
             )
     arrays, static = partition(objective)
     start = _log_gains(init_gains)
-    chosen = None  # (why "auto" chose, for the message)
+    chosen = at_start = None  # (why "auto" chose, for the message; the start's value, aux)
     if optimizer == "auto":
-        optimizer, chosen = _auto(objective, start, arrays, static)
+        optimizer, chosen, at_start = _auto(objective, start, arrays, static)
     if max_step is None:
         max_step = np.inf if optimizer == "lm" else 1.0
     tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
@@ -406,6 +406,11 @@ def tune(
     params, opt_state, history = ck.params, ck.opt_state, {k: list(ck.history[k]) for k in names}
     best_params, best_cost, quiet, skipped = ck.best_params, ck.best_cost, ck.quiet, ck.skipped
     evaluations = history["evaluations"][-1] if history["evaluations"] else 0
+    if tx is None and at_start is not None and ck.step == 0:
+        # (LM's first step starts from the value "auto" computed, which is counted here)
+        value, aux = at_start
+        opt_state = opt_state._replace(value=value, extra=aux, known=jnp.asarray(True))
+        evaluations += 1
 
     def model_says_done(state, value) -> bool:
         """LM's Gauss-Newton model predicts less than model_rtol of the cost left to gain."""
@@ -474,12 +479,20 @@ def tune(
                         shortened,
                     )  # fmt: skip
                 )
-    # Score the last parameters too (the loop scores each step's parameters before the update).
-    final_value, final_lost = evaluate(params)
+    # Score the last parameters too (the loop scores each step's parameters before the
+    # update); LM's state holds their value and aux already, unless no step was taken.
+    if tx is None and bool(opt_state.known):
+        final_value = float(opt_state.value)
+        lost = opt_state.extra.get("divergence") if isinstance(opt_state.extra, dict) else None
+        final_lost = None if lost is None else float(lost)
+    else:
+        final_value, final_lost = evaluate(params)
     if final_value < best_cost:
         best_cost, best_params = final_value, params
     best_lost = final_lost if best_params is params else evaluate(best_params)[1]
-    if "divergence" in history and history["divergence"]:
+    if "divergence" not in history:  # (the objective reports none: nothing to evaluate)
+        start_lost = None
+    elif history["divergence"]:
         start_lost = history["divergence"][0]
     else:
         start_lost = evaluate(start)[1]
