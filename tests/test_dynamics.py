@@ -67,3 +67,30 @@ def test_energy_check_detects_a_wrong_sign(monkeypatch):
     # A step count no other test uses (a static argument): traced afresh with the flipped sign.
     bad = _energy_drift(system, x0, n_steps=2999)
     assert good <= 1e-6 < bad
+
+
+@pytest.mark.parametrize("n", [3, 4])
+def test_angle_differences_and_their_derivatives_are_those_of_the_full_matrix(n):
+    """The pairs-only cosines and sines, and their hand-written derivative (forward, reverse
+    and second order), equal those of cos and sin of the full (n, n) difference matrix."""
+    from dajax.dynamics import _angle_differences
+
+    def full(theta):
+        diff = theta[:, None] - theta[None, :]
+        return jnp.cos(diff), jnp.sin(diff)
+
+    rng = np.random.default_rng(n)
+    theta, tangent = (jnp.asarray(rng.uniform(-4, 4, n)) for _ in range(2))
+    weights = jnp.asarray(rng.normal(size=(2, n, n)))
+
+    def scalar(f):
+        return lambda x: jnp.sum(weights[0] * f(x)[0] + weights[1] * f(x)[1])
+
+    for got, expected in [
+        (_angle_differences(theta), full(theta)),
+        (jax.jvp(_angle_differences, (theta,), (tangent,)), jax.jvp(full, (theta,), (tangent,))),
+        (jax.grad(scalar(_angle_differences))(theta), jax.grad(scalar(full))(theta)),
+        (jax.hessian(scalar(_angle_differences))(theta), jax.hessian(scalar(full))(theta)),
+    ]:
+        for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(expected)):
+            np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)

@@ -9,10 +9,41 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ._linalg import mm, mv
 from .kinematics import end_pose, pose_jacobian, pose_jdot_qdot
 from .system import Arm, DualArm
+
+
+@jax.custom_jvp
+def _angle_differences(theta: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``cos`` and ``sin`` of ``theta_i - theta_j``, shape (n, n) each, from the n(n-1)/2
+    distinct pairs only (the cosines are symmetric with a unit diagonal, the sines
+    antisymmetric with a zero one): a float64 sine or cosine costs 4-5 ns per element
+    against 0.1-0.4 ns for a multiply-add (benchmarks/batching.py)."""
+    n = theta.shape[0]
+    i, j = np.triu_indices(n, 1)
+    # (entry (i, j) takes position pick[i, j] of [1, cos] and [0, sin], times sign[i, j])
+    pick = np.zeros((n, n), int)
+    pick[i, j] = pick[j, i] = np.arange(1, i.size + 1)
+    sign = np.zeros((n, n))
+    sign[i, j], sign[j, i] = 1.0, -1.0
+    d = theta[i] - theta[j]
+    one = jnp.ones((1,), theta.dtype)
+    cos = jnp.concatenate([one, jnp.cos(d)])[pick]
+    sin = jnp.concatenate([0.0 * one, jnp.sin(d)])[pick] * sign
+    return cos, sin
+
+
+@_angle_differences.defjvp
+def _angle_differences_jvp(primals, tangents):
+    """The derivative written on the full (n, n) differences: the pairs' indexing stays in
+    the primal, so reverse mode transposes products and broadcasts, never a scatter."""
+    (theta,), (theta_dot,) = primals, tangents
+    cos, sin = _angle_differences(theta)
+    rate = theta_dot[:, None] - theta_dot[None, :]
+    return (cos, sin), (-sin * rate, cos * rate)
 
 
 def _chain_terms(lengths, masses, inertias, theta, thetad, gravity):
@@ -25,9 +56,9 @@ def _chain_terms(lengths, masses, inertias, theta, thetad, gravity):
     idx = jnp.arange(n)
     A = jnp.where(idx[:, None] > idx[None, :], lengths[None, :], 0.0) + jnp.diag(lengths / 2)
     B = mm(A.T, masses[:, None] * A)
-    diff = theta[:, None] - theta[None, :]
-    M = B * jnp.cos(diff) + jnp.diag(inertias)
-    c = mv(B * jnp.sin(diff), thetad**2)
+    cos, sin = _angle_differences(theta)
+    M = B * cos + jnp.diag(inertias)
+    c = mv(B * sin, thetad**2)
     g = gravity * jnp.cos(theta) * mv(A.T, masses)
     return M, c, g
 
