@@ -184,12 +184,15 @@ def pareto_front(
         problem = objective(system, scenario, scheme, weights=w, model=model, key=key)
         if trade in known:
             gains, message, evaluations = known[trade], "known (not re-tuned)", 0
-            value = float(problem(gains)[0])
         else:
             begin = init_gains if start is None else points[start].gains
             result = tune(problem, begin, **tune_options)
-            gains, message, value = result.gains, result.message, result.final_cost
+            gains, message = result.gains, result.message
             evaluations = int(result.history["evaluations"][-1])
+        # (every point scored by the one program, so that a resumed front's known points
+        # equal the uninterrupted front's bit for bit: tune's final cost comes from another
+        # program, which may differ in the last bit)
+        value = float(problem(gains)[0])
         score = scores(system, gains, scenario, scheme, model=model, key=problem.key)
         points[index] = ParetoPoint(
             trade, w, gains, value, **score, tune_message=message, evaluations=evaluations
