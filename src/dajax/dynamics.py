@@ -30,9 +30,8 @@ def _angle_differences(theta: jax.Array) -> tuple[jax.Array, jax.Array]:
     sign = np.zeros((n, n))
     sign[i, j], sign[j, i] = 1.0, -1.0
     d = theta[i] - theta[j]
-    one = jnp.ones((1,), theta.dtype)
-    cos = jnp.concatenate([one, jnp.cos(d)])[pick]
-    sin = jnp.concatenate([0.0 * one, jnp.sin(d)])[pick] * sign
+    cos = jnp.concatenate([jnp.ones((1,), theta.dtype), jnp.cos(d)])[pick]
+    sin = jnp.concatenate([jnp.zeros((1,), theta.dtype), jnp.sin(d)])[pick] * sign
     return cos, sin
 
 

@@ -383,9 +383,12 @@ def tune(
             params, opt_state, arrays, static=static, tx=tx, needs_value_fn=needs_value_fn
         )
 
-    def evaluate(params):
-        value, aux = _tune_value(params, arrays, static=static)
+    def scored(value, aux):
+        """(value, fraction of the horizon lost, or None if the objective reports none)."""
         return float(value), (float(aux["divergence"]) if "divergence" in aux else None)
+
+    def evaluate(params):
+        return scored(*_tune_value(params, arrays, static=static))
 
     # (with strong types: the step returns strongly typed scalars, and a weakly typed fresh
     # state would compile the step a second time at step 2)
@@ -482,9 +485,7 @@ def tune(
     # Score the last parameters too (the loop scores each step's parameters before the
     # update); LM's state holds their value and aux already, unless no step was taken.
     if tx is None and bool(opt_state.known):
-        final_value = float(opt_state.value)
-        lost = opt_state.extra.get("divergence") if isinstance(opt_state.extra, dict) else None
-        final_lost = None if lost is None else float(lost)
+        final_value, final_lost = scored(opt_state.value, opt_state.extra)
     else:
         final_value, final_lost = evaluate(params)
     if final_value < best_cost:
