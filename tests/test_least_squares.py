@@ -57,6 +57,16 @@ def test_an_objective_gives_its_residuals_and_a_custom_cost_its_own():
     assert float(np.sum(np.asarray(custom.residuals(gains)) ** 2)) == pytest.approx(
         value, rel=1e-12
     )
+    # Both from one rollout, as the tuner linearises them: the same residuals, and the value
+    # and terms of the objective (the standard cost's from the stored trajectory).
+    for objective in (standard, custom):
+        r, (value, terms) = objective.residuals_and_value(gains)
+        np.testing.assert_array_equal(r, objective.residuals(gains))
+        expected, expected_terms = objective(gains)
+        assert float(value) == pytest.approx(float(expected), rel=1e-12)
+        assert terms.keys() == expected_terms.keys()
+        for name in terms:
+            assert float(terms[name]) == pytest.approx(float(expected_terms[name]), rel=1e-12)
     with pytest.raises(ValueError, match="has no residuals"):
         _objective(cost=force_only).residuals(gains)
     with pytest.raises(ValueError, match="residuals= goes with a custom cost"):
@@ -71,10 +81,10 @@ def test_levenberg_marquardt_lowers_the_cost_at_every_step_and_resumes_exactly(t
     assert full.final_cost < 0.1 * full.initial_cost  # measured: 0.029
     tr = dajax.rollout(dajax.paper_system(), full.gains, SHORT, "force_position")
     assert full.final_cost == pytest.approx(float(dajax.cost(tr, w_d=SHORT.w_d)), rel=1e-12)
-    # The first step: the value, the Jacobian and at least one trial; the next ones take their
-    # value from the last step's accepted trial.
+    # The first step: the Jacobian (its pass gives the value) and at least one trial; a step
+    # after one that took its first trial starts from that trial's linearisation.
     steps = np.diff(np.concatenate([[0], full.history["evaluations"]]))
-    assert steps[0] >= 3 and np.all(steps[1:] >= 2), steps
+    assert steps[0] >= 2 and np.all(steps[1:] >= 1) and np.any(steps[1:] == 1), steps
     # Interrupted after 3 steps and resumed: the same run, and no new compile.
     path = tmp_path / "checkpoint.npz"
     dajax.tune(
@@ -166,6 +176,74 @@ def test_a_default_call_runs_the_objective_as_often_as_it_counts_and_no_more():
     evaluations, steps = result.history["evaluations"], len(result.history["cost"])
     assert objective.runs == evaluations[-1] - steps, (objective.runs, evaluations)
     assert result.final_cost == pytest.approx(float(objective(result.gains)), rel=1e-12)
+
+
+class _Valley:
+    """Rosenbrock's valley in pairs of log-gains, as residuals (curved: LM rejects some of its
+    trials). Counts its values and its residuals' passes (a Jacobian is one pass)."""
+
+    def __init__(self):
+        self.values = self.passes = 0
+
+    def _count_value(self):
+        self.values += 1
+
+    def _count_pass(self):
+        self.passes += 1
+
+    def _residuals(self, gains):
+        x = jnp.log(jnp.concatenate([jnp.ravel(v) for v in jax.tree.leaves(gains)])) - 1.0
+        return jnp.concatenate([10.0 * (x[1::2] - x[::2] ** 2), 1.0 - x[::2]])
+
+    def residuals(self, gains):
+        jax.debug.callback(self._count_pass)
+        return self._residuals(gains)
+
+    def __call__(self, gains):
+        jax.debug.callback(self._count_value)
+        return jnp.sum(self._residuals(gains) ** 2)
+
+
+class _JointValley(_Valley):
+    """The same, with its residuals and value from one pass."""
+
+    def residuals_and_value(self, gains):
+        jax.debug.callback(self._count_pass)
+        r = self._residuals(gains)
+        return r, (jnp.sum(r**2), {})
+
+
+def test_linearising_the_trial_visits_the_same_points_for_fewer_passes():
+    """With ``residuals_and_value``, a step's first trial is linearised in the pass that
+    values it and the next step computes no Jacobian of its own: the same steps, costs and
+    gains as without it, and after every step each pass and value so far is one of the
+    counted evaluations."""
+    start = dajax.paper_gains("critical")
+    runs = {}
+    for objective in (_Valley(), _JointValley()):
+        counts = []
+
+        def count(ck, objective=objective, counts=counts):
+            jax.effects_barrier()
+            counts.append((objective.values + objective.passes, ck.history["evaluations"][-1]))
+
+        result = dajax.tune(
+            objective, start, optimizer="lm", steps=40, rtol=0.0, certify=False, on_step=count
+        )
+        ran, counted = np.array(counts).T
+        np.testing.assert_array_equal(ran, counted)
+        runs[type(objective)] = result, np.diff(result.history["evaluations"])
+    (plain, plain_steps), (joint, joint_steps) = runs[_Valley], runs[_JointValley]
+    assert plain.converged and joint.converged
+    np.testing.assert_allclose(joint.history["cost"], plain.history["cost"], rtol=1e-12)
+    for a, b in zip(jax.tree.leaves(joint.gains), jax.tree.leaves(plain.gains)):
+        np.testing.assert_allclose(a, b, rtol=1e-12)
+    # Both kinds of step happen: one pass after a first trial taken, more after a rejection.
+    assert np.any(joint_steps == 1) and np.any(joint_steps > 2), joint_steps
+    assert (
+        np.all(plain_steps >= 2)
+        and joint.history["evaluations"][-1] < plain.history["evaluations"][-1]
+    )
 
 
 def test_the_model_decrease_is_what_the_gauss_newton_step_gains_and_never_less():

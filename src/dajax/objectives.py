@@ -26,6 +26,7 @@ from .costs import (
     RunningCost,
     check_weights,
     cost_residuals,
+    cost_terms,
     lost_fraction,
     weighted_sum,
 )
@@ -121,6 +122,12 @@ class Objective:
     def residuals(self, gains: Gains) -> jax.Array:
         """The residuals (m,) of the cost at ``gains``: :func:`~dajax.cost_residuals` of the
         rollout, or the custom cost's ``residuals(trajectory)``."""
+        return self.residuals_and_value(gains)[0]
+
+    def residuals_and_value(self, gains: Gains):
+        """``(residuals, (cost, terms))`` from one rollout: :meth:`residuals` and the
+        objective's value, the cost from the stored trajectory (equal to ``self(gains)`` to
+        rounding). What a least-squares tuner linearises in one forward-mode pass."""
         if self.cost is not None and self.residuals_fn is None:
             raise ValueError(
                 "this objective's custom cost has no residuals: pass objective(..., "
@@ -131,8 +138,11 @@ class Objective:
             self.grad_checkpoint, self.key,
         )  # fmt: skip
         if self.residuals_fn is None:
-            return cost_residuals(tr, self.weights, self.scenario.w_d)
-        return jnp.ravel(self.residuals_fn(tr))
+            w_d = self.scenario.w_d
+            terms = cost_terms(tr, self.weights, w_d)
+            value = weighted_sum(terms, self.weights)
+            return cost_residuals(tr, self.weights, w_d), (value, terms)
+        return jnp.ravel(self.residuals_fn(tr)), _custom_cost(self.cost, tr)
 
     @property
     def fingerprint(self) -> str:

@@ -36,7 +36,8 @@ class TuneResult(NamedTuple):
     gains: the best gains found. history: per step, "cost", each term the objective returns
     in its aux dict (for :func:`~dajax.objective`, every cost term), "grad_norm" and
     "evaluations" (cumulative evaluations: value-and-grads, line searches included; for
-    "lm" the cost's values and Jacobians, a Jacobian counted once), as 1-D
+    "lm" the cost's values and Jacobians, a Jacobian counted once, with the value its pass
+    may give), as 1-D
     NumPy arrays; row 0 is the start. initial_cost, final_cost: floats (``inf`` if no finite
     cost was met). converged: whether the stopping test was met. message: what happened, in
     words. skipped: steps whose cost, gradient or new gains were not finite (the run stops at
@@ -217,9 +218,11 @@ def _tune_step(params, opt_state, arrays, *, static, tx, needs_value_fn):
 
 
 @partial(jax.jit, static_argnames=("static", "max_step"))
-def _lm_tune_step(params, state, arrays, *, static, max_step):
+def _lm_tune_step(params, state, arrays, model_rtol, last, *, static, max_step):
     """One guarded Levenberg-Marquardt step (see :mod:`dajax.least_squares`) on log-gains of
-    the objective ``combine(arrays, static)``, which has ``residuals(gains)``."""
+    the objective ``combine(arrays, static)``, which has ``residuals(gains)``, and maybe
+    ``residuals_and_value(gains)`` (both from one pass). ``last``: the run's last step, which
+    does not linearise its trial."""
     objective = combine(arrays, static)
     x, unravel = ravel_pytree(params)
 
@@ -229,7 +232,16 @@ def _lm_tune_step(params, state, arrays, *, static, max_step):
     def residuals(y):
         return objective.residuals(_exp_gains(unravel(y)))
 
-    x_new, new_state, gnorm, value, aux = lm_step(x, state, cost, residuals, max_step)
+    joint = None
+    if callable(getattr(objective, "residuals_and_value", None)):
+
+        def joint(y):
+            r, (value, aux) = objective.residuals_and_value(_exp_gains(unravel(y)))
+            return r, (jnp.asarray(value), aux)
+
+    x_new, new_state, gnorm, value, aux = lm_step(
+        x, state, cost, residuals, max_step, joint, model_rtol, ~last
+    )
     new_params = unravel(x_new)
     ok = jnp.isfinite(value) & jnp.isfinite(gnorm) & _all_finite(_exp_gains(new_params))
     new_params, new_state = _kept_if(ok, (new_params, new_state), (params, state))
@@ -295,7 +307,9 @@ def tune(
     not diverge, else "lbfgs"; ``TuneResult.optimizer`` and the message say which), "lbfgs"
     (optax.lbfgs with its zoom line search), "adam", "lm" (Levenberg-Marquardt on the
     objective's ``residuals(gains)``, with a forward-mode Jacobian in the 12 log-gains:
-    :mod:`dajax.least_squares`), or any optax transformation. The step
+    :mod:`dajax.least_squares`; an objective that also has ``residuals_and_value(gains) ->
+    (residuals, (value, aux))`` from one pass, as :func:`~dajax.objective`'s, lets a step
+    value its trial in its Jacobian's pass), or any optax transformation. The step
     in log-gains is clipped to ``max_step`` (global norm; default None: 1.0, and for "lm"
     no bound, since its damping already sizes its steps and a Gauss-Newton step bounded to 1
     measured 2-5x slower; given, an "lm" step is the damped one that fits in the ball). A
@@ -376,9 +390,11 @@ def tune(
             str(own), optimizer if isinstance(optimizer, str) else "custom", *kept
         )
 
-    def step_fn(params, opt_state):
+    def step_fn(params, opt_state, last):
         if tx is None:
-            return _lm_tune_step(params, opt_state, arrays, static=static, max_step=max_step)
+            return _lm_tune_step(
+                params, opt_state, arrays, model_rtol, last, static=static, max_step=max_step
+            )
         return _tune_step(
             params, opt_state, arrays, static=static, tx=tx, needs_value_fn=needs_value_fn
         )
@@ -397,7 +413,7 @@ def tune(
         # (the value and aux that each step hands to the next, shaped as the objective's)
         shapes = jax.eval_shape(lambda g: _value_and_aux(objective, g), init_gains)
         zeros = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes[1])
-        initial_state = lm_init(dtype, zeros, shapes[0].dtype)
+        initial_state = lm_init(dtype, ravel_pytree(start)[0].shape[0], zeros, shapes[0].dtype)
     else:
         initial_state = tx.init(start)
     fresh_state = jax.tree.map(lambda x: jnp.asarray(x, dtype=x.dtype), initial_state)
@@ -409,9 +425,10 @@ def tune(
     params, opt_state, history = ck.params, ck.opt_state, {k: list(ck.history[k]) for k in names}
     best_params, best_cost, quiet, skipped = ck.best_params, ck.best_cost, ck.quiet, ck.skipped
     evaluations = history["evaluations"][-1] if history["evaluations"] else 0
-    if tx is None and at_start is not None and ck.step == 0:
-        # (LM's first step starts from the value "auto" computed, which is counted here)
-        value, aux = at_start
+    if tx is None and ck.step == 0:
+        # (LM's first step starts from the objective's own value at the start, the one "auto"
+        # computed if it ran, counted here)
+        value, aux = at_start or _tune_value(start, arrays, static=static)
         opt_state = opt_state._replace(value=value, extra=aux, known=jnp.asarray(True))
         evaluations += 1
 
@@ -429,10 +446,12 @@ def tune(
         for k in range(ck.step, steps):
             if converged:
                 break
-            new_params, new_state, value, aux, gnorm, ok = step_fn(params, opt_state)
+            new_params, new_state, value, aux, gnorm, ok = step_fn(
+                params, opt_state, jnp.asarray(k == steps - 1)
+            )
             value = float(value)
-            if tx is None:  # (the value unless the last trial gave it, the Jacobian, the trials)
-                evaluations += 1 + (not bool(opt_state.known)) + int(new_state.trials)
+            if tx is None:
+                evaluations += int(new_state.evaluations)
             else:
                 evaluations += 1 + (_linesearch_steps(new_state) if needs_value_fn else 0)
             _record(history, value, aux, float(gnorm), evaluations)
@@ -459,8 +478,10 @@ def tune(
                     bar.update(1, f"cost {value:.4g}")
                     break
                 shortened += halvings > 0
-                if halvings and tx is None:  # (LM's trial value is not this point's)
-                    new_state = new_state._replace(known=jnp.asarray(False))
+                if halvings and tx is None:  # (LM's trial value and model are not this point's)
+                    new_state = new_state._replace(
+                        known=jnp.asarray(False), linear=jnp.asarray(False)
+                    )
             prev = history["cost"][-2] if len(history["cost"]) > 1 else np.inf
             quiet = quiet + 1 if abs(prev - value) <= rtol * abs(value) else 0
             converged = quiet >= patience or model_says_done(new_state, value)
@@ -483,12 +504,14 @@ def tune(
                     )  # fmt: skip
                 )
     # Score the last parameters too (the loop scores each step's parameters before the
-    # update); LM's state holds their value and aux already, unless no step was taken.
-    if tx is None and bool(opt_state.known):
+    # update); LM's state holds their value and aux already, unless no step was taken or the
+    # last linearised its trial (whose value then comes from the Jacobian's pass: the
+    # objective's own, to rounding, is reported).
+    if tx is None and bool(opt_state.known) and not bool(opt_state.linear):
         final_value, final_lost = scored(opt_state.value, opt_state.extra)
     else:
         final_value, final_lost = evaluate(params)
-    if final_value < best_cost:
+    if final_value <= best_cost:  # (on a tie too: best_params is then params, scored already)
         best_cost, best_params = final_value, params
     best_lost = final_lost if best_params is params else evaluate(best_params)[1]
     if "divergence" not in history:  # (the objective reports none: nothing to evaluate)
