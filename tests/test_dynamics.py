@@ -69,6 +69,37 @@ def test_energy_check_detects_a_wrong_sign(monkeypatch):
     assert good <= 1e-6 < bad
 
 
+def test_the_3x3_solve_and_its_derivatives_are_those_of_cramers_rule_differentiated():
+    """solve3's hand-written derivative (forward, reverse and second order) equals the
+    derivative of Cramer's rule itself, and its value solves the system."""
+    from dajax._linalg import _inverse_times_det, mv, solve3
+
+    def cramer(a, b):
+        cof, det = _inverse_times_det(a)
+        return mv(cof, b) / det
+
+    rng = np.random.default_rng(3)
+    a = jnp.asarray(rng.normal(size=(3, 3)) + 3.0 * np.eye(3))
+    b, db, w = (jnp.asarray(rng.normal(size=3)) for _ in range(3))
+    da = jnp.asarray(rng.normal(size=(3, 3)))
+
+    def scalar(f):
+        return lambda a, b: jnp.sum(w * f(a, b) ** 2)
+
+    np.testing.assert_allclose(a @ solve3(a, b), b, rtol=1e-13, atol=1e-13)
+    for got, expected in [
+        (jax.jvp(solve3, (a, b), (da, db)), jax.jvp(cramer, (a, b), (da, db))),
+        (jax.grad(scalar(solve3), (0, 1))(a, b), jax.grad(scalar(cramer), (0, 1))(a, b)),
+        (jax.hessian(scalar(solve3), (0, 1))(a, b), jax.hessian(scalar(cramer), (0, 1))(a, b)),
+        (
+            jax.vmap(lambda t: jax.jvp(solve3, (a, b), (t, db))[1])(jnp.stack([da, 2 * da])),
+            jax.vmap(lambda t: jax.jvp(cramer, (a, b), (t, db))[1])(jnp.stack([da, 2 * da])),
+        ),
+    ]:
+        for x, y in zip(jax.tree.leaves(got), jax.tree.leaves(expected)):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-13)
+
+
 @pytest.mark.parametrize("n", [3, 4])
 def test_angle_differences_and_their_derivatives_are_those_of_the_full_matrix(n):
     """The pairs-only cosines and sines, and their hand-written derivative (forward, reverse

@@ -36,13 +36,32 @@ def det3(a: jax.Array) -> jax.Array:
     )
 
 
-def solve3(a: jax.Array, b: jax.Array) -> jax.Array:
-    """Solve ``a x = b`` for a (3, 3) matrix ``a`` and a (3,) vector ``b`` by Cramer's rule."""
+def _inverse_times_det(a: jax.Array):
+    """``(det(a) a^-1, det(a))`` of a (3, 3) matrix: the cofactors' rows, and ``det``."""
     cof = jnp.stack(
         [
             jnp.cross(a[:, 1], a[:, 2]),
             jnp.cross(a[:, 2], a[:, 0]),
             jnp.cross(a[:, 0], a[:, 1]),
         ]
-    )  # rows of the inverse times det
-    return mv(cof, b) / vdot(a[:, 0], cof[0])
+    )
+    return cof, vdot(a[:, 0], cof[0])
+
+
+@jax.custom_jvp
+def solve3(a: jax.Array, b: jax.Array) -> jax.Array:
+    """Solve ``a x = b`` for a (3, 3) matrix ``a`` and a (3,) vector ``b`` by Cramer's rule.
+
+    Its derivative is written by hand: ``dx = a^-1 (db - da x)``, with the cofactors that the
+    value computed, rather than the derivative of the cofactors themselves (half the work
+    per tangent, and forward mode carries 12 of them)."""
+    cof, det = _inverse_times_det(a)
+    return mv(cof, b) / det
+
+
+@solve3.defjvp
+def _solve3_jvp(primals, tangents):
+    (a, b), (da, db) = primals, tangents
+    cof, det = _inverse_times_det(a)
+    x = mv(cof, b) / det
+    return x, mv(cof, db - mv(da, x)) / det
