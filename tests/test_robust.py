@@ -129,8 +129,17 @@ def test_robust_objective_gradient_is_that_of_the_risk_over_per_plant_objectives
     residuals = jax.jit(robust["mean"].residuals)(gains)
     assert residuals.shape[0] % 3 == 0
     np.testing.assert_allclose(jnp.sum(residuals**2), both["mean"][0], rtol=1e-12)
-    with pytest.raises(ValueError, match="'worst' risk measure is not one"):
-        robust["worst"].residuals(gains)
+    # ... and with the value and the mean terms from the same rollouts.
+    r, (value, terms) = jax.jit(robust["mean"].residuals_and_value)(gains)
+    np.testing.assert_array_equal(r, residuals)
+    expected, expected_terms = robust["mean"](gains)
+    np.testing.assert_allclose(value, expected, rtol=1e-12)
+    assert terms.keys() == expected_terms.keys()
+    for name in terms:
+        np.testing.assert_allclose(terms[name], expected_terms[name], rtol=1e-12, err_msg=name)
+    for method in ("residuals", "residuals_and_value"):
+        with pytest.raises(ValueError, match="'worst' risk measure is not one"):
+            getattr(robust["worst"], method)(gains)
     with pytest.raises(ValueError, match="one key per plant"):
         dajax.robust_objective(
             plants, scenario, "force_position", keys=jax.random.split(jax.random.key(0), 2)

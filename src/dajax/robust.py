@@ -171,13 +171,24 @@ class RobustObjective:
         """For the mean risk, the residuals (n m,) whose sum of squares is the mean cost: each
         plant's, divided by sqrt(n), stacked (for ``tune(..., optimizer="lm")``). The CVaR and
         the worst case are not sums of squares: ``ValueError``."""
+        self._check_sum_of_squares()
+        return _stacked(self._per_plant("residuals", gains))
+
+    def residuals_and_value(self, gains: Gains):
+        """For the mean risk, ``(residuals, (mean cost, mean terms))`` from one rollout per
+        plant: :meth:`residuals` and the objective's value (to rounding), for a least-squares
+        tuner that linearises both in one pass."""
+        self._check_sum_of_squares()
+        r, (costs, terms) = self._per_plant("residuals_and_value", gains)
+        costs, terms = everywhere((costs, terms))
+        return _stacked(r), (jnp.mean(costs), {k: jnp.mean(v) for k, v in terms.items()})
+
+    def _check_sum_of_squares(self):
         if self.risk != "mean":
             raise ValueError(
                 f'optimizer="lm" needs a sum of squares, and the {self.risk!r} risk measure is '
                 'not one; use risk="mean", or the lbfgs or adam optimizer'
             )
-        r = self._per_plant("residuals", gains)
-        return jnp.ravel(r) / jnp.sqrt(jnp.asarray(r.shape[0], r.dtype))
 
     def __call__(self, gains: Gains):
         e = self.evaluate(gains)
@@ -187,6 +198,12 @@ class RobustObjective:
     @property
     def fingerprint(self) -> str:
         return fingerprint(self.per_plant.fingerprint, self.risk, self.alpha)
+
+
+def _stacked(r: jax.Array) -> jax.Array:
+    """Per-plant residuals (n, m) as one vector (n m,) whose sum of squares is the mean of the
+    plants' sums."""
+    return jnp.ravel(r) / jnp.sqrt(jnp.asarray(r.shape[0], r.dtype))
 
 
 def robust_objective(
