@@ -246,6 +246,60 @@ def test_linearising_the_trial_visits_the_same_points_for_fewer_passes():
     )
 
 
+def test_a_run_that_the_flat_rule_stops_linearises_nothing_it_does_not_use():
+    """The host tells the step that ends the run by the flat-cost rule, as by ``steps``: it
+    does not linearise its taken trial (so no Jacobian is left unused), and every run of the
+    objective up to each step is counted."""
+    start = dajax.paper_gains("critical")
+    for options in (dict(rtol=0.3, model_rtol=0.0, steps=40), dict(rtol=0.0, steps=6)):
+        objective, seen, counts = _JointValley(), [], []
+
+        def count(ck, objective=objective, seen=seen, counts=counts):
+            jax.effects_barrier()
+            seen.append(ck)
+            counts.append((objective.values + objective.passes, ck.history["evaluations"][-1]))
+
+        result = dajax.tune(
+            objective, start, optimizer="lm", certify=False, on_step=count, **options
+        )
+        ran, counted = np.array(counts).T
+        np.testing.assert_array_equal(ran, counted)
+        last = seen[-1].opt_state
+        assert int(last.trials) == 1 and not bool(last.linear), (options, last.trials)
+        assert ("flat" if options["rtol"] else "after 6 steps") in result.message
+        # (and the run did linearise trials before its last step)
+        assert any(bool(ck.opt_state.linear) for ck in seen[:-1]), options
+
+
+class _Float32Valley(_JointValley):
+    """The valley's residuals in float32 (the parameters stay float64), with a vector term in
+    its aux, which the history leaves out."""
+
+    def _residuals(self, gains):
+        return super()._residuals(gains).astype(jnp.float32)
+
+    def residuals_and_value(self, gains):
+        r = self._residuals(gains)
+        return r, (jnp.sum(r**2), {"first": r[0] ** 2, "all": r})
+
+    def __call__(self, gains):
+        r = self._residuals(gains)
+        return jnp.sum(r**2), {"first": r[0] ** 2, "all": r}
+
+
+class _MismatchedValley(_JointValley):
+    def __call__(self, gains):
+        return jnp.sum(self._residuals(gains) ** 2), {"first": self._residuals(gains)[0]}
+
+
+def test_linearised_residuals_of_another_dtype_work_and_a_mismatched_aux_is_named():
+    start = dajax.paper_gains("critical")
+    result = dajax.tune(_Float32Valley(), start, optimizer="lm", steps=4, certify=False)
+    assert np.all(np.diff(result.history["cost"]) < 0) and set(result.history) >= {"first"}
+    with pytest.raises(ValueError, match=r"residuals_and_value must return the aux terms"):
+        dajax.tune(_MismatchedValley(), start, optimizer="lm", steps=2, certify=False)
+
+
 def test_the_model_decrease_is_what_the_gauss_newton_step_gains_and_never_less():
     """For residuals linear in the parameters the model is exact: ``model_decrease`` equals
     the decrease of the least-squares step; with a repeated column (a rank-deficient

@@ -39,7 +39,8 @@ MAX_TRIALS = 10
 
 class LMState(NamedTuple):
     """``damping`` lam and its ``growth`` factor nu (scalars), ``trials``: how many damped
-    solves the last step tried (each one value of the cost), ``model_decrease``: the cost
+    solves the last step tried (each one value of the cost, the first maybe with its
+    Jacobian), ``model_decrease``: the cost
     that the Gauss-Newton model predicted could still be gained where the last step started
     (inf before the first step), and ``evaluations``: the values and Jacobians it computed
     (a Jacobian pass that gave the value too counted once).
@@ -164,7 +165,9 @@ def lm_step(
     ``(x_new, state, grad_norm, value, extra)``: ``x_new = x`` when no trial lowered the
     cost; ``grad_norm`` is ``|2 J^T r|``, the cost's gradient norm, and ``value``, ``extra``
     and ``state.model_decrease`` (:func:`model_decrease`) are at ``x``; ``state`` holds the
-    value and extra at ``x_new``, and its model there when the step computed it.
+    value and extra at ``x_new``, and its model there when the step's taken trial was
+    linearised. (Under ``jax.vmap`` the loop's ``cond`` becomes a select, and every trial
+    would compute a Jacobian: vmap the whole tuner's objective instead, not this step.)
 
     The Jacobian has one call site in the compiled program: a loop whose first pass, when
     ``state`` holds no model, linearises ``x``, and whose later passes are the trials."""
@@ -177,6 +180,9 @@ def lm_step(
             )  # fmt: skip
         else:
             r, J, (value, extra) = _jacobian_with_aux(joint, y)
+        dtype = state.gram.dtype  # (the parameters', whatever the residuals' dtype)
+        J, r = J.astype(dtype), r.astype(dtype)
+        value = jnp.asarray(value, state.value.dtype)
         return _Model(value, extra, J.T @ J, J.T @ r, model_decrease(r, J))
 
     def valued(y) -> _Model:

@@ -178,7 +178,11 @@ def _optimizer(name_or_tx, learning_rate: float, max_step: float):
 def _value_and_aux(objective, gains):
     """``(value, aux dict)`` of an objective returning a scalar or ``(scalar, aux)``; an aux
     that is not a dict of scalars is not recorded."""
-    out = objective(gains)
+    return _scalar_aux(objective(gains))
+
+
+def _scalar_aux(out):
+    """``(value, aux dict of its scalars)`` of a scalar or a ``(scalar, aux)`` pair."""
     value, aux = out if isinstance(out, tuple) else (out, {})
     if not isinstance(aux, dict):
         aux = {}
@@ -235,17 +239,24 @@ def _lm_tune_step(params, state, arrays, model_rtol, last, *, static, max_step):
     joint = None
     if callable(getattr(objective, "residuals_and_value", None)):
 
-        def joint(y):
-            r, (value, aux) = objective.residuals_and_value(_exp_gains(unravel(y)))
-            return r, (jnp.asarray(value), aux)
+        def joint(y):  # (its value and aux as the objective's own, in cost's dtype)
+            r, out = objective.residuals_and_value(_exp_gains(unravel(y)))
+            value, aux = _scalar_aux(out)
+            if jax.tree.structure(aux) != jax.tree.structure(state.extra):
+                raise ValueError(
+                    "the objective's residuals_and_value must return the aux terms that calling "
+                    f"it does: it gave {sorted(aux)}, the objective {sorted(state.extra)}"
+                )
+            return r, (jnp.asarray(value, state.value.dtype), aux)
 
     x_new, new_state, gnorm, value, aux = lm_step(
         x, state, cost, residuals, max_step, joint, model_rtol, ~last
     )
     new_params = unravel(x_new)
     ok = jnp.isfinite(value) & jnp.isfinite(gnorm) & _all_finite(_exp_gains(new_params))
+    spent = new_state.evaluations  # (what the step computed, kept or not)
     new_params, new_state = _kept_if(ok, (new_params, new_state), (params, state))
-    return new_params, new_state, value, aux, gnorm, ok
+    return new_params, new_state._replace(evaluations=spent), value, aux, gnorm, ok
 
 
 @partial(jax.jit, static_argnames=("static",))
@@ -446,8 +457,14 @@ def tune(
         for k in range(ck.step, steps):
             if converged:
                 break
+            # (the run's last step, if it can be told before it: the steps run out, or LM's
+            # value at these gains, which it holds, would make the flat rule stop here)
+            last = k == steps - 1
+            if tx is None and bool(opt_state.known) and history["cost"] and quiet + 1 >= patience:
+                here = float(opt_state.value)
+                last = last or abs(history["cost"][-1] - here) <= rtol * abs(here)
             new_params, new_state, value, aux, gnorm, ok = step_fn(
-                params, opt_state, jnp.asarray(k == steps - 1)
+                params, opt_state, jnp.asarray(last)
             )
             value = float(value)
             if tx is None:
@@ -596,7 +613,8 @@ def _checked_resume(resume, problem: str | None, fresh_state, names) -> TuneChec
             "or noise key) or the optimiser does"
         )
     state = resume.opt_state
-    # (LM's state grew on 2026-12-20: its checkpoints from before are refused here, and kept)
+    # (LM's state grew twice on 2026-12-20, the second time with its Gauss-Newton model: its
+    # checkpoints from before are refused here, and kept)
     other = (
         "resume: the checkpoint was written by another optimiser, or by an older dajax whose "
         "optimiser state had another layout"
