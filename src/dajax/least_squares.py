@@ -17,7 +17,8 @@ costs one Jacobian pass rather than a Jacobian and a value. A step linearises it
 when the last step took its first trial (the first step of a run, or one after a rejection,
 may be rejected again, and a wasted Jacobian costs several values), and not when the model
 says the run is done (``model_rtol``, below: the run stops after this step). The points
-visited are the same either way.
+visited are the same either way, to rounding: a linearised trial's value comes from the
+caller's ``joint``, which may round differently from ``cost``.
 
 Each step also reports what the Gauss-Newton model says is left to gain at ``x``: the
 decrease ``|P r|**2`` of the undamped step, with ``P`` the projection onto the Jacobian's
