@@ -233,8 +233,8 @@ def lm_step(
     carry = (state.damping, state.growth, jnp.zeros((), jnp.int32), jnp.asarray(False),
              state.linear, held, start)  # fmt: skip
     lam, nu, trials, _, _, base, (x_new, model, linear) = jax.lax.while_loop(again, body, carry)
-    first = 1 + (joint is None) * (~state.known).astype(jnp.int32)
-    spent = jnp.where(state.linear, 0, first) + trials
+    at_x = 1 + (joint is None) * (~state.known).astype(jnp.int32)  # (Jacobian, and value?)
+    spent = jnp.where(state.linear, 0, at_x) + trials
     new_state = LMState(
         lam, nu, trials, base.decrease, spent, model.value, model.extra, jnp.asarray(True),
         model.gram, model.gradient, model.decrease, linear,

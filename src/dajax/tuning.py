@@ -239,7 +239,7 @@ def _lm_tune_step(params, state, arrays, model_rtol, last, *, static, max_step):
     joint = None
     if callable(getattr(objective, "residuals_and_value", None)):
 
-        def joint(y):  # (its value and aux as the objective's own, in cost's dtype)
+        def joint(y):  # (its aux filtered as the objective's own)
             r, out = objective.residuals_and_value(_exp_gains(unravel(y)))
             value, aux = _scalar_aux(out)
             if jax.tree.structure(aux) != jax.tree.structure(state.extra):
@@ -247,7 +247,7 @@ def _lm_tune_step(params, state, arrays, model_rtol, last, *, static, max_step):
                     "the objective's residuals_and_value must return the aux terms that calling "
                     f"it does: it gave {sorted(aux)}, the objective {sorted(state.extra)}"
                 )
-            return r, (jnp.asarray(value, state.value.dtype), aux)
+            return r, (value, aux)
 
     x_new, new_state, gnorm, value, aux = lm_step(
         x, state, cost, residuals, max_step, joint, model_rtol, ~last
@@ -443,6 +443,10 @@ def tune(
         opt_state = opt_state._replace(value=value, extra=aux, known=jnp.asarray(True))
         evaluations += 1
 
+    def flat(prev, value) -> bool:
+        """The flat-cost rule's test of one step: the cost changed by at most rtol."""
+        return abs(prev - value) <= rtol * abs(value)
+
     def model_says_done(state, value) -> bool:
         """LM's Gauss-Newton model predicts less than model_rtol of the cost left to gain."""
         left = float(state.model_decrease) if tx is None else np.inf
@@ -461,8 +465,7 @@ def tune(
             # value at these gains, which it holds, would make the flat rule stop here)
             last = k == steps - 1
             if tx is None and bool(opt_state.known) and history["cost"] and quiet + 1 >= patience:
-                here = float(opt_state.value)
-                last = last or abs(history["cost"][-1] - here) <= rtol * abs(here)
+                last = last or flat(history["cost"][-1], float(opt_state.value))
             new_params, new_state, value, aux, gnorm, ok = step_fn(
                 params, opt_state, jnp.asarray(last)
             )
@@ -500,7 +503,7 @@ def tune(
                         known=jnp.asarray(False), linear=jnp.asarray(False)
                     )
             prev = history["cost"][-2] if len(history["cost"]) > 1 else np.inf
-            quiet = quiet + 1 if abs(prev - value) <= rtol * abs(value) else 0
+            quiet = quiet + 1 if flat(prev, value) else 0
             converged = quiet >= patience or model_says_done(new_state, value)
             params, opt_state = new_params, new_state
             bar.update(1, f"cost {value:.4g}")
