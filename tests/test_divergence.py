@@ -51,3 +51,33 @@ def test_non_finite_state_is_caught_even_with_bounds_disabled():
     tr = dajax.rollout(dajax.paper_system(), SLOW_FORCE_LOOP, scenario, "force_position")
     assert bool(tr.diverged)
     assert _all_finite(tr)
+
+
+def test_a_discarded_step_evaluates_every_stage_at_its_start():
+    """Past a divergence the step is thrown away: its four stages stay at x (so a wild
+    closed loop never takes sines of huge angles), which makes it an Euler step there."""
+    from dajax.simulation import _rk4_step
+
+    def field(t, x):
+        return jnp.stack([x[1], -(x[0] ** 3)]), x
+
+    x, dt = jnp.asarray([1.5, -0.5]), 0.1
+    euler = x + dt * field(0.0, x)[0]
+    kept, _ = _rk4_step(field, 0.0, x, dt, jnp.asarray(False))
+    dropped, _ = _rk4_step(field, 0.0, x, dt, jnp.asarray(True))
+    np.testing.assert_array_equal(np.asarray(dropped), np.asarray(euler))
+    np.testing.assert_array_equal(np.asarray(kept), np.asarray(_rk4_step(field, 0.0, x, dt)[0]))
+    assert not np.allclose(np.asarray(kept), np.asarray(euler))
+
+
+def test_wild_gains_diverge_with_a_finite_cost():
+    """A tuner's rejected trial may scale a gain by e^300: the rollout diverges at once, and
+    its cost stays finite, so the trial is simply rejected."""
+    system, scenario = dajax.paper_system(), dajax.paper_scenario(horizon=0.5, motion_time=0.5)
+    objective = dajax.objective(system, scenario, "force_position")
+    preset = dajax.paper_gains("critical", "force_position")
+    scale = jnp.asarray([np.exp(300.0), 1.0, 1.0])
+    wild = dajax.Gains(preset.K_pb * scale, preset.K_db, preset.K_pf, preset.K_df)
+    value, aux = jax.jit(lambda g: objective(g))(wild)
+    assert float(aux["divergence"]) > 0.99
+    assert np.isfinite(float(value)) and float(value) > 100 * float(objective(preset)[0])

@@ -299,20 +299,26 @@ def _controller(system, model, gains, scenario, law, qr0, qrf):
     return control
 
 
-def _rk4_step(field, t, x, dt):
+def _rk4_step(field, t, x, dt, discard=None):
     """One classic RK4 step of ``field(t, x) -> (x', outputs)``; returns the new state and
     the outputs of the first stage (those at ``(t, x)``).
 
     The four stages run as a ``lax.scan`` over the Butcher tableau rather than unrolled:
     XLA then compiles one vector field instead of four, which halves compile time and, on
-    a CPU, also runs faster (see benchmarks/run.py)."""
+    a CPU, also runs faster (see benchmarks/run.py). ``discard`` (bool scalar), when true:
+    the caller throws the step away, so every stage is evaluated at ``x`` itself (the
+    stages of a diverging closed loop reach huge angles, whose sines and cosines cost
+    about 5x the usual)."""
     c = jnp.array([0.0, 0.5, 0.5, 1.0], x.dtype)
     b = jnp.array([1.0, 2.0, 2.0, 1.0], x.dtype) / 6
 
     def stage(carry, cb):
         k_prev, acc = carry
         c_i, b_i = cb
-        k, out = jax.checkpoint(field)(t + c_i * dt, x + c_i * dt * k_prev)
+        y = x + c_i * dt * k_prev
+        if discard is not None:
+            y = jnp.where(discard, x, y)
+        k, out = jax.checkpoint(field)(t + c_i * dt, y)
         return (k, acc + b_i * k), out
 
     zero = jnp.zeros_like(x)
@@ -440,10 +446,11 @@ def _scan_steps(step, init, n_steps: int, grad_checkpoint: int | None):
 class Stepper(NamedTuple):
     """How the controllers drive the plant over one step ``k`` (the rows of a trajectory).
 
-    ``advance(t, k, x, held, resample) -> (x_new, outputs, held)``: one RK4 step from the
+    ``advance(t, k, x, held, discard) -> (x_new, outputs, held)``: one RK4 step from the
     state ``x`` (12,) at ``t = k dt``; ``outputs = (wrench, tau_a, tau_b, tau_fb_a, tau_fb_b,
     q_ref)`` of row k; ``held`` is what the stepper carries between steps (the held torques
-    of digital control) and ``resample`` forces a new control sample. ``last(t, x, held)``:
+    of digital control); ``discard`` (bool scalar) says the caller throws the step away: its
+    stages stay at ``x``, and digital control samples anew. ``last(t, x, held)``:
     the outputs of the final row. ``held0(x0)``: the initial ``held``."""
 
     advance: Callable
@@ -485,9 +492,9 @@ def continuous_stepper(system: DualArm, control, noise, dt: float, n_steps: int)
     stage, on the noise draw of the step (``noise(k)``, (18,) or None)."""
     field = _closed_loop(system, control)
 
-    def advance(t, k, x, held, resample):
+    def advance(t, k, x, held, discard):
         z = noise(k)
-        x_new, out = _rk4_step(lambda s, y: field(s, y, z), t, x, dt)
+        x_new, out = _rk4_step(lambda s, y: field(s, y, z), t, x, dt, discard)
         return x_new, out, held
 
     def last(t, x, held):
@@ -511,7 +518,7 @@ def sampled_stepper(
     system: DualArm, control, noise, reference, dt: float, n_steps: int, period: int
 ) -> Stepper:
     """Digital control: ``control`` runs on the state at every ``period``-th sample (or when
-    ``resample``), and its torques are held (zero-order hold) while RK4 integrates the plant
+    a discarded step), and its torques are held (zero-order hold) while RK4 integrates the plant
     at ``dt``. ``reference(t)``: the leader's joint reference (3,), for the outputs."""
 
     def sample(t, k, x):
@@ -519,9 +526,9 @@ def sampled_stepper(
         state = q_a, _, q_b, _ = _split(x)
         return control(t, state, _contact(system, q_a, q_b), noise(k))[:4]
 
-    def advance(t, k, x, held, resample):
-        held = jax.lax.cond((k % period == 0) | resample, lambda: sample(t, k, x), lambda: held)
-        x_new, w = _rk4_step(held_torque_field(system, held[0], held[1]), t, x, dt)
+    def advance(t, k, x, held, discard):
+        held = jax.lax.cond((k % period == 0) | discard, lambda: sample(t, k, x), lambda: held)
+        x_new, w = _rk4_step(held_torque_field(system, held[0], held[1]), t, x, dt, discard)
         return x_new, (w, *held, reference(t)), held
 
     def last(t, x, held):
@@ -546,9 +553,9 @@ def _guarded(stepper: Stepper, accepted, x0: jax.Array, dt: float):
     def step(carry, k):
         x, diverged, diverged_step, held, last = carry
         t = k.astype(x.dtype) * dt
-        # Once diverged, integrate from the (sane) start instead and discard the result,
-        # so that no non-finite value enters the backward pass; a digital controller then
-        # resamples at every step, so that the discarded step uses torques computed at x0.
+        # Once diverged, evaluate the field at the (sane) start instead and discard the
+        # result, so that no non-finite value enters the backward pass; the discarded
+        # step's stages all stay at x0, and a digital controller resamples there.
         x_new, out, held = stepper.advance(t, k, jnp.where(diverged, x0, x), held, diverged)
         # (row 0 keeps its own outputs, also when the start itself is invalid)
         out = _frozen(diverged & (k > 0), out, last)
