@@ -5,7 +5,7 @@ problems, each timed as ``compare_tuners.gradient_run`` times a tuner (after a 1
 call compiled it, divided by the problem's forward objective timed just before and just
 after it: rollout-equivalents).
 
-    python benchmarks/lm_stopping.py [--out runs/lm_stopping.json]
+    python benchmarks/lm_stopping.py [--out runs/lm_stopping.json] [--model-rtol 1e-3 ...]
 """
 
 from __future__ import annotations
@@ -27,13 +27,16 @@ TOLERANCES = (0.0, 1e-4, 1e-3)
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", default="runs/lm_stopping.json")
+    parser.add_argument(
+        "--model-rtol", type=float, nargs="+", default=TOLERANCES, help="the settings to run"
+    )
     args = parser.parse_args(argv)
     report = {"versions": versions(), "problems": {}}
     for name, (system, scenario, scheme, weights, start) in compare_tuners.problems().items():
         objective = dajax.objective(system, scenario, scheme, weights=weights)
         forward = jax.jit(lambda g, o=objective: o(g)[0])
         rows = {}
-        for tol in TOLERANCES:
+        for tol in args.model_rtol:
             result, paid, _, _ = compare_tuners.gradient_run(
                 objective, start, "lm", forward, model_rtol=tol
             )

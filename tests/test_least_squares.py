@@ -308,10 +308,18 @@ def test_the_model_decrease_is_what_the_gauss_newton_step_gains_and_never_less()
     J, r = rng.normal(size=(40, 5)), rng.normal(size=40)
     step = np.linalg.lstsq(J, -r, rcond=None)[0]
     gained = r @ r - np.sum((r + J @ step) ** 2)
-    assert float(model_decrease(r, J)) == pytest.approx(gained, rel=1e-12)
+    assert float(model_decrease(J.T @ J, J.T @ r)) == pytest.approx(gained, rel=1e-12)
     J2 = np.concatenate([J, J[:, :1]], axis=1)
     step2 = np.linalg.lstsq(J2, -r, rcond=None)[0]
-    assert float(model_decrease(r, J2)) >= (r @ r - np.sum((r + J2 @ step2) ** 2)) * (1 - 1e-12)
+    assert float(model_decrease(J2.T @ J2, J2.T @ r)) >= (r @ r - np.sum((r + J2 @ step2) ** 2)) * (
+        1 - 1e-12
+    )
+    # A gain that barely matters (the tuner's leader K_pb[0]: a diagonal 1e-8 of the others)
+    # is still resolved: the model is scaled to a unit diagonal first.
+    J3 = J * np.array([1e-4, 1.0, 3.0, 1.0, 1.0])
+    step3 = np.linalg.lstsq(J3, -r, rcond=None)[0]
+    gained3 = r @ r - np.sum((r + J3 @ step3) ** 2)
+    assert float(model_decrease(J3.T @ J3, J3.T @ r)) == pytest.approx(gained3, rel=1e-10)
 
 
 class _LinearInLogGains:

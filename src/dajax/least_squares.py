@@ -107,12 +107,20 @@ def _jacobian_with_aux(joint: Callable, x: jax.Array):
     return r, columns.T, aux
 
 
-def model_decrease(r: jax.Array, J: jax.Array) -> jax.Array:
-    """``|P r|**2``: how much the undamped Gauss-Newton step lowers the model ``|r + J dx|**2``
-    (``P``: projection onto the columns of ``J`` (m, n), by a QR factorisation, which needs no
-    solve with the possibly ill-conditioned ``J^T J``)."""
-    q, _ = jnp.linalg.qr(J)
-    return jnp.sum((q.T @ r) ** 2)
+def model_decrease(gram: jax.Array, gradient: jax.Array) -> jax.Array:
+    """``|P r|**2`` from the Gauss-Newton model's ``gram`` ``J^T J`` (n, n) and ``gradient``
+    ``J^T r`` (n,): how much the undamped Gauss-Newton step lowers the model ``|r + J dx|**2``
+    (``P``: projection onto the columns of ``J``). It is ``g^T (J^T J)^+ g``, by an
+    eigendecomposition of the gram scaled to a unit diagonal (the scaling that the damping
+    uses), whose eigenvalues below ``10 n eps`` of the largest count as zero: a direction the
+    residuals do not resolve gains nothing. (From the n x n model, not from ``J`` (m, n):
+    a QR factorisation of the 54,000 x 12 Jacobian took about 7 ms, a fifth of a rollout.)"""
+    d = jnp.sqrt(jnp.diag(gram))
+    d = jnp.where(d > 0, d, 1.0)
+    w, v = jnp.linalg.eigh(gram / d[:, None] / d[None, :])
+    floor = 10 * gram.shape[0] * jnp.finfo(gram.dtype).eps * jnp.max(w)
+    along = v.T @ (gradient / d)
+    return jnp.sum(jnp.where(w > floor, along**2 / jnp.where(w > floor, w, 1.0), 0.0))
 
 
 class _Model(NamedTuple):
@@ -184,7 +192,8 @@ def lm_step(
         dtype = state.gram.dtype  # (the parameters', whatever the residuals' dtype)
         J, r = J.astype(dtype), r.astype(dtype)
         value = jnp.asarray(value, state.value.dtype)
-        return _Model(value, extra, J.T @ J, J.T @ r, model_decrease(r, J))
+        gram, gradient = J.T @ J, J.T @ r
+        return _Model(value, extra, gram, gradient, model_decrease(gram, gradient))
 
     def valued(y) -> _Model:
         none = jnp.zeros_like(state.gram), jnp.zeros_like(state.gradient)  # (no model here)
