@@ -1,10 +1,13 @@
 """The tests run in float64: JAX x64 is enabled before any test module builds arrays.
 
-The workers share a persistent compilation cache (``.jax_cache/`` at the top of the checkout,
-ignored by git; ``DAJAX_TEST_JAX_CACHE`` moves it, ``none`` turns it off), so a rollout one
-worker compiled is loaded by the other and by the subprocesses tests start, and a second run
-of the suite compiles little. It changes no result: a cached executable is the one XLA would
-compile.
+The workers share a persistent compilation cache, in the user's cache folder
+(``$XDG_CACHE_HOME/dajax/jax-tests``, by default ``~/.cache/dajax/jax-tests``, at most 2 GiB,
+least recently used entries dropped first; ``DAJAX_TEST_JAX_CACHE`` moves it, ``none`` turns
+it off). So a rollout one worker compiled is loaded by the other and by the subprocesses
+tests start, and a later run of the suite, in this checkout or a fresh clone, compiles
+little. It changes no result: JAX keys an entry by the program (without its source
+locations), the JAX and XLA versions, the XLA flags and the devices, and a cached executable
+is the one XLA would compile.
 
 The suite compiles with XLA's CPU fusion emitters off (``--xla_cpu_use_fusion_emitters=false``
 added to ``XLA_FLAGS``, here and so in every subprocess and notebook kernel a test starts):
@@ -41,15 +44,16 @@ if not DEFAULT_CODEGEN and "xla_cpu_use_fusion_emitters" not in os.environ.get("
 DEFAULT_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=1024"
 if "xla_backend_extra_options" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {DEFAULT_LOOPS}".strip()
-_CACHE = os.environ.get(
-    "DAJAX_TEST_JAX_CACHE", str(Path(__file__).resolve().parents[1] / ".jax_cache")
-)
+_USER_CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+_CACHE = os.environ.get("DAJAX_TEST_JAX_CACHE", str(_USER_CACHE / "dajax" / "jax-tests"))
 if _CACHE != "none":
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_compilation_cache_max_size", 2 * 2**30)
     # (and the subprocesses some tests start, which read these at import)
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 2**30))
 
 
 @pytest.fixture(scope="session")
