@@ -1,8 +1,8 @@
 """The tests run in float64: JAX x64 is enabled before any test module builds arrays.
 
 The workers share a persistent compilation cache, in the user's cache folder
-(``$XDG_CACHE_HOME/dajax/jax-tests``, by default ``~/.cache/dajax/jax-tests``, at most 2 GiB,
-least recently used entries dropped first; ``DAJAX_TEST_JAX_CACHE`` moves it, ``none`` turns
+(``$XDG_CACHE_HOME/dajax/jax-tests``, by default ``~/.cache/dajax/jax-tests``; past 2 GiB a
+session drops the least recently used entries first; ``DAJAX_TEST_JAX_CACHE`` moves it, ``none`` turns
 it off). So a rollout one worker compiled is loaded by the other and by the subprocesses
 tests start, and a later run of the suite, in this checkout or a fresh clone, compiles
 little. It changes no result: JAX keys an entry by the program (without its source
@@ -46,14 +46,36 @@ if "xla_backend_extra_options" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {DEFAULT_LOOPS}".strip()
 _USER_CACHE = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
 _CACHE = os.environ.get("DAJAX_TEST_JAX_CACHE", str(_USER_CACHE / "dajax" / "jax-tests"))
+CACHE_LIMIT = 2 * 2**30  #: bytes; beyond, a session drops the least recently used half
+
+
+def _prune(folder: Path, limit: int) -> None:
+    """Delete the least recently used entries of the cache ``folder`` until it holds at most
+    ``limit / 2`` bytes, if it holds more than ``limit`` (JAX's own limit needs the filelock
+    package). An entry another process removed first is skipped."""
+    entries = []
+    for path in folder.glob("*"):
+        try:
+            info = path.stat()
+        except FileNotFoundError:
+            continue
+        entries.append((max(info.st_atime, info.st_mtime), info.st_size, path))
+    total = sum(size for _, size, _ in entries)
+    for _, size, path in sorted(entries) if total > limit else ():
+        if total <= limit // 2:
+            break
+        path.unlink(missing_ok=True)
+        total -= size
+
+
 if _CACHE != "none":
+    if "PYTEST_XDIST_WORKER" not in os.environ and Path(_CACHE).is_dir():
+        _prune(Path(_CACHE), CACHE_LIMIT)  # (once per session, before the workers start)
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-    jax.config.update("jax_compilation_cache_max_size", 2 * 2**30)
     # (and the subprocesses some tests start, which read these at import)
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-    os.environ.setdefault("JAX_COMPILATION_CACHE_MAX_SIZE", str(2 * 2**30))
 
 
 @pytest.fixture(scope="session")
