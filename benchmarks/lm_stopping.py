@@ -1,6 +1,6 @@
 """What Levenberg-Marquardt's stopping rule costs and gives: the whole ``dajax.tune`` call
 with ``optimizer="lm"`` and ``model_rtol`` 0 (the flat-cost rule alone: relative change
-below 1e-5 for 3 steps), 1e-4 and 1e-3 (the default), on ``tune/compare_tuners.py``'s eight
+below 1e-5 for 3 steps), 1e-4, 1e-3 and 3e-3 (the default), on ``tune/compare_tuners.py``'s eight
 problems, each timed as ``compare_tuners.gradient_run`` times a tuner (after a 1-step warm-up
 call compiled it, divided by the problem's forward objective timed just before and just
 after it: rollout-equivalents).
@@ -21,7 +21,7 @@ import jax  # noqa: E402
 import dajax  # noqa: E402
 from dajax.runs import versions, write_json  # noqa: E402
 
-TOLERANCES = (0.0, 1e-4, 1e-3)
+TOLERANCES = (0.0, 1e-4, 1e-3, 3e-3)
 
 
 def main(argv=None) -> None:

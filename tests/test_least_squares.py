@@ -339,17 +339,22 @@ class _LinearInLogGains:
 
 def test_levenberg_marquardt_stops_once_its_model_says_nothing_is_left():
     """On an exactly Gauss-Newton problem LM reaches the least-squares minimum, and the model
-    rule stops it at the next step, sooner than the flat-cost rule (3 flat steps), which is
-    what remains with ``model_rtol=0``; the message says which rule stopped it."""
+    rule (``model_rtol=1e-3``) stops it at the next step, sooner than the flat-cost rule (3
+    flat steps), which is what remains with ``model_rtol=0``; the default (3e-3) stops no
+    later, within what its rule promises; the message says which rule stopped it."""
     objective, start = _LinearInLogGains(9), dajax.paper_gains("critical")
     x = np.linalg.lstsq(objective.A, objective.b, rcond=None)[0]
     best = float(np.sum((objective.A @ x - objective.b) ** 2))
-    by_model = dajax.tune(objective, start, optimizer="lm", certify=False)
+    by_model = dajax.tune(objective, start, optimizer="lm", model_rtol=1e-3, certify=False)
     flat = dajax.tune(objective, start, optimizer="lm", model_rtol=0.0, certify=False)
     for result in (by_model, flat):
         assert result.converged and result.final_cost == pytest.approx(best, rel=1e-9)
     assert "Gauss-Newton model" in by_model.message and "flat" in flat.message
     assert len(by_model.history["cost"]) < len(flat.history["cost"])
+    default = dajax.tune(objective, start, optimizer="lm", certify=False)
+    assert default.converged and "Gauss-Newton model" in default.message
+    assert best * (1 - 1e-12) <= default.final_cost <= best * (1 + 3e-3)
+    assert len(default.history["cost"]) <= len(by_model.history["cost"])
     with pytest.raises(ValueError, match="model_rtol"):
         dajax.tune(objective, start, optimizer="lm", model_rtol=-1.0)
 

@@ -296,7 +296,7 @@ def tune(
     max_step: float | None = None,
     rtol: float = 1e-5,
     patience: int = 3,
-    model_rtol: float = 1e-3,
+    model_rtol: float = 3e-3,
     progress: bool | str = False,
     on_step: Callable | None = None,
     resume: TuneCheckpoint | None = None,
@@ -329,7 +329,9 @@ def tune(
     best gains met, which are always finite and > 0. Stops after ``steps`` steps or once the
     cost improved by less than ``rtol`` (relative) for ``patience`` steps in a row; "lm" also
     stops once its Gauss-Newton model predicts that less than ``model_rtol`` of the cost
-    (relative) is left to gain (:func:`~dajax.least_squares.model_decrease`; 0 turns it off).
+    (relative) is left to gain (:func:`~dajax.least_squares.model_decrease`; default 0.3 %:
+    on the README's eight problems it ended within 0.17 % of the flat rule's cost; 0 turns
+    it off).
     ``on_step(checkpoint)`` receives a :class:`TuneCheckpoint` after every step; passing one
     back as ``resume`` continues the run exactly where it stopped. ``progress``: a bar on
     stderr (True, or its label).
