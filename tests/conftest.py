@@ -2,8 +2,8 @@
 
 The workers share a persistent compilation cache, in the user's cache folder
 (``$XDG_CACHE_HOME/dajax/jax-tests``, by default ``~/.cache/dajax/jax-tests``; past 2 GiB a
-session drops the least recently used entries first; ``DAJAX_TEST_JAX_CACHE`` moves it, ``none`` turns
-it off). So a rollout one worker compiled is loaded by the other and by the subprocesses
+session drops the least recently used entries first; ``DAJAX_TEST_JAX_CACHE`` moves it,
+``none`` turns it off). So a rollout one worker compiled is loaded by the other and by the subprocesses
 tests start, and a later run of the suite, in this checkout or a fresh clone, compiles
 little. It changes no result: JAX keys an entry by the program (without its source
 locations), the JAX and XLA versions, the XLA flags and the devices, and a cached executable
@@ -61,7 +61,9 @@ def _prune(folder: Path, limit: int) -> None:
             continue
         entries.append((max(info.st_atime, info.st_mtime), info.st_size, path))
     total = sum(size for _, size, _ in entries)
-    for _, size, path in sorted(entries) if total > limit else ():
+    if total <= limit:
+        return
+    for _, size, path in sorted(entries):  # (least recently used first)
         if total <= limit // 2:
             break
         path.unlink(missing_ok=True)
