@@ -6,6 +6,8 @@ Run as one process of a job: ``python tests/job_problem.py OUT_DIR [--sweep-and-
 settings in ``DAJAX_COORDINATOR``, ``DAJAX_NUM_PROCESSES`` and ``DAJAX_PROCESS_ID``. Every
 process writes what it computed to ``OUT_DIR/process_<id>.npz``."""
 
+import json
+import re
 import sys
 from pathlib import Path
 
@@ -21,6 +23,52 @@ SCHEME = "force_position"
 GAIN_FIELDS = ("K_pb", "K_db", "K_pf", "K_df")
 #: Plants: 5, so that 2 or 3 processes split them unevenly.
 N_PLANTS = 5
+
+
+COLLECTIVE = re.compile(r" (all-reduce|all-gather|all-to-all|collective-permute|reduce-scatter)")
+CALLED = re.compile(r"(?:body|condition|to_apply|calls)=%?([\w.\-]+)")
+BRANCHES = re.compile(r"branch_computations=\{([^}]*)\}")
+LOOP_BODY = re.compile(r" while\(.*body=%?([\w.\-]+)")
+
+
+def collectives_in_loops(hlo: str) -> int:
+    """How many collectives (all-reduce, all-gather, ...) XLA's optimised ``hlo`` text runs
+    inside a while loop's body, the computations it calls included: in a job each costs a
+    round trip between the processes at every pass."""
+    own, calls, loops, current = {}, {}, set(), None
+    for line in hlo.splitlines():
+        if line and not line[0].isspace() and line.endswith("{"):
+            current = line.removeprefix("ENTRY ").split()[0].lstrip("%")
+            own[current], calls[current] = 0, set()
+        elif current is not None:
+            own[current] += bool(COLLECTIVE.search(line))
+            calls[current] |= set(CALLED.findall(line))
+            for group in BRANCHES.findall(line):
+                calls[current] |= {c.strip().lstrip("%") for c in group.split(",")}
+            loops |= set(LOOP_BODY.findall(line))
+
+    def inside(name, seen=frozenset()):
+        if name in seen or name not in own:
+            return 0
+        return own[name] + sum(inside(c, seen | {name}) for c in calls[name])
+
+    return sum(inside(body) for body in loops)
+
+
+def structure() -> dict[str, int]:
+    """After :func:`compute` in this process: the collectives inside loops of the CVaR's
+    compiled value_and_grad, and how many programs the LM step was compiled to."""
+    scenario, nominal = dajax.paper_scenario(**MOVE), dajax.paper_system(SCHEME)
+    plants = dajax.sample_systems(nominal, jax.random.key(3), N_PLANTS, 0.2)
+    objective = dajax.robust_objective(plants, scenario, SCHEME, model=nominal, risk="cvar")
+    start = dajax.paper_gains("underdamped", SCHEME)
+    grad = jax.jit(jax.value_and_grad(lambda g: objective(g)[0]))
+    hlo = grad.lower(start).compile().as_text()
+    return {
+        "collectives_in_loops": collectives_in_loops(hlo),
+        "collectives": len(COLLECTIVE.findall(hlo)),
+        "lm_step_programs": dajax.tuning._lm_tune_step._cache_size(),
+    }
 
 
 def compute(tuning: bool = True) -> dict[str, np.ndarray]:
@@ -53,5 +101,8 @@ def compute(tuning: bool = True) -> dict[str, np.ndarray]:
 if __name__ == "__main__":
     jax.config.update("jax_enable_x64", True)
     dajax.start_job()
-    out = compute(tuning="--sweep-and-plants" not in sys.argv[2:])
+    tuning = "--sweep-and-plants" not in sys.argv[2:]
+    out = compute(tuning)
     np.savez(Path(sys.argv[1]) / f"process_{jax.process_index()}.npz", **out)
+    if tuning:  # (how the job ran them: collectives in loops, and the tuner's step compiles)
+        print(json.dumps(structure()))

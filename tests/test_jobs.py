@@ -105,9 +105,18 @@ def test_a_job_computes_what_one_process_computes(n, one_process, tmp_path):
     costs of 5 plants (split unevenly), and with 2 processes also the CVaR over them and its
     gradient and 2 steps of robust tuning (Levenberg-Marquardt, whose residuals are split
     too; left out with 3 to keep the suite short): each process gets the same bits as every
-    other, and the single process's numbers to 1e-12 relative."""
+    other, and the single process's numbers to 1e-12 relative. With 2 processes, how XLA
+    ran it: no collective inside a loop of the CVaR's gradient (its per-plant gains' cotangent
+    summed once, after the backward scan), and the LM step compiled to one program."""
     script = str(Path(job_problem.__file__))
-    _finish(_start(n, [script, str(tmp_path), *(["--sweep-and-plants"] if n == 3 else [])]))
+    outputs = _finish(
+        _start(n, [script, str(tmp_path), *(["--sweep-and-plants"] if n == 3 else [])])
+    )
+    if n == 2:
+        for out in outputs:
+            said = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
+            assert said["collectives"] > 0, said  # (the job did split the plants)
+            assert said["collectives_in_loops"] == 0 and said["lm_step_programs"] == 1, said
     outs = [dict(np.load(tmp_path / f"process_{i}.npz")) for i in range(n)]
     names = set(one_process) if n == 2 else {"sweep_cost", "sweep_diverged", "plant_cost"}
     assert set(outs[0]) == names

@@ -141,6 +141,18 @@ def everywhere(tree):
     return _constrained(tree, PartitionSpec())
 
 
+def replicated(tree):
+    """Outside a traced function: ``tree``'s arrays placed whole on every device of the job,
+    as a compiled program that ends in :func:`everywhere` returns them (the identity with one
+    device). A loop that feeds a program's outputs back in starts from these, so that its
+    first call and the later ones have the same input shardings and compile once. Every
+    process must pass the same values."""
+    if jax.device_count() == 1:
+        return tree
+    sharding = NamedSharding(_job_mesh(tuple(jax.devices())), PartitionSpec())
+    return jax.device_put(tree, sharding)
+
+
 def all_agree(text: str) -> bool:
     """Whether every process of the job passed the same ``text`` (True outside a job). Every
     process gets the same answer, so that all of them can stop together. Every process must

@@ -19,6 +19,7 @@ from ._validate import check_number
 from .certificates import Certificate
 from .costs import TERMS
 from .gains import Gains, check_gain_set
+from .jobs import replicated
 from .least_squares import lm_init, lm_step
 from .runs import StoredTree, fingerprint
 
@@ -444,6 +445,8 @@ def tune(
         value, aux = at_start or _tune_value(start, arrays, static=static)
         opt_state = opt_state._replace(value=value, extra=aux, known=jnp.asarray(True))
         evaluations += 1
+    # (placed as the step returns them, so that its first call does not compile it apart)
+    params, opt_state = replicated((params, opt_state))
 
     def flat(prev, value) -> bool:
         """The flat-cost rule's test of one step: the cost changed by at most rtol."""
