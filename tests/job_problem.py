@@ -98,8 +98,32 @@ def compute(tuning: bool = True) -> dict[str, np.ndarray]:
     }
 
 
+def _every_process_writes_the_cache():
+    """JAX writes compilation-cache entries from process 0 only, and on CPU every process's
+    keys differ (they hash the process's own topology), so without this a process other than
+    0 compiles every program afresh in every run (the 2-process test took 41 s alone with a
+    warm cache, 26 s with this). Each process writes its own entries here; an entry is still
+    what XLA compiled, under JAX's own key. It reaches into JAX's private compiler module: if
+    that changes, this does nothing and process 1 compiles, slower, to the same results."""
+    from jax._src import compiler, distributed
+
+    write = getattr(compiler, "_cache_write", None)
+    if write is None or not hasattr(distributed, "global_state"):
+        return
+
+    def as_process_0(*args, **kwargs):
+        own, distributed.global_state.process_id = distributed.global_state.process_id, 0
+        try:
+            return write(*args, **kwargs)
+        finally:
+            distributed.global_state.process_id = own
+
+    compiler._cache_write = as_process_0
+
+
 if __name__ == "__main__":
     jax.config.update("jax_enable_x64", True)
+    _every_process_writes_the_cache()
     dajax.start_job()
     tuning = "--sweep-and-plants" not in sys.argv[2:]
     out = compute(tuning)
