@@ -134,8 +134,16 @@ def _certify(system, gains, scenario, model, scheme, n_poses: int):
         control = _controller(system, model, gains, scenario, law, hold, hold)
         field = _closed_loop(system, control)
 
-        def f(x):
-            return field(0.0, x)[0]
+        @jax.jit  # (so that each call below reuses one trace of the field)
+        def linearised(x):
+            """The closed loop's rates at x, (12,), and their Jacobian (12, 12)."""
+
+            def rates(y):
+                value = field(0.0, y)[0]
+                return value, value
+
+            jacobian, value = jax.jacfwd(rates, has_aux=True)(x)
+            return value, jacobian
 
         # Newton from the leader at the held joints and the follower preloading with w_d.
         follower = system.follower
@@ -143,12 +151,16 @@ def _certify(system, gains, scenario, model, scheme, n_poses: int):
         q_a, _ = inverse_kinematics(follower.lengths, follower.base, pose_a)
         zero = jnp.zeros_like(hold)
         x = jnp.concatenate([q_a, zero, hold, zero])
-        x = jax.lax.fori_loop(
-            0, NEWTON_ITERATIONS, lambda _, x: x - jnp.linalg.solve(jax.jacfwd(f)(x), f(x)), x
-        )
-        residual = jnp.max(jnp.abs(f(x)))
+
+        def newton(_, x):
+            value, jacobian = linearised(x)
+            return x - jnp.linalg.solve(jacobian, value)
+
+        x = jax.lax.fori_loop(0, NEWTON_ITERATIONS, newton, x)
+        value, jacobian = linearised(x)
+        residual = jnp.max(jnp.abs(value))
         if period == 0:
-            poles = jnp.linalg.eigvals(jax.jacfwd(f)(x))
+            poles = jnp.linalg.eigvals(jacobian)
             return poles, jnp.max(poles.real), poles, x, residual
 
         def sampled(x):
