@@ -131,8 +131,12 @@ SHARDED = textwrap.dedent(
     sc = dajax.paper_scenario(horizon=0.2, motion_time=0.2)
     g, _ = dajax.damping_grid([10.0], [1.0], [20.0, 40.0, 60.0], [0.3, 1.0, 3.0])
     r = dajax.sweep(dajax.paper_system(), g, sc, "force_position", chunk_size=4)
+    # (an objective whose arrays a user put on one device: tune keeps its start there too)
+    mine = dajax.objective(jax.device_put(dajax.paper_system(), jax.devices()[0]), sc,
+                           "force_position")
+    tuned = dajax.tune(mine, dajax.paper_gains("critical"), steps=1, certify=False)
     print(json.dumps({"devices": jax.local_device_count(), "cost": r.cost.tolist(),
-                      "diverged": r.diverged.tolist()}))
+                      "diverged": r.diverged.tolist(), "tuned": tuned.final_cost}))
     """
 )
 
@@ -152,6 +156,7 @@ def test_sharded_sweep_equals_unsharded():
     assert sharded["devices"] == 4 and single["devices"] == 1
     np.testing.assert_allclose(sharded["cost"], single["cost"], rtol=1e-12)
     assert sharded["diverged"] == single["diverged"]
+    assert np.isfinite(sharded["tuned"]) and sharded["tuned"] == pytest.approx(single["tuned"])
 
 
 def _objective(scheme="force_position", **options):

@@ -445,8 +445,10 @@ def tune(
         value, aux = at_start or _tune_value(start, arrays, static=static)
         opt_state = opt_state._replace(value=value, extra=aux, known=jnp.asarray(True))
         evaluations += 1
-    # (placed as the step returns them, so that its first call does not compile it apart)
-    params, opt_state = replicated((params, opt_state))
+    # (placed as the step returns them, so that its first call does not compile it apart;
+    # left as they are beside an objective whose arrays its user committed to some devices)
+    if not any(getattr(x, "committed", False) for x in jax.tree.leaves(arrays)):
+        params, opt_state = replicated((params, opt_state))
 
     def flat(prev, value) -> bool:
         """The flat-cost rule's test of one step: the cost changed by at most rtol."""
