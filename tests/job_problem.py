@@ -26,15 +26,17 @@ N_PLANTS = 5
 
 
 COLLECTIVE = re.compile(r" (all-reduce|all-gather|all-to-all|collective-permute|reduce-scatter)")
-CALLED = re.compile(r"(?:body|condition|to_apply|calls)=%?([\w.\-]+)")
+CALLED = re.compile(
+    r"(?:body|condition|to_apply|calls|true_computation|false_computation)=%?([\w.\-]+)"
+)
 BRANCHES = re.compile(r"branch_computations=\{([^}]*)\}")
 LOOP_BODY = re.compile(r" while\(.*body=%?([\w.\-]+)")
 
 
-def collectives_in_loops(hlo: str) -> int:
+def collectives_in_loops(hlo: str) -> tuple[int, int]:
     """How many collectives (all-reduce, all-gather, ...) XLA's optimised ``hlo`` text runs
-    inside a while loop's body, the computations it calls included: in a job each costs a
-    round trip between the processes at every pass."""
+    inside a while loop's body, the computations it calls included (in a job each costs a
+    round trip between the processes at every pass), and how many while loops it has."""
     own, calls, loops, current = {}, {}, set(), None
     for line in hlo.splitlines():
         if line and not line[0].isspace() and line.endswith("{"):
@@ -52,7 +54,7 @@ def collectives_in_loops(hlo: str) -> int:
             return 0
         return own[name] + sum(inside(c, seen | {name}) for c in calls[name])
 
-    return sum(inside(body) for body in loops)
+    return sum(inside(body) for body in loops), len(loops)
 
 
 def structure() -> dict[str, int]:
@@ -64,8 +66,10 @@ def structure() -> dict[str, int]:
     start = dajax.paper_gains("underdamped", SCHEME)
     grad = jax.jit(jax.value_and_grad(lambda g: objective(g)[0]))
     hlo = grad.lower(start).compile().as_text()
+    in_loops, loops = collectives_in_loops(hlo)
     return {
-        "collectives_in_loops": collectives_in_loops(hlo),
+        "loops": loops,
+        "collectives_in_loops": in_loops,
         "collectives": len(COLLECTIVE.findall(hlo)),
         "lm_step_programs": dajax.tuning._lm_tune_step._cache_size(),
     }
@@ -101,10 +105,10 @@ def compute(tuning: bool = True) -> dict[str, np.ndarray]:
 def _every_process_writes_the_cache():
     """JAX writes compilation-cache entries from process 0 only, and on CPU every process's
     keys differ (they hash the process's own topology), so without this a process other than
-    0 compiles every program afresh in every run (the 2-process test took 41 s alone with a
-    warm cache, 26 s with this). Each process writes its own entries here; an entry is still
-    what XLA compiled, under JAX's own key. It reaches into JAX's private compiler module: if
-    that changes, this does nothing and process 1 compiles, slower, to the same results."""
+    0 compiles every program afresh in every run. Each process writes its own entries here;
+    an entry is still what XLA compiled, under JAX's own key. It reaches into JAX's private
+    compiler module: if that changes, this does nothing and process 1 compiles, slower, to
+    the same results."""
     from jax._src import compiler, distributed
 
     write = getattr(compiler, "_cache_write", None)

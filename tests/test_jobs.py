@@ -115,7 +115,8 @@ def test_a_job_computes_what_one_process_computes(n, one_process, tmp_path):
     if n == 2:
         for out in outputs:
             said = json.loads([line for line in out.splitlines() if line.startswith("{")][-1])
-            assert said["collectives"] > 0, said  # (the job did split the plants)
+            # (the job did split the plants, and the time loops are there)
+            assert said["collectives"] > 0 and said["loops"] > 0, said
             assert said["collectives_in_loops"] == 0 and said["lm_step_programs"] == 1, said
     outs = [dict(np.load(tmp_path / f"process_{i}.npz")) for i in range(n)]
     names = set(one_process) if n == 2 else {"sweep_cost", "sweep_diverged", "plant_cost"}

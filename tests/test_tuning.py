@@ -152,11 +152,14 @@ def _run_sweep_subprocess(devices):
 
 
 def test_sharded_sweep_equals_unsharded():
+    """A sweep over 4 host devices equals one device's; so does a tuning step of an
+    objective whose arrays a user put on device 0 (which tune must not move)."""
     sharded, single = _run_sweep_subprocess(4), _run_sweep_subprocess(1)
     assert sharded["devices"] == 4 and single["devices"] == 1
     np.testing.assert_allclose(sharded["cost"], single["cost"], rtol=1e-12)
     assert sharded["diverged"] == single["diverged"]
-    assert np.isfinite(sharded["tuned"]) and sharded["tuned"] == pytest.approx(single["tuned"])
+    assert np.isfinite(sharded["tuned"])
+    assert sharded["tuned"] == pytest.approx(single["tuned"], rel=1e-12)
 
 
 def _objective(scheme="force_position", **options):

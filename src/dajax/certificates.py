@@ -209,8 +209,7 @@ def certify(
     coupling = None
     if scheme == "force_position":
         q_b = np.asarray(states)[-1, 6:9]
-        # (as JAX arrays: a system may hold NumPy ones, which the kinematics cannot index)
-        G = np.asarray(force_coupling_matrix(jax.tree.map(jnp.asarray, system), jnp.asarray(q_b)))
+        G = np.asarray(force_coupling_matrix(system, q_b))
         ratio = np.linalg.eigvals(G / np.asarray(gains.K_pf)[:, None]).real
         coupling = float(1.0 - ratio.max())
     return Certificate(

@@ -120,10 +120,14 @@ def _job_mesh(devices: tuple) -> Mesh:
     return Mesh(np.array(devices), ("batch",))
 
 
+def _sharding(spec: PartitionSpec) -> NamedSharding:
+    return NamedSharding(_job_mesh(tuple(jax.devices())), spec)
+
+
 def _constrained(tree, spec: PartitionSpec):
     if jax.device_count() == 1:
         return tree
-    sharding = NamedSharding(_job_mesh(tuple(jax.devices())), spec)
+    sharding = _sharding(spec)
     return jax.tree.map(lambda x: jax.lax.with_sharding_constraint(x, sharding), tree)
 
 
@@ -141,16 +145,20 @@ def everywhere(tree):
     return _constrained(tree, PartitionSpec())
 
 
-def replicated(tree):
-    """Outside a traced function: ``tree``'s arrays placed whole on every device of the job,
-    as a compiled program that ends in :func:`everywhere` returns them (the identity with one
-    device). A loop that feeds a program's outputs back in starts from these, so that its
-    first call and the later ones have the same input shardings and compile once. Every
-    process must pass the same values."""
+def replicated(tree, beside=()):
+    """Outside a traced function: ``tree``'s arrays placed whole on every device of the job.
+    For a loop whose program splits its work over every device (:func:`spread`) and feeds
+    its outputs, which XLA leaves there, back in: started from these, its first call has the
+    later calls' input shardings, and it compiles once. The identity with one device, and
+    when an array of ``tree`` or ``beside`` is committed to other devices (a program cannot
+    mix them). In a job every process must call it, together, with the same values."""
     if jax.device_count() == 1:
         return tree
-    sharding = NamedSharding(_job_mesh(tuple(jax.devices())), PartitionSpec())
-    return jax.device_put(tree, sharding)
+    every = set(jax.devices())
+    for x in jax.tree.leaves((tree, beside)):
+        if isinstance(x, jax.Array) and x.committed and x.sharding.device_set != every:
+            return tree
+    return jax.device_put(tree, _sharding(PartitionSpec()))
 
 
 def all_agree(text: str) -> bool:

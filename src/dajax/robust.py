@@ -143,15 +143,25 @@ class RobustObjective:
     def _per_plant(self, method: str, gains: Gains):
         """``method`` of the per-plant objective, vmapped over the plants (and keys), which a
         multi-process job splits over its devices (:func:`~dajax.jobs.spread`); the
-        scenario, model and weights are shared. The gains go in as one copy per plant, split
-        alike, so that a reverse pass sums their cotangents over the plants once, after its
-        loop, and not at every step (in a job, a collective per step: 50x slower)."""
+        scenario, model and weights are shared. With several devices the gains go in as one
+        copy per plant, split alike, so that a reverse pass sums their cotangent over the
+        plants once, after its loop, and not with a collective at every step of it; with
+        one device, as they are (the bits of a one-process run are kept)."""
         o = self.per_plant
         o = dataclasses.replace(o, system=spread(o.system), key=spread(o.key))
-        n = batch_count(o.system)
-        each = spread(jax.tree.map(lambda g: jnp.broadcast_to(g, (n, *jnp.shape(g))), gains))
         axes = Objective(0, None, None, None, None if o.key is None else 0, *_statics(o))
-        return jax.vmap(lambda obj, g: getattr(obj, method)(g), in_axes=(axes, 0))(o, each)
+        gain_axis = None
+        if self.splits_over_devices:
+            n = batch_count(o.system)
+            gains = spread(jax.tree.map(lambda g: jnp.broadcast_to(g, (n, *jnp.shape(g))), gains))
+            gain_axis = 0
+        return jax.vmap(lambda obj, g: getattr(obj, method)(g), in_axes=(axes, gain_axis))(o, gains)
+
+    @property
+    def splits_over_devices(self) -> bool:
+        """Whether it splits its plants over several devices (then :func:`~dajax.tune` starts
+        from gains placed on every device, where its step returns them)."""
+        return jax.device_count() > 1
 
     def evaluate(self, gains: Gains) -> Evaluation:
         # (gathered: in a job every process holds every plant's, and reduces them alike)

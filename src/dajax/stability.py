@@ -16,11 +16,9 @@ from .dynamics import contact_jacobian, leader_dynamics
 from .system import DualArm
 
 
-@jax.jit
+@jax.jit  # (op by op, a first call compiled about 85 small programs)
 def force_coupling_matrix(system: DualArm, q_b: jax.Array) -> jax.Array:
-    """``G = K_pp J_c H_b*^-1 J_c^T`` [1/s^2], (3, 3), at leader joints ``q_b`` (3,) [rad].
-    (Compiled: op by op, its first call dispatched and compiled about 85 small programs,
-    1.3 s.)"""
+    """``G = K_pp J_c H_b*^-1 J_c^T`` [1/s^2], (3, 3), at leader joints ``q_b`` (3,) [rad]."""
     J_c = contact_jacobian(system, q_b)
     H_b, _ = leader_dynamics(system, q_b, jnp.zeros_like(q_b))
     return system.K_pp[:, None] * (J_c @ jnp.linalg.solve(H_b, J_c.T))

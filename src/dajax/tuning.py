@@ -313,7 +313,9 @@ def tune(
     :func:`~dajax.robust_objective`. A pytree objective (those two) is traced by its arrays,
     so the compiled step is reused for equal structure; any other callable is compiled per
     object. An ``objective.fingerprint`` string, if present, is stored in the checkpoints, and
-    ``resume`` refuses a checkpoint of another problem.
+    ``resume`` refuses a checkpoint of another problem. An objective whose
+    ``splits_over_devices`` is true (the robust one, with several devices) starts from gains
+    placed on every device (:func:`~dajax.jobs.replicated`), so its step compiles once.
 
     optimizer: "auto" (default: "lm" when the objective has ``residuals`` and the start does
     not diverge, else "lbfgs"; ``TuneResult.optimizer`` and the message say which), "lbfgs"
@@ -445,10 +447,9 @@ def tune(
         value, aux = at_start or _tune_value(start, arrays, static=static)
         opt_state = opt_state._replace(value=value, extra=aux, known=jnp.asarray(True))
         evaluations += 1
-    # (placed as the step returns them, so that its first call does not compile it apart;
-    # left as they are beside an objective whose arrays its user committed to some devices)
-    if not any(getattr(x, "committed", False) for x in jax.tree.leaves(arrays)):
-        params, opt_state = replicated((params, opt_state))
+    if getattr(objective, "splits_over_devices", False):
+        # (its step returns them on every device: placed so from the start, it compiles once)
+        params, opt_state = replicated((params, opt_state), beside=arrays)
 
     def flat(prev, value) -> bool:
         """The flat-cost rule's test of one step: the cost changed by at most rtol."""
