@@ -9,7 +9,9 @@ measures, float64, the paper's force_position case on a 1 s move:
 * the sweeps of B gain sets (one chunk: B = 16 ... 1024 in chunks of at most 256), timed after
   the compile, with every process holding every result at the end (the gather included);
 * the gather alone: five arrays of a chunk's length split over the job's devices and gathered
-  onto every process (one jitted ``everywhere(spread(...))``), without the rollouts.
+  onto every process (one jitted ``everywhere(spread(...))``), without the rollouts;
+* a robust gradient: ``value_and_grad`` of the CVaR over 8 sampled plants (split over the
+  job's devices), timed after its compile, best of 3 calls.
 
 Process 0 prints one row per job and batch; the machine's core count is the ceiling of any
 speed-up. Usage: ``python benchmarks/jobs.py [--processes 1 2 4] [--json FILE]``.
@@ -71,6 +73,12 @@ def worker(batches, out: str) -> None:
     gather = jax.jit(lambda r: everywhere(spread(r)))
     jax.block_until_ready(gather(results))
     gather_s = min(timed(lambda: jax.block_until_ready(gather(results))) for _ in range(5))
+    plants = dajax.sample_systems(system, jax.random.key(0), 8, 0.2)
+    cvar = dajax.robust_objective(plants, scenario, scheme, model=system, risk="cvar")
+    grad = jax.jit(jax.value_and_grad(lambda g: cvar(g)[0]))
+    start = dajax.paper_gains("critical", scheme)
+    jax.block_until_ready(grad(start))
+    grad_s = min(timed(lambda: jax.block_until_ready(grad(start))) for _ in range(3))
     record = {
         "process": jax.process_index(),
         "processes": jax.process_count(),
@@ -78,6 +86,7 @@ def worker(batches, out: str) -> None:
         "startup_s": joined,
         "compile_s": compile_s,
         "gather_s": gather_s,
+        "robust_grad_s": grad_s,
         "rows": rows,
     }
     if dajax.is_lead():
@@ -133,11 +142,11 @@ def main() -> None:
         f"{os.cpu_count()} cores; float64, force_position, 1 s move; sets/s (speed-up over 1 process)"
     )
     print(
-        "| processes x devices | startup s | first call s | gather ms | "
+        "| processes x devices | startup s | first call s | gather ms | robust grad ms | "
         + " | ".join(f"{b} sets" for b in args.batches)
         + " |"
     )
-    print("|---|---|---|---|" + "---|" * len(args.batches))
+    print("|---|---|---|---|---|" + "---|" * len(args.batches))
     for r in records:
         cells = [
             f"{row['sets_per_s']:.0f} ({row['sets_per_s'] / base[row['sets']]:.2f}x)"
@@ -145,7 +154,9 @@ def main() -> None:
         ]
         print(
             f"| {r['processes']} x {r['devices'] // r['processes']} | {r['startup_s']:.1f} | "
-            f"{r['compile_s']:.1f} | {1e3 * r['gather_s']:.2f} | " + " | ".join(cells) + " |"
+            f"{r['compile_s']:.1f} | {1e3 * r['gather_s']:.2f} | {1e3 * r['robust_grad_s']:.0f} | "
+            + " | ".join(cells)
+            + " |"
         )
     if args.json:
         with open(args.json, "w") as f:
