@@ -167,3 +167,16 @@ def pytest_pyfunc_call(pyfuncitem):
     if proc.returncode != 0:
         pytest.fail(f"under XLA's default codegen:\n{proc.stdout[-4000:]}{proc.stderr[-2000:]}")
     return True
+
+
+def pytest_unconfigure(config):
+    """At the session's end pytest runs five full garbage collections, to report unraisable
+    exceptions that came late. Over a worker's heap of traced programs they took over 9 s,
+    past the 5 s that execnet gives a worker to stop (it then sends the worker SIGINT, which
+    pytest reported as a KeyboardInterrupt in JAX's garbage-collector callback). One
+    collection runs here, while pytest's hook still catches what it raises; the objects left
+    are then frozen out of the next ones (``gc.freeze``), which still collect anything newer."""
+    import gc
+
+    gc.collect()
+    gc.freeze()
