@@ -57,15 +57,22 @@ def collectives_in_loops(hlo: str) -> tuple[int, int]:
     return sum(inside(body) for body in loops), len(loops)
 
 
+def _problem():
+    """The move, the nominal plant, the sampled plants, the start gains, and the jitted
+    value_and_grad of the CVaR over the plants."""
+    scenario, nominal = dajax.paper_scenario(**MOVE), dajax.paper_system(SCHEME)
+    plants = dajax.sample_systems(nominal, jax.random.key(3), N_PLANTS, 0.2)
+    start = dajax.paper_gains("underdamped", SCHEME)
+    objective = dajax.robust_objective(plants, scenario, SCHEME, model=nominal, risk="cvar")
+    cvar_grad = jax.jit(jax.value_and_grad(lambda g: objective(g)[0]))
+    return scenario, nominal, plants, start, cvar_grad
+
+
 def structure() -> dict[str, int]:
     """After :func:`compute` in this process: the collectives inside loops of the CVaR's
     compiled value_and_grad, and how many programs the LM step was compiled to."""
-    scenario, nominal = dajax.paper_scenario(**MOVE), dajax.paper_system(SCHEME)
-    plants = dajax.sample_systems(nominal, jax.random.key(3), N_PLANTS, 0.2)
-    objective = dajax.robust_objective(plants, scenario, SCHEME, model=nominal, risk="cvar")
-    start = dajax.paper_gains("underdamped", SCHEME)
-    grad = jax.jit(jax.value_and_grad(lambda g: objective(g)[0]))
-    hlo = grad.lower(start).compile().as_text()
+    _, _, _, start, cvar_grad = _problem()
+    hlo = cvar_grad.lower(start).compile().as_text()
     in_loops, loops = collectives_in_loops(hlo)
     return {
         "loops": loops,
@@ -78,18 +85,14 @@ def structure() -> dict[str, int]:
 def compute(tuning: bool = True) -> dict[str, np.ndarray]:
     """Every number the test compares, as NumPy arrays (without ``tuning``: those of the
     sweep and the plants' costs only)."""
-    scenario = dajax.paper_scenario(**MOVE)
-    nominal = dajax.paper_system(SCHEME)
+    scenario, nominal, plants, start, cvar_grad = _problem()
     gains, _ = dajax.damping_grid([10.0], [1.0], [20.0, 50.0, 120.0], [0.5, 1.0, 2.0])
     swept = dajax.sweep(nominal, gains, scenario, SCHEME, chunk_size=4)
-    plants = dajax.sample_systems(nominal, jax.random.key(3), N_PLANTS, 0.2)
-    start = dajax.paper_gains("underdamped", SCHEME)
     report = dajax.evaluate_on_plants(plants, start, scenario, SCHEME, model=nominal)
     out = {"sweep_cost": swept.cost, "sweep_diverged": swept.diverged, "plant_cost": report.cost}
     if not tuning:
         return out
-    objective = dajax.robust_objective(plants, scenario, SCHEME, model=nominal, risk="cvar")
-    value, grad = jax.jit(jax.value_and_grad(lambda g: objective(g)[0]))(start)
+    value, grad = cvar_grad(start)
     tuned = dajax.robust_tune(
         plants, start, scenario, SCHEME, model=nominal, steps=2, certify=False
     )
