@@ -3,8 +3,10 @@
 Each test signals a run once it has written its first checkpoint, checks that it exits
 cleanly (status, one line saying how to resume, nothing half-written), then resumes it while
 an uninterrupted twin runs alongside, and compares every result file with the twin's, byte
-for byte. The processes share a persistent compilation cache (the suite's, else one in the
-test's temporary folder), so the second and third compile less; it changes no result.
+for byte. The twin needs no signal, so it runs in this process (``main(argv)``, as
+tests/test_cli.py runs the command), one interpreter start and one JAX import fewer. The
+processes share a persistent compilation cache (the suite's, else one in the test's
+temporary folder), so the later ones compile less; it changes no result.
 """
 
 import json
@@ -83,7 +85,14 @@ def _resume_hint(command, folder, signame):
     )
 
 
-def test_tune_stopped_by_sigint_resumes_to_the_uninterrupted_result(tmp_path):
+def _twin(run_cli, args: str, *extra) -> str:
+    """The stdout of ``dajax args extra`` run uninterrupted, in this process."""
+    done = run_cli(*args.split(), *extra)
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+def test_tune_stopped_by_sigint_resumes_to_the_uninterrupted_result(tmp_path, run_cli):
     stopped, whole, cache = tmp_path / "stopped", tmp_path / "whole", tmp_path / "cache"
     proc = _start(TUNE, "--quiet", "--out", stopped, cache=cache)
     checkpoint = stopped / "checkpoint_force_position-critical.npz"
@@ -94,13 +103,13 @@ def test_tune_stopped_by_sigint_resumes_to_the_uninterrupted_result(tmp_path):
     assert 1 <= load_checkpoint(checkpoint, TuneCheckpoint).step < 300
 
     resumed = _start("tune --quiet --resume", stopped, cache=cache)
-    twin = _start(TUNE, "--quiet", "--out", whole, cache=cache)
-    assert _finish(resumed) == _finish(twin).replace(str(whole), str(stopped))
+    twin = _twin(run_cli, TUNE, "--quiet", "--out", whole)
+    assert _finish(resumed) == twin.replace(str(whole), str(stopped))
     for pattern in ("gains_*.json", "history_*.csv", "result_*.json", "summary.json"):
         _assert_same_files(stopped, whole, pattern)
 
 
-def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path):
+def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path, run_cli):
     stopped, whole, cache = tmp_path / "stopped", tmp_path / "whole", tmp_path / "cache"
     proc = _start(SWEEP, "--quiet", "--out", stopped, cache=cache)
     checkpoint = stopped / "checkpoint.npz"
@@ -112,8 +121,8 @@ def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path):
     assert 2 <= done < 400 and done % 2 == 0
 
     resumed = _start("sweep --quiet --resume", stopped, cache=cache)
-    twin = _start(SWEEP, "--quiet", "--out", whole, cache=cache)
-    assert _finish(resumed) == _finish(twin).replace(str(whole), str(stopped))
+    twin = _twin(run_cli, SWEEP, "--quiet", "--out", whole)
+    assert _finish(resumed) == twin.replace(str(whole), str(stopped))
     _assert_same_files(stopped, whole, "sweep.json")
     assert load_checkpoint(checkpoint, SweepCheckpoint).done == 400
 
