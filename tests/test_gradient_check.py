@@ -78,6 +78,29 @@ def test_the_rollout_gradient_passes_at_a_preset_and_at_a_diverging_start():
     assert np.all(c.lost > 0.25)  # (the slow force loop diverges at every point differenced)
 
 
+def test_a_check_of_an_objective_of_the_same_structure_compiles_nothing_new():
+    """The check's derivatives and differences are module-level programs taking the
+    objective's arrays: other weights and other gains reuse them (as tune's step does);
+    before, every call traced and compiled its own."""
+    from dajax import gradient_quality
+
+    scenario = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
+    system = dajax.paper_system()
+    first = dajax.gradient_check(
+        dajax.objective(system, scenario, "force_position"), dajax.paper_gains("critical")
+    )
+    programs = gradient_quality._modes._cache_size(), gradient_quality._values._cache_size()
+    heavier = dajax.objective(
+        system, scenario, "force_position", weights=dajax.CostWeights(force=3.0)
+    )
+    second = dajax.gradient_check(heavier, dajax.paper_gains("underdamped"))
+    assert first.ok and second.ok
+    assert not np.allclose(first.reverse, second.reverse)
+    assert (gradient_quality._modes._cache_size(), gradient_quality._values._cache_size()) == (
+        programs
+    )
+
+
 def test_the_warning_fires_where_the_divergence_step_changes():
     """A diverging rollout's cost is piecewise smooth: it jumps where the step at which
     the divergence is detected changes. Found by bisection along the check's direction,

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -28,6 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
+from ._pytree import Static, combine, partition
 from ._validate import check_number
 from .gains import Gains, check_gain_set
 
@@ -103,6 +105,36 @@ def _value_and_lost(objective: Callable, gains):
     return value, jnp.asarray(lost, jnp.result_type(value))
 
 
+def _phi(arrays, static: Static, gains: Gains):
+    """``phi(y) = (value, lost)`` of the objective ``combine(arrays, static)`` at the
+    log-gains ``y`` (flat, shaped like ``gains``'), and ``y0 = log(gains)``."""
+    objective = combine(arrays, static)
+    y0, unravel = ravel_pytree(jax.tree.map(jnp.log, gains))
+
+    def phi(y):
+        return _value_and_lost(objective, jax.tree.map(jnp.exp, unravel(y)))
+
+    return phi, y0
+
+
+@partial(jax.jit, static_argnames="static")
+def _modes(arrays, gains: Gains, v: jax.Array, *, static: Static):
+    """``((value, lost), grad, forward)`` at ``gains``: reverse mode's gradient (n,) and
+    forward mode's derivatives along the rows of ``v`` (d, n), in one program. Module-level,
+    so that a later check of an objective of the same structure reuses it."""
+    phi, y0 = _phi(arrays, static, gains)
+    at_start, grad = jax.value_and_grad(phi, has_aux=True)(y0)
+    forward = jax.vmap(lambda d: jax.jvp(lambda y: phi(y)[0], (y0,), (d,))[1])(v)
+    return at_start, grad, forward
+
+
+@partial(jax.jit, static_argnames="static")
+def _values(arrays, gains: Gains, ys: jax.Array, *, static: Static):
+    """``(values, lost)`` (m,) of the objective at the log-gains ``ys`` (m, n)."""
+    phi, _ = _phi(arrays, static, gains)
+    return jax.vmap(phi)(ys)
+
+
 def _pairs(reverse, forward, central) -> tuple[dict, dict]:
     vectors = {"reverse": reverse, "forward": forward, "central": central}
     cosine, error = {}, {}
@@ -167,27 +199,24 @@ def gradient_check(
     check_gain_set(gains, "gains", "check one gain set at a time")
     directions = check_number("directions", directions, low=1, strict=False, integer=True)
     seed = check_number("seed", seed, low=0, strict=False, integer=True)
-    y0, unravel = ravel_pytree(jax.tree.map(jnp.log, gains))
+    y0, _ = ravel_pytree(jax.tree.map(jnp.log, gains))
     eps = float(jnp.finfo(y0.dtype).eps)
     if tolerance is None:
         tolerance = TOLERANCE * (100.0 if y0.dtype == jnp.float32 else 1.0)
     tolerance = check_number("tolerance", tolerance, low=0, strict=True)
 
-    def phi(y):
-        return _value_and_lost(objective, jax.tree.map(jnp.exp, unravel(y)))
-
+    arrays, static = partition(objective)
     v = np.random.default_rng(seed).standard_normal((directions, y0.size))
     v = jnp.asarray(v / np.linalg.norm(v, axis=1, keepdims=True), y0.dtype)
-    (value, lost0), grad = jax.jit(jax.value_and_grad(phi, has_aux=True))(y0)
-    forward = jax.jit(jax.vmap(lambda d: jax.jvp(lambda y: phi(y)[0], (y0,), (d,))[1]))(v)
-    at = jax.jit(jax.vmap(phi))
+    (value, lost0), grad, forward = _modes(arrays, gains, v, static=static)
     reverse = np.asarray(v @ grad, float)
     forward = np.asarray(forward, float)
     floor = abs(float(value)) * eps ** (1 / 3)
     tried = []  # (the differences at each step; the first that settles is used)
     for h in (eps ** (1 / 3) * factor for factor in STEP_FACTORS):
         offsets = jnp.asarray([h, -h, h / 2, -h / 2], y0.dtype)
-        values, lost = at(y0 + (offsets[:, None, None] * v[None]).reshape(-1, y0.size))
+        ys = y0 + (offsets[:, None, None] * v[None]).reshape(-1, y0.size)
+        values, lost = _values(arrays, gains, ys, static=static)
         values = np.asarray(values, float).reshape(4, directions)
         lost = np.asarray(lost, float).reshape(4, directions).T
         central = (values[0] - values[1]) / (2 * h)
