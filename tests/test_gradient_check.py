@@ -1,5 +1,7 @@
 """dajax.gradient_check: reverse mode, forward mode and central differences, compared."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -99,6 +101,25 @@ def test_a_check_of_an_objective_of_the_same_structure_compiles_nothing_new():
     assert (gradient_quality._modes._cache_size(), gradient_quality._values._cache_size()) == (
         programs
     )
+
+
+def test_an_objective_that_cannot_be_hashed_is_checked_as_it_is_now():
+    """An unhashable callable (a plain dataclass instance) gets programs of its own for each
+    check, so a mutated one is checked as it is now, never with a stale program."""
+
+    @dataclasses.dataclass
+    class Scaled:
+        scale: float
+
+        def __call__(self, g):
+            return self.scale * _smooth(g)
+
+    objective, gains = Scaled(scale=1.0), dajax.paper_gains("critical")
+    first = dajax.gradient_check(objective, gains)
+    objective.scale = 3.0
+    second = dajax.gradient_check(objective, gains)
+    assert first.ok and second.ok
+    np.testing.assert_allclose(second.reverse, 3.0 * first.reverse, rtol=1e-12)
 
 
 def test_the_warning_fires_where_the_divergence_step_changes():

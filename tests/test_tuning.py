@@ -1,5 +1,6 @@
 """Cost, sweep and tuner."""
 
+import dataclasses
 import io
 import json
 import os
@@ -223,6 +224,29 @@ def test_tune_minimises_a_plain_function_of_the_gains():
         np.testing.assert_allclose(a, b, rtol=1e-5)
     assert list(result.history) == ["cost", "grad_norm", "evaluations"]
     assert result.start_diverged is None and result.diverged is None
+
+
+def test_tune_takes_an_objective_that_cannot_be_hashed_and_sees_it_mutated():
+    """A callable instance of a plain dataclass (unhashable: jit cannot key a program on it)
+    is tuned with a program compiled for that call; mutated, the next tune compiles again
+    and minimises the new function (a cached program would have kept the old target)."""
+
+    @dataclasses.dataclass
+    class Distance:
+        target: float
+
+        def __call__(self, g):
+            return sum(jnp.sum((jnp.log(x) - self.target) ** 2) for x in jax.tree.leaves(g))
+
+    objective = Distance(target=1.0)
+    with pytest.raises(TypeError):
+        hash(objective)
+    for target in (1.0, 2.0):
+        objective.target = target
+        result = tune(objective, dajax.paper_gains("critical"), steps=60, learning_rate=0.3)
+        assert result.final_cost < 1e-6, (target, result.final_cost)
+        for x in jax.tree.leaves(result.gains):
+            np.testing.assert_allclose(np.log(x), target, atol=1e-3)
 
 
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):

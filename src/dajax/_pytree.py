@@ -9,6 +9,7 @@ object, never when JAX rebuilds one from tracers, ``None`` or ``in_axes`` marker
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -71,3 +72,17 @@ def combine(arrays, static: Static):
     """The inverse of :func:`partition`."""
     leaves = [a if o is None else o for a, o in zip(arrays, static.others)]
     return jax.tree_util.tree_unflatten(static.treedef, leaves)
+
+
+def bind_static(jitted, static: Static, **options):
+    """``jitted`` (a ``jax.jit`` whose keyword ``static`` and ``options`` are static) with
+    them bound: one compiled program per kind of pytree, reused across calls. When
+    ``static`` cannot be hashed (an objective with an unhashable part, e.g. an instance of a
+    plain dataclass with ``__call__``), the undecorated function is jitted afresh with them
+    bound instead: compiled again for each call of this, so a mutated object is never
+    served a stale program."""
+    try:
+        hash(static)
+    except TypeError:
+        return jax.jit(partial(jitted.__wrapped__, static=static, **options))
+    return partial(jitted, static=static, **options)

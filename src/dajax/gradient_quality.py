@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ._pytree import Static, combine, partition
+from ._pytree import Static, bind_static, combine, partition
 from ._validate import check_number
 from .gains import Gains, check_gain_set
 
@@ -208,15 +208,16 @@ def gradient_check(
     arrays, static = partition(objective)
     v = np.random.default_rng(seed).standard_normal((directions, y0.size))
     v = jnp.asarray(v / np.linalg.norm(v, axis=1, keepdims=True), y0.dtype)
-    (value, lost0), grad, forward = _modes(arrays, gains, v, static=static)
+    (value, lost0), grad, forward = bind_static(_modes, static)(arrays, gains, v)
     reverse = np.asarray(v @ grad, float)
     forward = np.asarray(forward, float)
     floor = abs(float(value)) * eps ** (1 / 3)
+    values_at = bind_static(_values, static)
     tried = []  # (the differences at each step; the first that settles is used)
     for h in (eps ** (1 / 3) * factor for factor in STEP_FACTORS):
         offsets = jnp.asarray([h, -h, h / 2, -h / 2], y0.dtype)
         ys = y0 + (offsets[:, None, None] * v[None]).reshape(-1, y0.size)
-        values, lost = _values(arrays, gains, ys, static=static)
+        values, lost = values_at(arrays, gains, ys)
         values = np.asarray(values, float).reshape(4, directions)
         lost = np.asarray(lost, float).reshape(4, directions).T
         central = (values[0] - values[1]) / (2 * h)

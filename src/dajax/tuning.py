@@ -14,7 +14,7 @@ import optax
 from jax.flatten_util import ravel_pytree
 
 from ._progress import Progress
-from ._pytree import combine, partition
+from ._pytree import bind_static, combine, partition
 from ._validate import check_number
 from .certificates import Certificate
 from .costs import TERMS
@@ -265,14 +265,14 @@ def _tune_value(params, arrays, *, static):
     return _value_and_aux(combine(arrays, static), _exp_gains(params))
 
 
-def _auto(objective, start, arrays, static) -> tuple[str, str, tuple | None]:
+def _auto(objective, start, arrays, value_at) -> tuple[str, str, tuple | None]:
     """The optimiser "auto" picks, and why: "lm" for an objective with residuals whose start
     has a finite cost and does not diverge (Levenberg-Marquardt reached every problem of the
     README's comparison with the least work), else "lbfgs" (which escapes a diverging start,
     and needs only a gradient). Third: the start's ``(value, aux)`` if it was computed."""
     if not getattr(objective, "has_residuals", callable(getattr(objective, "residuals", None))):
         return "lbfgs", "the objective has no residuals", None
-    value, aux = _tune_value(start, arrays, static=static)
+    value, aux = value_at(start, arrays)
     if not np.isfinite(float(value)):
         return "lbfgs", "the start's cost is not finite", (value, aux)
     if float(aux.get("divergence", 0.0)) > 0:
@@ -384,8 +384,9 @@ def tune(
     arrays, static = partition(objective)
     start = _log_gains(init_gains)
     chosen = at_start = None  # (why "auto" chose, for the message; the start's value, aux)
+    value_at = bind_static(_tune_value, static)
     if optimizer == "auto":
-        optimizer, chosen, at_start = _auto(objective, start, arrays, static)
+        optimizer, chosen, at_start = _auto(objective, start, arrays, value_at)
     if max_step is None:
         max_step = np.inf if optimizer == "lm" else 1.0
     tx, needs_value_fn = _optimizer(optimizer, learning_rate, max_step)
@@ -406,21 +407,22 @@ def tune(
             str(own), optimizer if isinstance(optimizer, str) else "custom", *kept
         )
 
+    if tx is None:
+        lm_step = bind_static(_lm_tune_step, static, max_step=max_step)
+    else:
+        optax_step = bind_static(_tune_step, static, tx=tx, needs_value_fn=needs_value_fn)
+
     def step_fn(params, opt_state, last):
         if tx is None:
-            return _lm_tune_step(
-                params, opt_state, arrays, model_rtol, last, static=static, max_step=max_step
-            )
-        return _tune_step(
-            params, opt_state, arrays, static=static, tx=tx, needs_value_fn=needs_value_fn
-        )
+            return lm_step(params, opt_state, arrays, model_rtol, last)
+        return optax_step(params, opt_state, arrays)
 
     def scored(value, aux):
         """(value, fraction of the horizon lost, or None if the objective reports none)."""
         return float(value), (float(aux["divergence"]) if "divergence" in aux else None)
 
     def evaluate(params):
-        return scored(*_tune_value(params, arrays, static=static))
+        return scored(*value_at(params, arrays))
 
     # (with strong types: the step returns strongly typed scalars, and a weakly typed fresh
     # state would compile the step a second time at step 2)
@@ -444,7 +446,7 @@ def tune(
     if tx is None and ck.step == 0:
         # (LM's first step starts from the objective's own value at the start, the one "auto"
         # computed if it ran, counted here)
-        value, aux = at_start or _tune_value(start, arrays, static=static)
+        value, aux = at_start or value_at(start, arrays)
         opt_state = opt_state._replace(value=value, extra=aux, known=jnp.asarray(True))
         evaluations += 1
     if getattr(objective, "splits_over_devices", False):
