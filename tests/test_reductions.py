@@ -1,6 +1,9 @@
 """Reduced rollouts (running sums, every k-th row) equal the stacked computation."""
 
+import dataclasses
+
 import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -80,3 +83,31 @@ def test_an_object_that_is_no_reduction_is_refused():
             "force_position",
             object(),
         )
+
+
+def test_a_reduction_that_cannot_be_hashed_is_folded_as_it_is_now():
+    """A user's reduction as a plain dataclass (unhashable): folded with a program of its
+    own for each call, so a mutated one gives its new result (the peak of |wrench| over
+    the rows, scaled)."""
+
+    @dataclasses.dataclass
+    class ScaledPeak:
+        scale: float
+
+        def init(self, template, n_rows):
+            return jnp.zeros((), template.wrench.dtype)
+
+        def update(self, acc, row):
+            return jnp.maximum(acc, jnp.max(jnp.abs(row.wrench)))
+
+        def finish(self, acc, n_rows):
+            return self.scale * acc
+
+    system, gains = dajax.paper_system(), dajax.paper_gains("critical")
+    scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
+    peak = float(np.max(np.abs(dajax.rollout(system, gains, scenario, "force_position").wrench)))
+    reduction = ScaledPeak(scale=1.0)
+    for scale in (1.0, 2.0):
+        reduction.scale = scale
+        out = dajax.reduce_rollout(system, gains, scenario, "force_position", reduction)
+        assert float(out.value) == pytest.approx(scale * peak, rel=1e-12)

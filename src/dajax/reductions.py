@@ -22,7 +22,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._pytree import combine, partition, pytree_dataclass
+from ._pytree import bind_static, combine, partition, pytree_dataclass
 from .dynamics import object_pose
 from .gains import Gains
 from .scenario import Scenario
@@ -146,6 +146,5 @@ def reduce_rollout(
         system, gains, scenario, scheme, model, grad_checkpoint, key
     )
     arrays, static = partition(reduction)
-    return _reduce(
-        system, gains, scenario, model, scheme, grad_checkpoint, key, arrays, static=static
-    )
+    fold = bind_static(_reduce, static, scheme=scheme, grad_checkpoint=grad_checkpoint)
+    return fold(system, gains, scenario, model, key=key, arrays=arrays)
