@@ -105,6 +105,29 @@ def test_sweep_of_a_custom_cost_equals_the_cost_of_each_rollout():
         assert result.terms["divergence"][i] == 0.0
 
 
+def test_a_custom_cost_may_be_a_callable_instance_that_cannot_be_hashed():
+    """A cost as a plain dataclass with ``__call__``: swept (each set's cost that of its
+    rollout) and fingerprinted by its fields, where sweep failed on its missing __qualname__."""
+
+    @dataclasses.dataclass
+    class Scaled:
+        weight: float
+
+        def __call__(self, tr):
+            return self.weight * jnp.mean(tr.wrench**2)
+
+    scheme, system = "force_position", dajax.paper_system()
+    sets = [dajax.paper_gains(case) for case in dajax.DAMPING_CASES]
+    result = sweep(system, stack_gains(sets), SHORT, scheme, cost=Scaled(2.0))
+    for i, g in enumerate(sets):
+        expected = float(Scaled(2.0)(dajax.rollout(system, g, SHORT, scheme)))
+        assert result.cost[i] == pytest.approx(expected, rel=1e-12)
+    prints = {
+        dajax.objective(system, SHORT, scheme, cost=Scaled(w)).fingerprint for w in (2.0, 2.0, 3.0)
+    }
+    assert len(prints) == 2
+
+
 def test_damping_grid_and_bad_batches():
     gains, shape = damping_grid([10.0], [1.0], [20.0, 50.0], [0.5, 1.0, 2.0])
     assert shape == (1, 1, 2, 3) and gains.K_pf.shape == (6, 3)

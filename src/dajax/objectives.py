@@ -71,7 +71,15 @@ def _custom_cost(cost: Callable, trajectory) -> tuple[jax.Array, dict]:
 
 
 def _scheme_name(scheme) -> str:
-    return scheme if isinstance(scheme, str) else f"{scheme.__module__}.{scheme.__qualname__}"
+    """A scheme's (or a custom cost's) name for a fingerprint: the name itself, a function's
+    module and qualified name, or a callable instance's class and ``repr`` (its fields, for
+    a dataclass)."""
+    if isinstance(scheme, str):
+        return scheme
+    if hasattr(scheme, "__qualname__"):
+        return f"{scheme.__module__}.{scheme.__qualname__}"
+    kind = type(scheme)
+    return f"{kind.__module__}.{kind.__qualname__}:{scheme!r}"
 
 
 @pytree_dataclass(static=("scheme", "grad_checkpoint", "cost", "residuals_fn"))
