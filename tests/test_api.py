@@ -2,6 +2,7 @@
 direction of imports, and user-defined follower laws."""
 
 import ast
+import dataclasses
 from pathlib import Path
 
 import jax
@@ -158,6 +159,16 @@ def test_bad_follower_laws_are_refused():
     for bad in ("hybrid", 3, None):
         with pytest.raises(ValueError, match="unknown scheme"):
             dajax.rollout(system, gains, scenario, bad)
+
+    @dataclasses.dataclass
+    class Law:  # (a plain dataclass: unhashable, so jit could not key a rollout on it)
+        scale: float
+
+        def __call__(self, model, gains, w_d, v, m):
+            return my_position_law(model, gains, w_d, v, m)
+
+    with pytest.raises(ValueError, match="follower law must be hashable.*instance of Law"):
+        dajax.rollout(system, gains, scenario, Law(1.0))
 
 
 def test_initial_state_is_the_first_row_of_a_rollout():

@@ -150,9 +150,17 @@ FOLLOWER_LAWS = {
 
 
 def follower_law(scheme):
-    """The law of ``scheme``: a name of :data:`FOLLOWER_LAWS` or a callable with their
-    signature (returned as it is). Raises ``ValueError`` for anything else."""
+    """The law of ``scheme``: a name of :data:`FOLLOWER_LAWS` or a hashable callable with
+    their signature (returned as it is). Raises ``ValueError`` for anything else."""
     if callable(scheme):
+        try:
+            hash(scheme)
+        except TypeError:
+            raise ValueError(
+                f"a follower law must be hashable (jit keys the compiled rollout on it): got "
+                f"an instance of {type(scheme).__name__}, which is not; pass a function, or "
+                "make its class a frozen dataclass"
+            ) from None
         return scheme
     if isinstance(scheme, str) and scheme in FOLLOWER_LAWS:
         return FOLLOWER_LAWS[scheme]
