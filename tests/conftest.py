@@ -11,8 +11,9 @@ is the one XLA would compile.
 
 The suite compiles with XLA's CPU fusion emitters off (``--xla_cpu_use_fusion_emitters=false``
 added to ``XLA_FLAGS``, here and so in every subprocess and notebook kernel a test starts):
-about 60 % of the suite's time is XLA compiling, and this codegen compiles a tuner's gradient
-program in about 35 % less time. It computes the same programs; results differ from the
+with an empty cache about 60 % of the suite's time is XLA compiling, and this codegen
+compiles a tuner's gradient program in about 35 % less time (with a warm cache XLA compiles
+next to nothing; JAX's tracing, which is not cached, is most of the time). It computes the same programs; results differ from the
 default codegen's by rounding only (measured: 6e-13 relative on a gradient of the 3 s cost),
 far inside every tolerance here. A test marked ``default_codegen`` (one whose claim is
 bit-for-bit equality of two different programs, which depends on how XLA fuses them) runs
