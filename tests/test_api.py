@@ -169,6 +169,13 @@ def test_bad_follower_laws_are_refused():
 
     with pytest.raises(ValueError, match="follower law must be hashable.*instance of Law"):
         dajax.rollout(system, gains, scenario, Law(1.0))
+    # (the field itself is not compiled: it takes such a law, and equals the function's)
+    x0 = dajax.initial_state(system, scenario).x
+    fields = [
+        dajax.closed_loop_field(system, gains, scenario, law)(0.1, x0)
+        for law in (Law(1.0), my_position_law)
+    ]
+    np.testing.assert_array_equal(*fields)
 
 
 def test_initial_state_is_the_first_row_of_a_rollout():

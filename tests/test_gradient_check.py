@@ -92,6 +92,7 @@ def test_a_check_of_an_objective_of_the_same_structure_compiles_nothing_new():
         dajax.objective(system, scenario, "force_position"), dajax.paper_gains("critical")
     )
     programs = gradient_quality._modes._cache_size(), gradient_quality._values._cache_size()
+    assert min(programs) >= 1  # (the first check compiled them where they are kept)
     heavier = dajax.objective(
         system, scenario, "force_position", weights=dajax.CostWeights(force=3.0)
     )
@@ -120,6 +121,30 @@ def test_an_objective_that_cannot_be_hashed_is_checked_as_it_is_now():
     second = dajax.gradient_check(objective, gains)
     assert first.ok and second.ok
     np.testing.assert_allclose(second.reverse, 3.0 * first.reverse, rtol=1e-12)
+
+
+def test_an_objective_with_a_cost_that_cannot_be_hashed_is_never_served_a_stale_program():
+    """dajax.objective(cost=...) with a plain dataclass as the cost: the objective's own
+    hash leaves its static fields out, and jit matches them by ==, so a shared program
+    would keep the old weight after the cost is mutated; checked and tuned afresh instead."""
+
+    @dataclasses.dataclass
+    class Weighted:
+        weight: float
+
+        def __call__(self, tr):
+            return self.weight * jnp.mean(tr.wrench**2)
+
+    scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
+    cost, gains = Weighted(1.0), dajax.paper_gains("critical")
+    objective = dajax.objective(dajax.paper_system(), scenario, "force_position", cost=cost)
+    checks, starts = [], []
+    for weight in (1.0, 3.0):
+        cost.weight = weight
+        checks.append(dajax.gradient_check(objective, gains, directions=1))
+        starts.append(dajax.tune(objective, gains, steps=1, optimizer="adam").initial_cost)
+    np.testing.assert_allclose(checks[1].reverse, 3.0 * checks[0].reverse, rtol=1e-12)
+    assert starts[1] == pytest.approx(3.0 * starts[0], rel=1e-12)
 
 
 def test_the_warning_fires_where_the_divergence_step_changes():

@@ -1,6 +1,7 @@
 """Cost, sweep and tuner."""
 
 import dataclasses
+import functools
 import io
 import json
 import os
@@ -126,6 +127,11 @@ def test_a_custom_cost_may_be_a_callable_instance_that_cannot_be_hashed():
         dajax.objective(system, SHORT, scheme, cost=Scaled(w)).fingerprint for w in (2.0, 2.0, 3.0)
     }
     assert len(prints) == 2
+    # (names that hold in another process too: no memory address, as a plain repr has)
+    partial = functools.partial(Scaled.__call__, Scaled(2.0))
+    name = dajax.objectives._scheme_name(partial)
+    assert "Scaled(weight=2.0)" in name and " at 0x" not in name
+    assert " at 0x" not in dajax.objectives._scheme_name(type("Plain", (), {"__call__": id})())
 
 
 def test_damping_grid_and_bad_batches():

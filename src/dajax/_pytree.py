@@ -81,8 +81,24 @@ def bind_static(jitted, static: Static, **options):
     plain dataclass with ``__call__``), the undecorated function is jitted afresh with them
     bound instead: compiled again for each call of this, so a mutated object is never
     served a stale program."""
-    try:
-        hash(static)
-    except TypeError:
+    if not _hashable(static):
         return jax.jit(partial(jitted.__wrapped__, static=static, **options))
     return partial(jitted, static=static, **options)
+
+
+def _node_data(treedef):
+    """The data of every node of ``treedef`` (a pytree's static fields), depth first: the
+    tree definition's own hash leaves them out, and jit then matches them by ``==``."""
+    yield treedef.node_data()
+    for child in treedef.children():
+        yield from _node_data(child)
+
+
+def _hashable(static: Static) -> bool:
+    """Whether every static part of ``static`` (its nodes' data and its non-array leaves)
+    can be hashed, so that a jit may key a program on it."""
+    try:
+        hash((tuple(_node_data(static.treedef)), static.others))
+    except TypeError:
+        return False
+    return True

@@ -150,17 +150,9 @@ FOLLOWER_LAWS = {
 
 
 def follower_law(scheme):
-    """The law of ``scheme``: a name of :data:`FOLLOWER_LAWS` or a hashable callable with
-    their signature (returned as it is). Raises ``ValueError`` for anything else."""
+    """The law of ``scheme``: a name of :data:`FOLLOWER_LAWS` or a callable with their
+    signature (returned as it is). Raises ``ValueError`` for anything else."""
     if callable(scheme):
-        try:
-            hash(scheme)
-        except TypeError:
-            raise ValueError(
-                f"a follower law must be hashable (jit keys the compiled rollout on it): got "
-                f"an instance of {type(scheme).__name__}, which is not; pass a function, or "
-                "make its class a frozen dataclass"
-            ) from None
         return scheme
     if isinstance(scheme, str) and scheme in FOLLOWER_LAWS:
         return FOLLOWER_LAWS[scheme]
@@ -169,3 +161,18 @@ def follower_law(scheme):
         "or a follower law: a callable law(model, gains, w_d, v, measurement) -> "
         "(tau_a, tau_fb_a)"
     )
+
+
+def check_law(scheme):
+    """:func:`follower_law`, for a law that a compiled rollout is keyed on: a callable law
+    must also be hashable (``ValueError`` naming its class otherwise)."""
+    law = follower_law(scheme)
+    try:
+        hash(scheme)
+    except TypeError:
+        raise ValueError(
+            f"a follower law must be hashable (jit keys the compiled rollout on it): got an "
+            f"instance of {type(scheme).__name__}, which is not; pass a function, or make its "
+            "class a frozen dataclass"
+        ) from None
+    return law

@@ -11,6 +11,8 @@ stored; a custom ``cost(trajectory)`` gets the stacked trajectory.
 
 from __future__ import annotations
 
+import dataclasses
+import functools
 from collections.abc import Callable
 from typing import NamedTuple
 
@@ -20,7 +22,7 @@ import jax.numpy as jnp
 from ._pytree import partition, pytree_dataclass
 from ._validate import check_type
 from .certificates import Certificate, certify
-from .controllers import follower_law
+from .controllers import check_law
 from .costs import (
     CostWeights,
     RunningCost,
@@ -71,15 +73,19 @@ def _custom_cost(cost: Callable, trajectory) -> tuple[jax.Array, dict]:
 
 
 def _scheme_name(scheme) -> str:
-    """A scheme's (or a custom cost's) name for a fingerprint: the name itself, a function's
-    module and qualified name, or a callable instance's class and ``repr`` (its fields, for
-    a dataclass)."""
+    """A scheme's (or a custom cost's) name for a fingerprint, the same in every process:
+    the name itself; a function's module and qualified name; a ``functools.partial``'s
+    function, arguments and keywords; a dataclass instance's class and fields (its
+    ``repr``); any other callable instance's class alone (its state is not named)."""
     if isinstance(scheme, str):
         return scheme
+    if isinstance(scheme, functools.partial):
+        return f"partial({_scheme_name(scheme.func)}, {scheme.args!r}, {scheme.keywords!r})"
     if hasattr(scheme, "__qualname__"):
         return f"{scheme.__module__}.{scheme.__qualname__}"
     kind = type(scheme)
-    return f"{kind.__module__}.{kind.__qualname__}:{scheme!r}"
+    name = f"{kind.__module__}.{kind.__qualname__}"
+    return f"{name}:{scheme!r}" if dataclasses.is_dataclass(scheme) else name
 
 
 @pytree_dataclass(static=("scheme", "grad_checkpoint", "cost", "residuals_fn"))
@@ -166,7 +172,7 @@ def check_problem(system, scenario, scheme, model=None, weights=None, cost=None)
     """The checks every problem shares: the scheme, the types of ``system``, ``scenario``,
     ``model``, ``weights`` and ``cost``, the weights' values, and a reachable, non-singular
     start. Returns the weights (the default ones for None)."""
-    follower_law(scheme)
+    check_law(scheme)
     if cost is not None and not callable(cost):
         raise ValueError(f"cost must be a callable cost(trajectory) or None, got {cost!r}")
     check_type("system", system, DualArm)

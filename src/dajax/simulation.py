@@ -41,6 +41,7 @@ from ._linalg import mv, solve3
 from ._validate import is_concrete
 from .controllers import (
     Measurement,
+    check_law,
     follower_law,
     leader_command,
     leader_reference,
@@ -723,7 +724,7 @@ def check_trajectory_memory(scenario: Scenario) -> None:
 def check_rollout_inputs(system, gains, scenario, scheme, model, grad_checkpoint, key):
     """The checks of :func:`rollout` (``ValueError`` for bad input); returns the checked
     ``(grad_checkpoint, key)``, the key None when no noise is drawn."""
-    follower_law(scheme)
+    check_law(scheme)
     for name, value, cls in (
         ("system", system, DualArm),
         ("gains", gains, Gains),
