@@ -312,7 +312,7 @@ def tune(
     standard one with :func:`~dajax.objective`, the robust one with
     :func:`~dajax.robust_objective`. A pytree objective (those two) is traced by its arrays,
     so the compiled step is reused for equal structure; any other callable is compiled per
-    object. An ``objective.fingerprint`` string, if present, is stored in the checkpoints, and
+    object, and one with a part that cannot be hashed per call. An ``objective.fingerprint`` string, if present, is stored in the checkpoints, and
     ``resume`` refuses a checkpoint of another problem. An objective whose
     ``splits_over_devices`` is true (the robust one, with several devices) starts from gains
     placed on every device (:func:`~dajax.jobs.replicated`), so its step compiles once.
@@ -409,13 +409,14 @@ def tune(
 
     if tx is None:
         lm_step = bind_static(_lm_tune_step, static, max_step=max_step)
+
+        def step_fn(params, opt_state, last):
+            return lm_step(params, opt_state, arrays, model_rtol, last)
     else:
         optax_step = bind_static(_tune_step, static, tx=tx, needs_value_fn=needs_value_fn)
 
-    def step_fn(params, opt_state, last):
-        if tx is None:
-            return lm_step(params, opt_state, arrays, model_rtol, last)
-        return optax_step(params, opt_state, arrays)
+        def step_fn(params, opt_state, last):
+            return optax_step(params, opt_state, arrays)
 
     def scored(value, aux):
         """(value, fraction of the horizon lost, or None if the objective reports none)."""
