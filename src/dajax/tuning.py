@@ -280,9 +280,8 @@ def _auto(objective, start, arrays, value_at) -> tuple[str, str, tuple | None]:
     return "lm", "the objective has residuals and the start does not diverge", (value, aux)
 
 
-def _aux_names(objective, init_gains) -> tuple[str, ...]:
-    """The aux terms the objective returns, in :data:`~dajax.TERMS` order, then sorted."""
-    _, aux = jax.eval_shape(lambda g: _value_and_aux(objective, g), init_gains)
+def _aux_names(aux: dict) -> tuple[str, ...]:
+    """The names of the aux terms ``aux``, in :data:`~dajax.TERMS` order, then sorted."""
     known = [k for k in TERMS if k in aux]
     return (*known, *sorted(k for k in aux if k not in TERMS))
 
@@ -395,9 +394,10 @@ def tune(
             'optimizer="lm" needs an objective with residuals(gains) -> vector whose sum of '
             "squares is its value (dajax.objective has them; a custom cost= needs residuals=)"
         )
-    if optimizer == "lm":
-        jax.eval_shape(objective.residuals, init_gains)  # (its own errors, before compiling)
-    names = ("cost", *_aux_names(objective, init_gains), *BOOKKEEPING)
+    # (one trace of the objective, which value_at's jit keeps: the names, LM's state and the
+    # values computed below all read it, so the objective is traced once, not once for each)
+    shapes = jax.eval_shape(value_at, start, arrays)
+    names = ("cost", *_aux_names(shapes[1]), *BOOKKEEPING)
     own = getattr(objective, "fingerprint", None)
     problem = None
     if own is not None:
@@ -430,7 +430,6 @@ def tune(
     dtype = jax.tree.leaves(start)[0].dtype
     if tx is None:
         # (the value and aux that each step hands to the next, shaped as the objective's)
-        shapes = jax.eval_shape(lambda g: _value_and_aux(objective, g), init_gains)
         zeros = jax.tree.map(lambda a: jnp.zeros(a.shape, a.dtype), shapes[1])
         initial_state = lm_init(dtype, ravel_pytree(start)[0].shape[0], zeros, shapes[0].dtype)
     else:
