@@ -3,9 +3,10 @@
     python benchmarks/derivatives.py                 # about 2 min on 2 cores
     python benchmarks/derivatives.py --plain-loops   # without dajax.xla_flags.ONE_FUNCTION_LOOPS
 
-The paper's 3 s case, ``force_position``, float64, critical preset. Ratios are median wall
-times over the jitted forward objective (the running cost, no trajectory stored), after
-warm-up: ``value_and_grad``, ``jax.vmap`` of 12 forwards, ``jax.jacfwd`` over the 12
+The paper's 3 s case, ``force_position``, float64, critical preset. Ratios are to the jitted
+forward objective (the running cost, no trajectory stored), timed interleaved after warm-up
+(15 rounds, each calling every function once; the median of the per-round ratios, with
+their quartiles, so that the machine's drift during the run does not bias them): ``value_and_grad``, ``jax.vmap`` of 12 forwards, ``jax.jacfwd`` over the 12
 log-gains of the cost and of the residuals (what ``tune(optimizer="lm")`` takes). Then a
 sweep of 1024 sets accumulating (default) against stacking (``cost=`` of the trajectory),
 and the compiled programs' memory (XLA's analysis: temporaries plus output) against the
@@ -17,6 +18,7 @@ from __future__ import annotations
 import os
 import sys
 import time
+from functools import partial
 from pathlib import Path
 
 from dajax.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices  # noqa: E402
@@ -37,7 +39,7 @@ from jax.flatten_util import ravel_pytree  # noqa: E402
 import dajax  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _timing import median_time  # noqa: E402
+from _timing import interleaved_ratios  # noqa: E402
 
 SCHEME = "force_position"
 
@@ -60,10 +62,15 @@ def derivative_ratios(system, scenario, gains) -> dict:
         "jacfwd of the cost (12)": (jax.jit(jax.jacfwd(cost)), x),
         "jacfwd of the residuals (12)": (jax.jit(jax.jacfwd(residuals)), x),
     }
-    times = {name: median_time(lambda f=f, a=a: f(a)) for name, (f, a) in timed.items()}
-    return {"forward [ms]": 1e3 * times["forward"]} | {
-        f"{name} / forward": t / times["forward"] for name, t in times.items() if name != "forward"
-    }
+    measured = interleaved_ratios(
+        {name: partial(f, a) for name, (f, a) in timed.items()}, "forward"
+    )
+    rows = {"forward [ms]": 1e3 * measured["forward"][0]}
+    for name, (_, ratio, low, high) in measured.items():
+        if name != "forward":
+            rows[f"{name} / forward"] = ratio
+            rows[f"{name} / forward, quartiles"] = f"{low:.3g}-{high:.3g}"
+    return rows
 
 
 def sweep_rates(system, scenario, n: int = 1024) -> dict:
@@ -119,7 +126,7 @@ def main() -> None:
     loops = "XLA's default loops" if PLAIN_LOOPS else "ONE_FUNCTION_LOOPS"
     print(f"dajax {dajax.__version__}, jax {jax.__version__}, {time.strftime('%Y-%m-%d')}, {loops}")
     for name, value in rows.items():
-        print(f"{name:<45} {value:.3g}")
+        print(f"{name:<45} {value if isinstance(value, str) else format(value, '.3g')}")
 
 
 if __name__ == "__main__":
