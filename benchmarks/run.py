@@ -7,7 +7,8 @@
 Sections (float64 unless said otherwise; medians over repeats, after warm-up):
 
 * rollout: per scheme, one jitted 3 s paper rollout (dt = 1 ms, RK4), its first-call
-  compile time, ``value_and_grad`` of the default tuning cost and its compile time;
+  compile time, ``value_and_grad`` of the default tuning cost and its compile time (the two
+  timed in turn after their first calls; the ratio is the median of the per-round ratios);
 * batched: closed-loop steps/s (batch x steps / wall time) through :func:`dajax.sweep` at
   batch 1, 64, 1024, 8192, in float64 and float32, over one XLA host device per core;
 * reference: the NumPy oracle's steps/s and dajax's speed-up over it;
@@ -51,7 +52,7 @@ from dajax.runs import versions, write_json  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mujoco_bench  # noqa: E402
-from _timing import first_call, median_time  # noqa: E402
+from _timing import first_call, interleaved_ratios, median_time  # noqa: E402
 
 SCHEME_FOR_BATCH = "force_position"
 
@@ -72,10 +73,15 @@ def bench_rollouts(scenario, repeats: int) -> dict:
             )
         )
         r = {"compile_forward_s": first_call(lambda: forward(gains))}
-        r["forward_s"] = median_time(lambda: forward(gains), repeats)
         r["compile_value_and_grad_s"] = first_call(lambda: vg(gains))
-        r["value_and_grad_s"] = median_time(lambda: vg(gains), repeats)
-        r["grad_to_forward"] = r["value_and_grad_s"] / r["forward_s"]
+        # (timed in turn, so that the machine's drift reaches both alike)
+        timed = interleaved_ratios(
+            {"forward": lambda: forward(gains), "value_and_grad": lambda: vg(gains)},
+            "forward",
+            rounds=repeats,
+        )
+        r["forward_s"], r["value_and_grad_s"] = timed["forward"][0], timed["value_and_grad"][0]
+        r["grad_to_forward"] = timed["value_and_grad"][1]
         out[scheme] = r
         print(
             f"  {scheme:<30} rollout {r['forward_s'] * 1e3:7.1f} ms (compile {r['compile_forward_s']:.1f} s)"
