@@ -6,6 +6,7 @@ Run as one process of a job: ``python tests/job_problem.py OUT_DIR [--sweep-and-
 settings in ``DAJAX_COORDINATOR``, ``DAJAX_NUM_PROCESSES`` and ``DAJAX_PROCESS_ID``. Every
 process writes what it computed to ``OUT_DIR/process_<id>.npz``."""
 
+import functools
 import json
 import re
 import sys
@@ -57,9 +58,12 @@ def collectives_in_loops(hlo: str) -> tuple[int, int]:
     return sum(inside(body) for body in loops), len(loops)
 
 
+@functools.cache
 def _problem():
     """The move, the nominal plant, the sampled plants, the start gains, and the jitted
-    value_and_grad of the CVaR over the plants."""
+    value_and_grad of the CVaR over the plants: made once per process, so that
+    :func:`structure` lowers the very function that :func:`compute` traced (from JAX's
+    cache of its trace) instead of tracing a new one."""
     scenario, nominal = dajax.paper_scenario(**MOVE), dajax.paper_system(SCHEME)
     plants = dajax.sample_systems(nominal, jax.random.key(3), N_PLANTS, 0.2)
     start = dajax.paper_gains("underdamped", SCHEME)
