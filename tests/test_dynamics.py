@@ -125,3 +125,35 @@ def test_angle_differences_and_their_derivatives_are_those_of_the_full_matrix(n)
     ]:
         for a, b in zip(jax.tree.leaves(got), jax.tree.leaves(expected)):
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
+
+
+@pytest.mark.parametrize("params", ["paper", "random"])
+def test_the_leader_is_the_four_link_chain_with_its_last_joint_locked(params, random_system):
+    """``leader_dynamics`` (three angles, the payload a fourth body on link 3) equals the
+    4-link chain of the leader's links and the payload, its 4th joint locked at 0 (the
+    3x3 block and the first 3 entries, at q4 = qd4 = 0): values and forward derivatives."""
+    from dajax.dynamics import _chain_terms, _levers
+
+    system = dajax.paper_system() if params == "paper" else random_system
+    arm, obj = system.leader, system.payload
+
+    def locked_chain(q, qd):
+        lengths = jnp.concatenate([arm.lengths, obj.length[None]])
+        masses = jnp.concatenate([arm.masses, obj.mass[None]])
+        inertias = jnp.concatenate([arm.inertias, obj.inertia[None]])
+        S = jnp.tril(jnp.ones((4, 4)))[:, :3]  # theta = S q with q4 = 0
+        M, c, g = _chain_terms(_levers(lengths), masses, inertias, S @ q, S @ qd, system.gravity)
+        return S.T @ M @ S, S.T @ (c + g)
+
+    for q, qd in _states(10, 5):
+        tangent = jnp.asarray(np.random.default_rng(1).normal(size=3))
+        for got, expected in [
+            (leader_dynamics(system, q, qd), locked_chain(q, qd)),
+            (
+                jax.jvp(lambda x: leader_dynamics(system, x, qd), (q,), (tangent,))[1],
+                jax.jvp(lambda x: locked_chain(x, qd), (q,), (tangent,))[1],
+            ),
+        ]:
+            for a, b in zip(got, expected):
+                scale = max(1.0, float(jnp.max(jnp.abs(b))))
+                np.testing.assert_allclose(a, b, rtol=0, atol=1e-13 * scale)

@@ -45,15 +45,20 @@ def _angle_differences_jvp(primals, tangents):
     return (cos, sin), (-sin * rate, cos * rate)
 
 
-def _chain_terms(lengths, masses, inertias, theta, thetad, gravity):
-    """Mass matrix ``M``, velocity term ``c`` and gravity ``g`` of a chain in absolute angles.
-
-    Link i has its mass at ``sum_{j<i} l_j u(theta_j) + (l_i / 2) u(theta_i)``.
-    Shapes: (n, n), (n,), (n,).
-    """
+def _levers(lengths: jax.Array) -> jax.Array:
+    """``A`` (n, n) of a chain of n links: link i's centre is ``sum_j A_ij u(theta_j)``, with
+    ``A_ij = l_j`` for j < i and ``A_ii = l_i / 2``."""
     n = lengths.shape[0]
     idx = jnp.arange(n)
-    A = jnp.where(idx[:, None] > idx[None, :], lengths[None, :], 0.0) + jnp.diag(lengths / 2)
+    return jnp.where(idx[:, None] > idx[None, :], lengths[None, :], 0.0) + jnp.diag(lengths / 2)
+
+
+def _chain_terms(A, masses, inertias, theta, thetad, gravity):
+    """Mass matrix ``M``, velocity term ``c`` and gravity ``g`` in absolute angles ``theta``
+    (n,) of a chain of bodies: body i is a point mass ``masses[i]`` at ``sum_j A_ij
+    u(theta_j)`` (``A``: (bodies, n)), and angle j carries the rotational inertia
+    ``inertias[j]`` (of every body that turns with it). Shapes: (n, n), (n,), (n,).
+    """
     B = mm(A.T, masses[:, None] * A)
     cos, sin = _angle_differences(theta)
     M = B * cos + jnp.diag(inertias)
@@ -62,35 +67,35 @@ def _chain_terms(lengths, masses, inertias, theta, thetad, gravity):
     return M, c, g
 
 
-def _joint_space(S, lengths, masses, inertias, q, qd, gravity):
-    """Chain terms mapped through ``theta = S q`` (S: (n, 3)) to ``(H, bias)`` in joints."""
-    M, c, g = _chain_terms(lengths, masses, inertias, mv(S, q), mv(S, qd), gravity)
-    return mm(S.T, mm(M, S)), mv(S.T, c + g)
-
-
-def _lower_ones(n: int, dtype) -> jax.Array:
-    return jnp.tril(jnp.ones((n, n), dtype))
+def _joint_space(A, masses, inertias, q, qd, gravity):
+    """Chain terms mapped through ``theta = cumsum(q)`` to ``(H, bias)`` in joints (3,)."""
+    T = jnp.tril(jnp.ones((3, 3), q.dtype))
+    M, c, g = _chain_terms(A, masses, inertias, mv(T, q), mv(T, qd), gravity)
+    return mm(T.T, mm(M, T)), mv(T.T, c + g)
 
 
 def follower_dynamics(system: DualArm, q_a: jax.Array, qd_a: jax.Array):
     """Follower (arm a): ``H`` (3, 3) [kg m^2] and ``bias`` (3,) [N m]."""
     arm = system.follower
-    return _joint_space(
-        _lower_ones(3, q_a.dtype), arm.lengths, arm.masses, arm.inertias, q_a, qd_a, system.gravity
-    )
+    return _joint_space(_levers(arm.lengths), arm.masses, arm.inertias, q_a, qd_a, system.gravity)
 
 
 def leader_dynamics(system: DualArm, q_b: jax.Array, qd_b: jax.Array):
     """Leader with the welded payload (paper eq. 9): ``H_star`` (3, 3) and ``bias`` (3,).
 
-    The payload is a 4th link whose joint is locked at 0, so ``theta_4 = theta_3``.
+    The payload is rigid with link 3 (``theta_4 = theta_3``): a fourth body, its centre at
+    ``l_1 u(theta_1) + l_2 u(theta_2) + (l_3 + L_o / 2) u(theta_3)``, whose rotational inertia
+    turns with link 3's. So the chain has three angles and four bodies; this is the 4-link
+    chain with its last joint locked at 0, with no 4th angle to compute (model.md section 4;
+    tests/test_dynamics.py checks it against that 4-link chain).
     """
     arm, obj = system.leader, system.payload
-    S = jnp.concatenate([_lower_ones(3, q_b.dtype), jnp.ones((1, 3), q_b.dtype)])
-    lengths = jnp.concatenate([arm.lengths, obj.length[None]])
+    l1, l2, l3 = arm.lengths[0], arm.lengths[1], arm.lengths[2]
+    payload_row = jnp.stack([l1, l2, l3 + obj.length / 2])[None]
+    A = jnp.concatenate([_levers(arm.lengths), payload_row])
     masses = jnp.concatenate([arm.masses, obj.mass[None]])
-    inertias = jnp.concatenate([arm.inertias, obj.inertia[None]])
-    return _joint_space(S, lengths, masses, inertias, q_b, qd_b, system.gravity)
+    inertias = arm.inertias.at[2].add(obj.inertia)
+    return _joint_space(A, masses, inertias, q_b, qd_b, system.gravity)
 
 
 def _leader_with(arm: Arm, extra: jax.Array) -> jax.Array:
