@@ -86,7 +86,7 @@ def leader_dynamics(system: DualArm, q_b: jax.Array, qd_b: jax.Array):
     The payload is rigid with link 3 (``theta_4 = theta_3``): a fourth body, its centre at
     ``l_1 u(theta_1) + l_2 u(theta_2) + (l_3 + L_o / 2) u(theta_3)``, whose rotational inertia
     turns with link 3's. So the chain has three angles and four bodies; this is the 4-link
-    chain with its last joint locked at 0, with no 4th angle to compute (model.md section 4;
+    chain with its last joint locked at 0, with no 4th angle to compute (docs/model.md 3.2;
     tests/test_dynamics.py checks it against that 4-link chain).
     """
     arm, obj = system.leader, system.payload
