@@ -6,7 +6,8 @@
 The paper's 3 s case, ``force_position``, float64, critical preset. Ratios are to the jitted
 forward objective (the running cost, no trajectory stored), timed interleaved after warm-up
 (15 rounds, each calling every function once; the median of the per-round ratios, with
-their quartiles, so that the machine's drift during the run does not bias them): ``value_and_grad``, ``jax.vmap`` of 12 forwards, ``jax.jacfwd`` over the 12
+their quartiles, so that the machine's drift during the run does not bias them):
+``value_and_grad``, ``jax.vmap`` of 12 forwards, ``jax.jacfwd`` over the 12
 log-gains of the cost and of the residuals (what ``tune(optimizer="lm")`` takes). Then a
 sweep of 1024 sets accumulating (default) against stacking (``cost=`` of the trajectory),
 and the compiled programs' memory (XLA's analysis: temporaries plus output) against the

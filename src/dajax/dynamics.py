@@ -90,9 +90,8 @@ def leader_dynamics(system: DualArm, q_b: jax.Array, qd_b: jax.Array):
     tests/test_dynamics.py checks it against that 4-link chain).
     """
     arm, obj = system.leader, system.payload
-    l1, l2, l3 = arm.lengths[0], arm.lengths[1], arm.lengths[2]
-    payload_row = jnp.stack([l1, l2, l3 + obj.length / 2])[None]
-    A = jnp.concatenate([_levers(arm.lengths), payload_row])
+    payload_row = _leader_with(arm, obj.length / 2)  # (l_1, l_2, l_3 + L_o / 2)
+    A = jnp.concatenate([_levers(arm.lengths), payload_row[None]])
     masses = jnp.concatenate([arm.masses, obj.mass[None]])
     inertias = arm.inertias.at[2].add(obj.inertia)
     return _joint_space(A, masses, inertias, q_b, qd_b, system.gravity)

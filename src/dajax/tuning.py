@@ -311,7 +311,8 @@ def tune(
     standard one with :func:`~dajax.objective`, the robust one with
     :func:`~dajax.robust_objective`. A pytree objective (those two) is traced by its arrays,
     so the compiled step is reused for equal structure; any other callable is compiled per
-    object, and one with a part that cannot be hashed per call. An ``objective.fingerprint`` string, if present, is stored in the checkpoints, and
+    object, and one with a part that cannot be hashed per call. An ``objective.fingerprint``
+    string, if present, is stored in the checkpoints, and
     ``resume`` refuses a checkpoint of another problem. An objective whose
     ``splits_over_devices`` is true (the robust one, with several devices) starts from gains
     placed on every device (:func:`~dajax.jobs.replicated`), so its step compiles once.
