@@ -12,6 +12,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._linalg import mm, mv
+from ._trig import cos, sin, sincos
 from .kinematics import end_pose, pose_jacobian, pose_jdot_qdot
 from .system import Arm, DualArm
 
@@ -30,9 +31,10 @@ def _angle_differences(theta: jax.Array) -> tuple[jax.Array, jax.Array]:
     sign = np.zeros((n, n))
     sign[i, j], sign[j, i] = 1.0, -1.0
     d = theta[i] - theta[j]
-    cos = jnp.concatenate([jnp.ones((1,), theta.dtype), jnp.cos(d)])[pick]
-    sin = jnp.concatenate([jnp.zeros((1,), theta.dtype), jnp.sin(d)])[pick] * sign
-    return cos, sin
+    sin_d, cos_d = sincos(d)
+    cos_full = jnp.concatenate([jnp.ones((1,), theta.dtype), cos_d])[pick]
+    sin_full = jnp.concatenate([jnp.zeros((1,), theta.dtype), sin_d])[pick] * sign
+    return cos_full, sin_full
 
 
 @_angle_differences.defjvp
@@ -40,9 +42,9 @@ def _angle_differences_jvp(primals, tangents):
     """The derivative written on the full (n, n) differences: the pairs' indexing stays in
     the primal, so reverse mode transposes products and broadcasts, never a scatter."""
     (theta,), (theta_dot,) = primals, tangents
-    cos, sin = _angle_differences(theta)
+    cos_d, sin_d = _angle_differences(theta)
     rate = theta_dot[:, None] - theta_dot[None, :]
-    return (cos, sin), (-sin * rate, cos * rate)
+    return (cos_d, sin_d), (-sin_d * rate, cos_d * rate)
 
 
 def _levers(lengths: jax.Array) -> jax.Array:
@@ -60,10 +62,10 @@ def _chain_terms(A, masses, inertias, theta, thetad, gravity):
     ``inertias[j]`` (of every body that turns with it). Shapes: (n, n), (n,), (n,).
     """
     B = mm(A.T, masses[:, None] * A)
-    cos, sin = _angle_differences(theta)
-    M = B * cos + jnp.diag(inertias)
-    c = mv(B * sin, thetad**2)
-    g = gravity * jnp.cos(theta) * mv(A.T, masses)
+    cos_d, sin_d = _angle_differences(theta)
+    M = B * cos_d + jnp.diag(inertias)
+    c = mv(B * sin_d, thetad**2)
+    g = gravity * cos(theta) * mv(A.T, masses)
     return M, c, g
 
 
@@ -126,7 +128,7 @@ def object_pose(system: DualArm, q_b: jax.Array) -> jax.Array:
 
 def wrap_angle(a: jax.Array) -> jax.Array:
     """Wrap an angle into (-pi, pi]."""
-    return jnp.arctan2(jnp.sin(a), jnp.cos(a))
+    return jnp.arctan2(sin(a), cos(a))
 
 
 def contact_offset(system: DualArm, q_a: jax.Array, q_b: jax.Array) -> jax.Array:
@@ -156,7 +158,7 @@ def total_energy(system: DualArm, q_a, qd_a, q_b, qd_b) -> jax.Array:
 
 def _mass_heights(arm: Arm, q: jax.Array) -> jax.Array:
     """Sum of m_i * y_i over the arm's link centres [kg m]."""
-    rise = arm.lengths * jnp.sin(jnp.cumsum(q))
+    rise = arm.lengths * sin(jnp.cumsum(q))
     y_centre = arm.base[1] + jnp.cumsum(rise) - 0.5 * rise
     return arm.masses @ y_centre
 

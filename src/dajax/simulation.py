@@ -38,6 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._linalg import mv, solve3
+from ._trig import cos, sin
 from ._validate import is_concrete
 from .controllers import (
     Measurement,
@@ -95,7 +96,7 @@ class Trajectory(NamedTuple):
 def _leader_end_pose(system: DualArm, x_obj: jax.Array) -> jax.Array:
     """The leader's end pose that puts the payload's centre at ``x_obj``."""
     phi = x_obj[2]
-    offset = 0.5 * system.payload.length * jnp.stack([jnp.cos(phi), jnp.sin(phi)])
+    offset = 0.5 * system.payload.length * jnp.stack([cos(phi), sin(phi)])
     return jnp.concatenate([x_obj[:2] - offset, x_obj[2:]])
 
 
@@ -137,7 +138,7 @@ def _start(system: DualArm, model: DualArm, scenario: Scenario) -> _Start:
     pose_rf = _leader_end_pose(model, scenario.x_end)
     qrf, r3 = inverse_kinematics(ml.lengths, ml.base, pose_rf)
     reach = jnp.stack([r0, r1, r2, r3])
-    ok = jnp.all(reach <= 1.0 + REACH_TOLERANCE) & (jnp.abs(jnp.sin(q_a0[1])) >= SINGULAR_SIN_Q2)
+    ok = jnp.all(reach <= 1.0 + REACH_TOLERANCE) & (jnp.abs(sin(q_a0[1])) >= SINGULAR_SIN_Q2)
     zero = jnp.zeros_like(q_a0)
     x0 = jnp.concatenate([q_a0, zero, q_b0, zero])
     return _Start(x0, qr0, qrf, jnp.stack([pose_b0, pose_a0, pose_r0, pose_rf]), reach, ok)
