@@ -3,10 +3,12 @@
 Measures, in one run, float64, on the paper's force_position field:
 
 * the cost of one elementwise XLA operation per element at batch sizes 1, 12, 96 and 1024
-  (cosine, multiply-add, divide), each in a loop of its own;
+  (XLA's cosine, dajax's ``sincos`` polynomial, multiply-add, divide), each in a loop of its
+  own;
 * what one evaluation of the closed-loop vector field is made of, from its compiled program:
-  FLOPs (XLA's cost analysis), trigonometric elements, kernels (fusions and other
-  top-level instructions of the loop body);
+  FLOPs (XLA's cost analysis), elements of XLA's own sine and cosine (scalar library calls;
+  none since dajax._trig), kernels (fusions and other top-level instructions of the loop
+  body);
 * the tuner's objective (a 1 s move) unbatched and ``jax.vmap``-ed over 12, 64 and 256 gain
   sets: time per gain set and field evaluation (four per RK4 step);
 * the same objective at the small batches a tuner uses, 1 to 12 (a forward-mode Jacobian over
@@ -36,6 +38,7 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 
 import dajax  # noqa: E402
+from dajax._trig import sincos  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _timing import median_time  # noqa: E402
@@ -49,6 +52,7 @@ def elementwise_rates(sizes=(1, 12, 96, 1024)) -> dict:
     """ns per element of one op inside a loop, by op and size."""
     ops = {
         "cos": lambda y: jnp.cos(y) * 0.5 + 0.5,
+        "sincos": lambda y: sincos(y)[1] * 0.5 + 0.5,
         "mul_add": lambda y: y * 0.999999 + 1e-9,
         "divide": lambda y: 1.0 / (y + 1.0) + 0.5,
     }
@@ -71,7 +75,7 @@ def _problem():
 
 
 def field_anatomy() -> dict:
-    """FLOPs, trigonometric elements and kernels of one field evaluation."""
+    """FLOPs, elements of XLA's sine and cosine, and kernels of one field evaluation."""
     system, scenario, gains, scheme, x0 = _problem()
     field = dajax.closed_loop_field(system, gains, scenario, scheme)
     compiled = jax.jit(field).lower(0.1, x0).compile()
@@ -125,7 +129,7 @@ def main() -> None:
         print(f"  {name:<8}" + "".join(f"  n={n}: {v:6.2f}" for n, v in by_size.items()))
     print(
         f"one field evaluation: {anatomy['flops']:.0f} FLOPs (XLA), "
-        f"{anatomy['trig_elements']} sine/cosine elements, {anatomy['kernels']} kernels"
+        f"{anatomy['trig_elements']} elements of XLA's sine/cosine, {anatomy['kernels']} kernels"
     )
     print("objective rollouts (1 s move), ns per gain set per field evaluation:")
     print("  " + "  ".join(f"batch {b}: {v:7.0f}" for b, v in loops.items()))
