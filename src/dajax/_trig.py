@@ -64,7 +64,10 @@ def _horner(z: jax.Array, coefficients) -> jax.Array:
     return acc
 
 
+@jax.jit
 def _sincos64(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    # (jitted: traced once per shape, and lowered once per program, however often the field
+    # calls it, which keeps the tracing and compile time of a rollout's programs down)
     k = jnp.round(x * _TWO_OVER_PI)
     reducible = jnp.abs(x) <= LIMIT
     r = (((x - k * _PIO2[0]) - k * _PIO2[1]) - k * _PIO2[2]) - k * _PIO2[3]

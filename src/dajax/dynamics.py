@@ -128,7 +128,8 @@ def object_pose(system: DualArm, q_b: jax.Array) -> jax.Array:
 
 def wrap_angle(a: jax.Array) -> jax.Array:
     """Wrap an angle into (-pi, pi]."""
-    return jnp.arctan2(sin(a), cos(a))
+    sin_a, cos_a = sincos(a)
+    return jnp.arctan2(sin_a, cos_a)
 
 
 def contact_offset(system: DualArm, q_a: jax.Array, q_b: jax.Array) -> jax.Array:

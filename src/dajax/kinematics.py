@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from ._linalg import vdot
-from ._trig import cos, sin
+from ._trig import sincos
 
 #: |cos q2| may exceed 1 by this much (rounding) before a pose counts as unreachable.
 REACH_TOLERANCE = 1e-12
@@ -19,7 +19,8 @@ REACH_TOLERANCE = 1e-12
 def end_pose(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Array:
     """Pose of the chain's end point, (px [m], py [m], phi [rad]), shape (3,)."""
     theta = jnp.cumsum(q)
-    p = base + jnp.stack([vdot(lengths, cos(theta)), vdot(lengths, sin(theta))])
+    sin, cos = sincos(theta)
+    p = base + jnp.stack([vdot(lengths, cos), vdot(lengths, sin)])
     return jnp.concatenate([p, theta[-1:]])
 
 
@@ -27,27 +28,27 @@ def joint_positions(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Ar
     """Positions [m] of the chain's base, of each joint after it and of its end point, in
     order along the chain, shape (n + 1, 2): for a 3R arm the base (joint 1), joints 2
     and 3, and the tip. The last row is the position part of :func:`end_pose`."""
-    theta = jnp.cumsum(q)
-    links = lengths[:, None] * jnp.stack([cos(theta), sin(theta)], axis=1)
+    sin, cos = sincos(jnp.cumsum(q))
+    links = lengths[:, None] * jnp.stack([cos, sin], axis=1)
     return base + jnp.concatenate([jnp.zeros_like(links[:1]), jnp.cumsum(links, axis=0)])
 
 
 def pose_jacobian(lengths: jax.Array, q: jax.Array) -> jax.Array:
     """d(end pose)/dq, shape (3, n); column k sums the links from k outwards."""
-    theta = jnp.cumsum(q)
-    tail_x = jnp.cumsum((lengths * cos(theta))[::-1])[::-1]
-    tail_y = jnp.cumsum((lengths * sin(theta))[::-1])[::-1]
+    sin, cos = sincos(jnp.cumsum(q))
+    tail_x = jnp.cumsum((lengths * cos)[::-1])[::-1]
+    tail_y = jnp.cumsum((lengths * sin)[::-1])[::-1]
     return jnp.stack([-tail_y, tail_x, jnp.ones_like(q)])
 
 
 def pose_jdot_qdot(lengths: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
     """The velocity-product term ``J'(q, qd) qd`` of the end pose, shape (3,)."""
-    theta, thetad = jnp.cumsum(q), jnp.cumsum(qd)
-    centripetal = lengths * thetad**2
+    sin, cos = sincos(jnp.cumsum(q))
+    centripetal = lengths * jnp.cumsum(qd) ** 2
     return jnp.stack(
         [
-            -vdot(centripetal, cos(theta)),
-            -vdot(centripetal, sin(theta)),
+            -vdot(centripetal, cos),
+            -vdot(centripetal, sin),
             jnp.zeros((), q.dtype),
         ]
     )
@@ -68,11 +69,13 @@ def inverse_kinematics(lengths: jax.Array, base: jax.Array, pose: jax.Array):
     """
     l1, l2, l3 = lengths[0], lengths[1], lengths[2]
     phi = pose[2]
-    wrist = pose[:2] - l3 * jnp.stack([cos(phi), sin(phi)]) - base
+    sin_phi, cos_phi = sincos(phi)
+    wrist = pose[:2] - l3 * jnp.stack([cos_phi, sin_phi]) - base
     r2 = wrist @ wrist
     c2 = (r2 - l1**2 - l2**2) / (2.0 * l1 * l2)
     q2 = elbow_up_sign(wrist) * jnp.arccos(jnp.clip(c2, -1.0, 1.0))
-    q1 = jnp.arctan2(wrist[1], wrist[0]) - jnp.arctan2(l2 * sin(q2), l1 + l2 * cos(q2))
+    sin_q2, cos_q2 = sincos(q2)
+    q1 = jnp.arctan2(wrist[1], wrist[0]) - jnp.arctan2(l2 * sin_q2, l1 + l2 * cos_q2)
     return jnp.stack([q1, q2, phi - q1 - q2]), jnp.abs(c2)
 
 

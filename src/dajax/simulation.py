@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._linalg import mv, solve3
-from ._trig import cos, sin
+from ._trig import sin, sincos
 from ._validate import is_concrete
 from .controllers import (
     Measurement,
@@ -96,7 +96,8 @@ class Trajectory(NamedTuple):
 def _leader_end_pose(system: DualArm, x_obj: jax.Array) -> jax.Array:
     """The leader's end pose that puts the payload's centre at ``x_obj``."""
     phi = x_obj[2]
-    offset = 0.5 * system.payload.length * jnp.stack([cos(phi), sin(phi)])
+    sin_phi, cos_phi = sincos(phi)
+    offset = 0.5 * system.payload.length * jnp.stack([cos_phi, sin_phi])
     return jnp.concatenate([x_obj[:2] - offset, x_obj[2:]])
 
 
