@@ -58,6 +58,7 @@ _COS = (
 
 
 def _horner(z: jax.Array, coefficients) -> jax.Array:
+    """``c_0 + c_1 z + c_2 z^2 + ...`` of ``coefficients`` ``(c_0, c_1, ...)``, by Horner's rule."""
     acc = jnp.full_like(z, coefficients[-1])
     for c in coefficients[-2::-1]:
         acc = acc * z + c
