@@ -21,8 +21,9 @@ from .system import Arm, DualArm
 def _angle_differences(theta: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``cos`` and ``sin`` of ``theta_i - theta_j``, shape (n, n) each, from the n(n-1)/2
     distinct pairs only (the cosines are symmetric with a unit diagonal, the sines
-    antisymmetric with a zero one): a float64 sine or cosine costs 4-5 ns per element
-    against 0.1-0.4 ns for a multiply-add (benchmarks/batching.py)."""
+    antisymmetric with a zero one). Even with :func:`sincos` vectorised, this measured
+    faster than the sines of the full matrix: its forward-mode Jacobian took half the time
+    (README, "Performance")."""
     n = theta.shape[0]
     i, j = np.triu_indices(n, 1)
     # (entry (i, j) takes position pick[i, j] of [1, cos] and [0, sin], times sign[i, j])
