@@ -41,6 +41,7 @@ import dajax  # noqa: E402
 from dajax._trig import sincos  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _flops import compiled_flops  # noqa: E402
 from _timing import median_time  # noqa: E402
 
 LOOP = 20_000  # iterations of the elementwise loops
@@ -78,10 +79,7 @@ def field_anatomy() -> dict:
     """FLOPs, elements of XLA's sine and cosine, and kernels of one field evaluation."""
     system, scenario, gains, scheme, x0 = _problem()
     field = dajax.closed_loop_field(system, gains, scenario, scheme)
-    compiled = jax.jit(field).lower(0.1, x0).compile()
-    text = compiled.as_text()
-    analysis = compiled.cost_analysis()
-    analysis = analysis[0] if isinstance(analysis, list) else analysis
+    text = jax.jit(field).lower(0.1, x0).compile().as_text()
     trig = 0
     for m in re.finditer(r"= f64\[([\d,]*)\][^ ]* (?:sine|cosine)\(", text):
         size = 1
@@ -94,7 +92,7 @@ def field_anatomy() -> dict:
         for line in entry.splitlines()[1:]
         if "=" in line and not re.search(r" (parameter|constant|tuple|get-tuple-element)\(", line)
     )
-    return {"flops": float(analysis.get("flops", 0.0)), "trig_elements": trig, "kernels": kernels}
+    return {"flops": compiled_flops(field, 0.1, x0), "trig_elements": trig, "kernels": kernels}
 
 
 def rollout_times(batches=(1, 12, 64, 256), horizon: float = 1.0) -> dict:

@@ -8,7 +8,9 @@ forward objective (the running cost, no trajectory stored), timed interleaved af
 (15 rounds, each calling every function once; the median of the per-round ratios, with
 their quartiles, so that the machine's drift during the run does not bias them):
 ``value_and_grad``, ``jax.vmap`` of 12 forwards, ``jax.jacfwd`` over the 12
-log-gains of the cost and of the residuals (what ``tune(optimizer="lm")`` takes). Then a
+log-gains of the cost and of the residuals (what ``tune(optimizer="lm")`` takes). Then
+where their time goes (XLA's FLOPs per field evaluation and the FLOP rates the times imply,
+against the rate each target needs, and a matmul's for scale). Then a
 sweep of 1024 sets accumulating (default) against stacking (``cost=`` of the trajectory),
 and the compiled programs' memory (XLA's analysis: temporaries plus output) against the
 horizon, for the reduced and the stacked rollout.
@@ -40,12 +42,13 @@ from jax.flatten_util import ravel_pytree  # noqa: E402
 import dajax  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _flops import compiled_flops, matmul_gflops  # noqa: E402
 from _timing import interleaved_ratios  # noqa: E402
 
 SCHEME = "force_position"
 
 
-def derivative_ratios(system, scenario, gains) -> dict:
+def derivative_ratios(system, scenario, gains) -> tuple[dict, dict]:
     objective = dajax.objective(system, scenario, SCHEME)
     x, unravel = ravel_pytree(jax.tree.map(jnp.log, gains))
 
@@ -71,7 +74,59 @@ def derivative_ratios(system, scenario, gains) -> dict:
         if name != "forward":
             rows[f"{name} / forward"] = ratio
             rows[f"{name} / forward, quartiles"] = f"{low:.3g}-{high:.3g}"
+    # each one's time as its ratio times the forward's, so that the profile's rates agree
+    # with the ratios (the median of the per-round ratios, not the ratio of the medians)
+    forward = measured["forward"][0]
+    return rows, {name: forward * m[1] for name, m in measured.items()}
+
+
+#: issue 16's targets for the ratios to one forward
+TARGETS = {"value_and_grad": 2.5, "vmap of 12 forwards": 2, "jacfwd of the cost (12)": 3}
+
+
+def field_profile(system, scenario, gains, seconds: dict) -> dict:
+    """Where the time of each derivative goes, per closed-loop field evaluation (4 per RK4
+    step, 4 n_steps per rollout): XLA's FLOP count of what the program does per evaluation,
+    as a multiple of the forward's; the FLOP rate [GFLOP/s] that its measured time
+    (``seconds``, from :func:`derivative_ratios`) implies, all of it charged to the field;
+    and the rate at which it would meet its target ratio. ``value_and_grad`` per evaluation
+    is the stage run forward and, in the backward pass, its ``vjp`` under the per-stage
+    checkpoint (the field recomputed, then transposed); ``jacfwd``'s is the field's ``jvp``
+    along 12 state directions, which stand in for the 12 gains' tangents."""
+    field = dajax.closed_loop_field(system, gains, scenario, SCHEME)
+    x = dajax.initial_state(system, scenario).x
+
+    def f(y):
+        return field(0.5, y)
+
+    def backward(y):
+        return jax.vjp(jax.checkpoint(f), y)[1](jnp.ones_like(y))[0]
+
+    forward = compiled_flops(f, x)
+    counts = {
+        "forward": forward,
+        "value_and_grad": forward + compiled_flops(backward, x),
+        "vmap of 12 forwards": compiled_flops(jax.vmap(f), x + 1e-3 * jnp.arange(12.0)[:, None]),
+        "jacfwd of the cost (12)": compiled_flops(jax.jacfwd(f), x),
+    }
+    evaluations = 4 * scenario.n_steps
+    rows = {"field evaluation, forward [FLOPs]": forward}
+    for name, count in counts.items():
+        rate = count * evaluations / seconds[name] / 1e9
+        if name == "forward":
+            rows["forward [GFLOP/s]"] = rate
+            continue
+        needed = count * evaluations / (TARGETS[name] * seconds["forward"]) / 1e9
+        rows[f"{name}: FLOPs / forward's"] = count / forward
+        rows[f"{name} [GFLOP/s]"] = rate
+        rows[f"{name}: GFLOP/s for <= {TARGETS[name]:g}"] = needed
     return rows
+
+
+def matmul_rate() -> dict:
+    """A float64 512 x 512 matmul's GFLOP/s here (XLA's matrix library, free to use every
+    core): what this CPU's vector units reach on dense arithmetic, for scale."""
+    return {"float64 512x512 matmul [GFLOP/s]": matmul_gflops(512, 7)}
 
 
 def sweep_rates(system, scenario, n: int = 1024) -> dict:
@@ -121,7 +176,9 @@ def memory_against_horizon(system, gains) -> dict:
 def main() -> None:
     system, scenario = dajax.paper_system(SCHEME), dajax.paper_scenario()
     gains = dajax.paper_gains("critical", SCHEME)
-    rows = derivative_ratios(system, scenario, gains)
+    rows, seconds = derivative_ratios(system, scenario, gains)
+    rows |= field_profile(system, scenario, gains, seconds)
+    rows |= matmul_rate()
     rows |= sweep_rates(system, scenario)
     rows |= memory_against_horizon(system, gains)
     loops = "XLA's default loops" if PLAIN_LOOPS else "ONE_FUNCTION_LOOPS"

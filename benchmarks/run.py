@@ -43,7 +43,6 @@ import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
-import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import dajax  # noqa: E402
@@ -52,6 +51,7 @@ from dajax.runs import versions, write_json  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import mujoco_bench  # noqa: E402
+from _flops import compiled_flops, matmul_gflops  # noqa: E402
 from _timing import first_call, interleaved_ratios, median_time  # noqa: E402
 
 SCHEME_FOR_BATCH = "force_position"
@@ -180,16 +180,7 @@ def flops_per_step() -> float:
     gains = dajax.paper_gains("critical")
     start = dajax.initial_state(system, scenario)
     field = dajax.closed_loop_field(system, gains, scenario, SCHEME_FOR_BATCH)
-    analysis = jax.jit(lambda x: field(0.5, x)).lower(start.x).compile().cost_analysis()
-    analysis = analysis[0] if isinstance(analysis, list) else analysis
-    return 4 * float(analysis["flops"]) + 4 * 2 * 12
-
-
-def matmul_gflops(n: int, repeats: int) -> float:
-    """Measured float64 GFLOP/s of an n x n matmul on the default device."""
-    a = jax.random.normal(jax.random.key(0), (n, n), jnp.float64)
-    mm = jax.jit(lambda a: a @ a)
-    return 2 * n**3 / median_time(lambda: mm(a), repeats) / 1e9
+    return 4 * compiled_flops(lambda x: field(0.5, x), start.x) + 4 * 2 * 12
 
 
 def main(argv=None) -> int:
