@@ -62,8 +62,13 @@ def test_energy_check_detects_a_wrong_sign(monkeypatch):
     system = dajax.paper_system()
     x0 = dajax.initial_state(system, dajax.paper_scenario()).x
     good = _energy_drift(system, x0)
-    real = ro.contact_jacobian
-    monkeypatch.setattr(ro, "contact_jacobian", lambda s, q: -real(s, q))
+    real = ro.state_terms
+
+    def flipped(*args):
+        terms = real(*args)
+        return terms._replace(J_c=-terms.J_c)  # the contact force on the leader, reversed
+
+    monkeypatch.setattr(ro, "state_terms", flipped)
     # A step count no other test uses (a static argument): traced afresh with the flipped sign.
     bad = _energy_drift(system, x0, n_steps=2999)
     assert good <= 1e-6 < bad

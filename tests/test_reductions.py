@@ -37,13 +37,18 @@ def test_reductions_of_a_diverging_rollout_equal_its_trajectory():
     rows = kept.value
     np.testing.assert_array_equal(rows.k, np.arange(0, scenario.n_steps + 1, 7))
     np.testing.assert_array_equal(rows.lost, rows.k >= int(tr.diverged_step))
+    # Equal to issue 16's 1e-12, relative to each field's size: the rows and the stacked
+    # trajectory come from two programs that XLA compiles apart, and it may fuse the same
+    # arithmetic differently in each, which moves the last bits (a row's object_pose against
+    # the stacked rows'; and, since the plant and the controllers share their terms, the
+    # last steps before 0.353 s, where this loop blows up and amplifies them: seen 1.2e-15
+    # in qd_a).
     for field in dajax.Trajectory._fields[:-2]:
         expected = np.asarray(getattr(tr, field))[::7]
-        if field in ("x_obj", "x_obj_ref"):  # (a row's object_pose against the stacked rows':
-            scale = np.max(np.abs(expected))  # rounding, relative to the field's size)
-            np.testing.assert_allclose(getattr(rows, field), expected, rtol=0, atol=1e-15 * scale)
-        else:
-            np.testing.assert_array_equal(getattr(rows, field), expected, err_msg=field)
+        scale = max(1.0, float(np.max(np.abs(expected))))
+        np.testing.assert_allclose(
+            getattr(rows, field), expected, rtol=0, atol=1e-12 * scale, err_msg=field
+        )
 
 
 def test_forward_memory_of_a_reduced_rollout_does_not_grow_with_the_horizon():

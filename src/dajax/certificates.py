@@ -40,8 +40,8 @@ from .kinematics import inverse_kinematics
 from .scenario import Scenario
 from .simulation import (
     _closed_loop,
-    _contact,
     _controller,
+    _plant_terms,
     _rk4_step,
     _split,
     _start,
@@ -164,8 +164,7 @@ def _certify(system, gains, scenario, model, scheme, n_poses: int):
             return poles, jnp.max(poles.real), poles, x, residual
 
         def sampled(x):
-            q_a, _, q_b, _ = state = _split(x)
-            tau_a, tau_b = control(0.0, state, _contact(system, q_a, q_b))[:2]
+            tau_a, tau_b = control(0.0, _split(x), _plant_terms(system, x))[:2]
             plant = held_torque_field(system, tau_a, tau_b)
 
             def step(y, k):

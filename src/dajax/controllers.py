@@ -13,15 +13,8 @@ import jax
 import jax.numpy as jnp
 
 from ._linalg import mv, solve3
-from .dynamics import (
-    contact_jacobian,
-    contact_jdot_qdot,
-    contact_offset,
-    follower_dynamics,
-    leader_dynamics,
-)
+from .dynamics import StateTerms, state_terms
 from .gains import Gains
-from .kinematics import pose_jacobian, pose_jdot_qdot
 from .system import DualArm
 
 
@@ -64,83 +57,78 @@ def leader_command(gains: Gains, ref: Reference, q_b, qd_b) -> jax.Array:
     return ref.qdd - gains.K_db * (qd_b - ref.qd) - gains.K_pb * (q_b - ref.q)
 
 
-def leader_torque(model: DualArm, v: jax.Array, ref: Reference, q_b, qd_b):
+def leader_torque(terms: StateTerms, v: jax.Array, ref: Reference):
     """Computed torque ``tau_b = H*_hat v + b*_hat`` [N m], (3,), and its feedback part
-    ``H*_hat (v - q''_r)``: what the PD adds to the reference's feedforward."""
-    H, bias = leader_dynamics(model, q_b, qd_b)
-    return mv(H, v) + bias, mv(H, v - ref.qdd)
+    ``H*_hat (v - q''_r)``: what the PD adds to the reference's feedforward. ``terms``: the
+    model's :class:`~dajax.dynamics.StateTerms` at the measurement."""
+    return mv(terms.H_b, v) + terms.b_b, mv(terms.H_b, v - ref.qdd)
 
 
-def _follower_model(model: DualArm, m: Measurement):
-    """The follower's model terms at the measurement: ``H_a``, ``b_a``, ``J_a``,
-    ``J_a' q_a'`` and the contact Jacobian ``J_c`` of the leader."""
-    H_a, b_a = follower_dynamics(model, m.q_a, m.qd_a)
-    J_a = pose_jacobian(model.follower.lengths, m.q_a)
-    Jd_a = pose_jdot_qdot(model.follower.lengths, m.q_a, m.qd_a)
-    return H_a, b_a, J_a, Jd_a, contact_jacobian(model, m.q_b)
+def measured_terms(model: DualArm, m: Measurement) -> StateTerms:
+    """The model's :class:`~dajax.dynamics.StateTerms` at the measured joint states."""
+    return state_terms(model, m.q_a, m.qd_a, m.q_b, m.qd_b)
 
 
-def _contact_acceleration(model: DualArm, m: Measurement, J_c, w, v):
+def _contact_acceleration(terms: StateTerms, w, v):
     """Predicted contact acceleration ``x''_c*`` [m/s^2, rad/s^2] (3,) from the leader's
     predicted acceleration under wrench ``w``, plus the commanded ``v`` unless None."""
-    H_b, _ = leader_dynamics(model, m.q_b, m.qd_b)
-    a_b = solve3(H_b, mv(J_c.T, w)) + (0.0 if v is None else v)
-    return mv(J_c, a_b) + contact_jdot_qdot(model, m.q_b, m.qd_b)
+    a_b = solve3(terms.H_b, mv(terms.J_c.T, w)) + (0.0 if v is None else v)
+    return mv(terms.J_c, a_b) + terms.Jd_c
 
 
-def _force_torque(model, gains, w_d, v, m, with_command: bool):
+def _force_torque(model, gains, w_d, v, m, terms, with_command: bool):
     """The force schemes' torque and feedback part; ``with_command`` adds the leader's
     commanded acceleration ``v`` to the predicted contact acceleration."""
-    H_a, b_a, J_a, Jd_a, J_c = _follower_model(model, m)
-    xdd_c = _contact_acceleration(model, m, J_c, m.w, v if with_command else None)
+    t = measured_terms(model, m) if terms is None else terms
+    xdd_c = _contact_acceleration(t, m.w, v if with_command else None)
     feedback = -(gains.K_df * m.w_rate + gains.K_pf * (m.w - w_d)) / model.K_pp
-    tau = mv(H_a, solve3(J_a, xdd_c + feedback - Jd_a)) + b_a + mv(J_a.T, m.w)
-    return tau, mv(H_a, solve3(J_a, feedback))
+    tau = mv(t.H_a, solve3(t.J_a, xdd_c + feedback - t.Jd_a)) + t.b_a + mv(t.J_a.T, m.w)
+    return tau, mv(t.H_a, solve3(t.J_a, feedback))
 
 
-def force_position(model, gains, w_d, v, m):
+def force_position(model, gains, w_d, v, m, terms=None):
     """Force/position (eq. 18): the force PD on the sensor's wrench, the leader's motion
     predicted from the wrench alone (the paper's coupling)."""
-    return _force_torque(model, gains, w_d, v, m, with_command=False)
+    return _force_torque(model, gains, w_d, v, m, terms, with_command=False)
 
 
-def force_position_decoupled(model, gains, w_d, v, m):
+def force_position_decoupled(model, gains, w_d, v, m, terms=None):
     """Force/position with the leader's commanded acceleration ``v`` in the prediction, which
     removes the coupling."""
-    return _force_torque(model, gains, w_d, v, m, with_command=True)
+    return _force_torque(model, gains, w_d, v, m, terms, with_command=True)
 
 
-def _position_command(model: DualArm, gains: Gains, w_d, m: Measurement, J_a, J_c):
+def _position_command(model: DualArm, gains: Gains, w_d, m: Measurement, t: StateTerms):
     """The position schemes' task acceleration ``P*`` (3,) (eq. 20) from the contact offset."""
-    dx = contact_offset(model, m.q_a, m.q_b)
-    dxd = mv(J_a, m.qd_a) - mv(J_c, m.qd_b)
-    return -gains.K_pf * (model.K_pp * dx - w_d) - gains.K_df * model.K_pp * dxd, dx
+    dxd = mv(t.J_a, m.qd_a) - mv(t.J_c, m.qd_b)
+    return -gains.K_pf * (model.K_pp * t.dx - w_d) - gains.K_df * model.K_pp * dxd
 
 
-def position_position(model, gains, w_d, v, m):
+def position_position(model, gains, w_d, v, m, terms=None):
     """Position/position: ``tau_a = H_a J_a^-1 P* + b_a`` (the paper's eq. 21)."""
-    H_a, b_a, J_a, _, J_c = _follower_model(model, m)
-    P, _ = _position_command(model, gains, w_d, m, J_a, J_c)
-    fb = mv(H_a, solve3(J_a, P))
-    return fb + b_a, fb
+    t = measured_terms(model, m) if terms is None else terms
+    fb = mv(t.H_a, solve3(t.J_a, _position_command(model, gains, w_d, m, t)))
+    return fb + t.b_a, fb
 
 
-def position_position_feedforward(model, gains, w_d, v, m):
+def position_position_feedforward(model, gains, w_d, v, m, terms=None):
     """Position/position with the force schemes' model feedforward, the wrench estimated as
     ``K_pp_hat dx``."""
-    H_a, b_a, J_a, Jd_a, J_c = _follower_model(model, m)
-    P, dx = _position_command(model, gains, w_d, m, J_a, J_c)
-    w_hat = model.K_pp * dx
-    xdd = _contact_acceleration(model, m, J_c, w_hat, v) + P
-    tau = mv(H_a, solve3(J_a, xdd - Jd_a)) + b_a + mv(J_a.T, w_hat)
-    return tau, mv(H_a, solve3(J_a, P))
+    t = measured_terms(model, m) if terms is None else terms
+    P = _position_command(model, gains, w_d, m, t)
+    w_hat = model.K_pp * t.dx
+    xdd = _contact_acceleration(t, w_hat, v) + P
+    tau = mv(t.H_a, solve3(t.J_a, xdd - t.Jd_a)) + t.b_a + mv(t.J_a.T, w_hat)
+    return tau, mv(t.H_a, solve3(t.J_a, P))
 
 
 #: Scheme name -> follower law. Every law has the signature
 #: ``law(model, gains, w_d, v, m) -> (tau_a, tau_fb_a)``: the model the controller believes in
 #: (a DualArm), the Gains, the desired wrench ``w_d`` (3,), the leader's commanded acceleration
 #: ``v`` (3,) [rad/s^2], and the :class:`Measurement`; it returns the follower's torque and its
-#: feedback part (what the gains add), (3,) each [N m].
+#: feedback part (what the gains add), (3,) each [N m]. These four also take ``terms=``, the
+#: model's :class:`~dajax.dynamics.StateTerms` at the measurement, which the simulator passes
+#: so that what the plant has computed is not computed again (:func:`takes_terms`).
 FOLLOWER_LAWS = {
     "force_position": force_position,
     "force_position_decoupled": force_position_decoupled,
@@ -176,3 +164,9 @@ def check_law(scheme):
             "class a frozen dataclass"
         ) from None
     return law
+
+
+def takes_terms(law) -> bool:
+    """Whether ``law`` is one of :data:`FOLLOWER_LAWS`, which accept ``terms=``; a user's law
+    keeps the five-argument signature and is called with it."""
+    return any(law is builtin for builtin in FOLLOWER_LAWS.values())

@@ -7,6 +7,8 @@ returns joint-space quantities: ``H q'' + bias = tau + (contact term)`` with
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -142,6 +144,47 @@ def contact_offset(system: DualArm, q_a: jax.Array, q_b: jax.Array) -> jax.Array
 def contact_wrench(system: DualArm, q_a: jax.Array, q_b: jax.Array) -> jax.Array:
     """Wrench that the follower applies to the payload, ``w = K_pp (x_a - x_c)`` (fx, fy, m)."""
     return system.K_pp * contact_offset(system, q_a, q_b)
+
+
+class StateTerms(NamedTuple):
+    """What the plant and the controllers read of a model at one state ``(q_a, qd_a, q_b,
+    qd_b)``: the follower's ``H_a`` (3, 3) [kg m^2] and ``b_a`` (3,) [N m]
+    (:func:`follower_dynamics`), its pose Jacobian ``J_a`` (3, 3) and ``Jd_a = J_a' q_a'``
+    (3,); the leader's with the payload, ``H_b`` and ``b_b`` (:func:`leader_dynamics`); the
+    contact Jacobian ``J_c`` (3, 3) and ``Jd_c = J_c' q_b'`` (3,); and the contact offset
+    ``dx = x_a - x_c`` (3,) [m, m, rad] (:func:`contact_offset`), whose ``K_pp dx`` is the
+    wrench."""
+
+    H_a: jax.Array
+    b_a: jax.Array
+    J_a: jax.Array
+    Jd_a: jax.Array
+    H_b: jax.Array
+    b_b: jax.Array
+    J_c: jax.Array
+    Jd_c: jax.Array
+    dx: jax.Array
+
+
+def state_terms(system: DualArm, q_a, qd_a, q_b, qd_b) -> StateTerms:
+    """:class:`StateTerms` of ``system`` at one state, (3,) each. Computing them once per
+    field evaluation, for the plant and the controllers alike, gives reverse mode one
+    chain to transpose where separate calls gave it one per caller (XLA merges the
+    duplicates of a forward pass, but not their transposes)."""
+    H_a, b_a = follower_dynamics(system, q_a, qd_a)
+    H_b, b_b = leader_dynamics(system, q_b, qd_b)
+    lengths = system.follower.lengths
+    return StateTerms(
+        H_a,
+        b_a,
+        pose_jacobian(lengths, q_a),
+        pose_jdot_qdot(lengths, q_a, qd_a),
+        H_b,
+        b_b,
+        contact_jacobian(system, q_b),
+        contact_jdot_qdot(system, q_b, qd_b),
+        contact_offset(system, q_a, q_b),
+    )
 
 
 def total_energy(system: DualArm, q_a, qd_a, q_b, qd_b) -> jax.Array:

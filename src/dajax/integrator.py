@@ -25,8 +25,8 @@ from .controllers import follower_law
 from .gains import Gains
 from .scenario import Scenario
 from .simulation import (
-    _contact,
     _controller,
+    _plant_terms,
     _split,
     _start,
     check_rollout_inputs,
@@ -95,8 +95,7 @@ def _pole_report(system, gains, scenario, model, scheme) -> PoleReport:
         control = _controller(
             system, model, gains, scenario, follower_law(scheme), start.qr0, start.qrf
         )
-        state = q_a, _, q_b, _ = _split(x0)
-        tau_a, tau_b = control(t0, state, _contact(system, q_a, q_b))[:2]
+        tau_a, tau_b = control(t0, _split(x0), _plant_terms(system, x0))[:2]
 
         plant = held_torque_field(system, tau_a, tau_b)
         integrated = jnp.linalg.eigvals(jax.jacfwd(lambda x: plant(t0, x)[0])(x0))

@@ -47,17 +47,18 @@ from .controllers import (
     leader_command,
     leader_reference,
     leader_torque,
+    measured_terms,
+    takes_terms,
 )
 from .dynamics import (
-    contact_jacobian,
+    StateTerms,
     contact_pose,
     contact_wrench,
-    follower_dynamics,
-    leader_dynamics,
     object_pose,
+    state_terms,
 )
 from .gains import Gains, check_gain_set
-from .kinematics import REACH_TOLERANCE, inverse_kinematics, pose_jacobian
+from .kinematics import REACH_TOLERANCE, inverse_kinematics
 from .scenario import NOISE_FIELDS, Scenario
 from .system import DualArm
 
@@ -198,25 +199,24 @@ def initial_state(
     return InitialState(start.x0, start.qr0, start.qrf)
 
 
-def _contact(system: DualArm, q_a: jax.Array, q_b: jax.Array):
-    """The plant's contact wrench (3,) and the Jacobians ``J_a``, ``J_c`` (3, 3)."""
-    return (
-        contact_wrench(system, q_a, q_b),
-        pose_jacobian(system.follower.lengths, q_a),
-        contact_jacobian(system, q_b),
-    )
+def _plant_terms(system: DualArm, x: jax.Array) -> StateTerms:
+    """The plant's :class:`~dajax.dynamics.StateTerms` at the state ``x`` (12,)."""
+    return state_terms(system, *_split(x))
 
 
-def _plant_rates(system: DualArm, x: jax.Array, tau_a, tau_b, contact) -> jax.Array:
+def _wrench(system: DualArm, terms: StateTerms) -> jax.Array:
+    """The contact wrench ``K_pp dx`` [N, N, N m] (3,) at the plant's ``terms``
+    (:func:`~dajax.dynamics.contact_wrench`)."""
+    return system.K_pp * terms.dx
+
+
+def _plant_rates(system: DualArm, x: jax.Array, tau_a, tau_b, terms: StateTerms) -> jax.Array:
     """Time derivative (12,) of the plant state ``x`` under torques ``tau_a``, ``tau_b``;
-    ``contact = _contact(system, q_a, q_b)`` at the same state."""
-    q_a, qd_a, q_b, qd_b = x[0:3], x[3:6], x[6:9], x[9:12]
-    w, J_a, J_c = contact
-    H_a, b_a = follower_dynamics(system, q_a, qd_a)
-    H_b, b_b = leader_dynamics(system, q_b, qd_b)
-    qdd_a = solve3(H_a, tau_a - mv(J_a.T, w) - b_a)
-    qdd_b = solve3(H_b, tau_b + mv(J_c.T, w) - b_b)
-    return jnp.concatenate([qd_a, qdd_a, qd_b, qdd_b])
+    ``terms = _plant_terms(system, x)``."""
+    w = _wrench(system, terms)
+    qdd_a = solve3(terms.H_a, tau_a - mv(terms.J_a.T, w) - terms.b_a)
+    qdd_b = solve3(terms.H_b, tau_b + mv(terms.J_c.T, w) - terms.b_b)
+    return jnp.concatenate([x[3:6], qdd_a, x[9:12], qdd_b])
 
 
 #: Knee of the actuator saturation, as a fraction of the limit: torques up to
@@ -274,28 +274,36 @@ def _split(x: jax.Array) -> tuple[jax.Array, ...]:
     return x[0:3], x[3:6], x[6:9], x[9:12]
 
 
-def _sense(system: DualArm, state, contact, noise) -> Measurement:
-    """What the controllers read at the plant state ``_split(x)``: the joint states and the
-    force sensor's wrench and rate, each plus its block of ``noise`` (18,) unless None."""
+def _sense(system: DualArm, state, terms: StateTerms, noise) -> Measurement:
+    """What the controllers read at the plant state ``_split(x)``, where the plant's terms
+    are ``terms``: the joint states and the force sensor's wrench and rate, each plus its
+    block of ``noise`` (18,) unless None."""
     q_a, qd_a, q_b, qd_b = state
-    w, J_a, J_c = contact
-    m = Measurement(q_a, qd_a, q_b, qd_b, w, system.K_pp * (mv(J_a, qd_a) - mv(J_c, qd_b)))
+    rate = mv(terms.J_a, qd_a) - mv(terms.J_c, qd_b)
+    m = Measurement(q_a, qd_a, q_b, qd_b, _wrench(system, terms), system.K_pp * rate)
     if noise is None:
         return m
     return Measurement(*(a + n for a, n in zip(m, jnp.split(noise, 6))))
 
 
 def _controller(system, model, gains, scenario, law, qr0, qrf):
-    """``control(t, state, contact, noise) -> (tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref)``: both
+    """``control(t, state, terms, noise) -> (tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref)``: both
     controllers (the follower's ``law``) on the measurement at ``(t, state = _split(x))``,
-    ``contact`` there, with the applied (saturated) torques."""
+    where the plant's terms are ``terms``, with the applied (saturated) torques. When the
+    controllers read the plant's own state with their model the plant (no noise, ``model is
+    system``), they reuse the plant's terms instead of computing them again."""
 
-    def control(t, state, contact, noise=None):
+    def control(t, state, terms, noise=None):
         ref = leader_reference(qr0, qrf, scenario.motion_time, t)
-        m = _sense(system, state, contact, noise)
+        m = _sense(system, state, terms, noise)
+        if noise is not None or model is not system:
+            terms = measured_terms(model, m)
         v = leader_command(gains, ref, m.q_b, m.qd_b)
-        tau_b, fb_b = leader_torque(model, v, ref, m.q_b, m.qd_b)
-        tau_a, fb_a = law(model, gains, scenario.w_d, v, m)
+        tau_b, fb_b = leader_torque(terms, v, ref)
+        if takes_terms(law):
+            tau_a, fb_a = law(model, gains, scenario.w_d, v, m, terms=terms)
+        else:
+            tau_a, fb_a = law(model, gains, scenario.w_d, v, m)
         tau_a, tau_b = saturate(tau_a, system.tau_max_a), saturate(tau_b, system.tau_max_b)
         return tau_a, tau_b, fb_a, fb_b, ref.q
 
@@ -338,7 +346,7 @@ def passive_rollout(system: DualArm, x0: jax.Array, dt: float, n_steps: int) -> 
     zero = jnp.zeros(3, x0.dtype)
 
     def field(t, x):
-        return _plant_rates(system, x, zero, zero, _contact(system, x[0:3], x[6:9])), None
+        return _plant_rates(system, x, zero, zero, _plant_terms(system, x)), None
 
     def step(x, _):
         x_new, _ = _rk4_step(field, 0.0, x, dt)
@@ -465,11 +473,10 @@ def _closed_loop(system: DualArm, control):
     """``field(t, x, noise) -> (x', outputs)``: the plant with ``control`` inside."""
 
     def field(t, x, z=None):
-        state = q_a, _, q_b, _ = _split(x)
-        contact = _contact(system, q_a, q_b)
-        tau_a, tau_b, fb_a, fb_b, q_ref = control(t, state, contact, z)
-        xdot = _plant_rates(system, x, tau_a, tau_b, contact)
-        return xdot, (contact[0], tau_a, tau_b, fb_a, fb_b, q_ref)
+        terms = _plant_terms(system, x)
+        tau_a, tau_b, fb_a, fb_b, q_ref = control(t, _split(x), terms, z)
+        xdot = _plant_rates(system, x, tau_a, tau_b, terms)
+        return xdot, (_wrench(system, terms), tau_a, tau_b, fb_a, fb_b, q_ref)
 
     return field
 
@@ -511,8 +518,8 @@ def held_torque_field(system: DualArm, tau_a: jax.Array, tau_b: jax.Array):
     (3,) each, held (zero-order hold between digital control's samples); ``x`` (12,)."""
 
     def field(t, x):
-        contact = _contact(system, x[0:3], x[6:9])
-        return _plant_rates(system, x, tau_a, tau_b, contact), contact[0]
+        terms = _plant_terms(system, x)
+        return _plant_rates(system, x, tau_a, tau_b, terms), _wrench(system, terms)
 
     return field
 
@@ -526,8 +533,7 @@ def sampled_stepper(
 
     def sample(t, k, x):
         """The held outputs (tau_a, tau_b, tau_fb_a, tau_fb_b) of a sample at ``(t, x)``."""
-        state = q_a, _, q_b, _ = _split(x)
-        return control(t, state, _contact(system, q_a, q_b), noise(k))[:4]
+        return control(t, _split(x), _plant_terms(system, x), noise(k))[:4]
 
     def advance(t, k, x, held, discard):
         held = jax.lax.cond((k % period == 0) | discard, lambda: sample(t, k, x), lambda: held)
@@ -581,9 +587,9 @@ class _Loop(NamedTuple):
 
 def _loop(system, gains, scenario, model, scheme, key) -> _Loop:
     """The scan of a rollout, shared by :func:`rollout` and :func:`reduce_rollout`."""
-    # ``model=None`` is part of the cache key; the plant then doubles as the model, and
-    # XLA shares the dynamics that the controllers and the plant both evaluate. So is
-    # ``key=None``: no noise is drawn at all.
+    # ``model=None`` is part of the cache key; the plant then doubles as the model (the same
+    # object here, inside the trace), and without noise the controllers reuse the plant's
+    # terms at each stage (``_controller``). So is ``key=None``: no noise is drawn at all.
     model = system if model is None else model
     start = _start(system, model, scenario)
     dt, n, p = scenario.dt, scenario.n_steps, scenario.control_period_steps
