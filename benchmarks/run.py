@@ -311,7 +311,7 @@ def print_table(r: dict) -> None:
             f"{t['single_rollout_mujoco_over_dajax']:.2f}",
             ">= 1",
         ),
-        ("value_and_grad / forward (worst scheme)", f"{t['grad_to_forward_worst']:.2f}x", "<= 3x"),
+        ("value_and_grad / forward (worst scheme)", f"{t['grad_to_forward_worst']:.2f}x", "<= 2.5x"),
         (
             "first-call compile, rollout (worst scheme)",
             f"{t['compile_forward_worst_s']:.1f} s",
