@@ -64,9 +64,10 @@ def leader_torque(terms: StateTerms, v: jax.Array, ref: Reference):
     return mv(terms.H_b, v) + terms.b_b, mv(terms.H_b, v - ref.qdd)
 
 
-def measured_terms(model: DualArm, m: Measurement) -> StateTerms:
-    """The model's :class:`~dajax.dynamics.StateTerms` at the measured joint states."""
-    return state_terms(model, m.q_a, m.qd_a, m.q_b, m.qd_b)
+def measured_terms(model: DualArm, m: Measurement, terms: StateTerms | None = None) -> StateTerms:
+    """The model's :class:`~dajax.dynamics.StateTerms` at the measured joint states: ``terms``
+    when given (what the simulator already computed there), computed otherwise."""
+    return state_terms(model, m.q_a, m.qd_a, m.q_b, m.qd_b) if terms is None else terms
 
 
 def _contact_acceleration(terms: StateTerms, w, v):
@@ -79,7 +80,7 @@ def _contact_acceleration(terms: StateTerms, w, v):
 def _force_torque(model, gains, w_d, v, m, terms, with_command: bool):
     """The force schemes' torque and feedback part; ``with_command`` adds the leader's
     commanded acceleration ``v`` to the predicted contact acceleration."""
-    t = measured_terms(model, m) if terms is None else terms
+    t = measured_terms(model, m, terms)
     xdd_c = _contact_acceleration(t, m.w, v if with_command else None)
     feedback = -(gains.K_df * m.w_rate + gains.K_pf * (m.w - w_d)) / model.K_pp
     tau = mv(t.H_a, solve3(t.J_a, xdd_c + feedback - t.Jd_a)) + t.b_a + mv(t.J_a.T, m.w)
@@ -106,7 +107,7 @@ def _position_command(model: DualArm, gains: Gains, w_d, m: Measurement, t: Stat
 
 def position_position(model, gains, w_d, v, m, terms=None):
     """Position/position: ``tau_a = H_a J_a^-1 P* + b_a`` (the paper's eq. 21)."""
-    t = measured_terms(model, m) if terms is None else terms
+    t = measured_terms(model, m, terms)
     fb = mv(t.H_a, solve3(t.J_a, _position_command(model, gains, w_d, m, t)))
     return fb + t.b_a, fb
 
@@ -114,7 +115,7 @@ def position_position(model, gains, w_d, v, m, terms=None):
 def position_position_feedforward(model, gains, w_d, v, m, terms=None):
     """Position/position with the force schemes' model feedforward, the wrench estimated as
     ``K_pp_hat dx``."""
-    t = measured_terms(model, m) if terms is None else terms
+    t = measured_terms(model, m, terms)
     P = _position_command(model, gains, w_d, m, t)
     w_hat = model.K_pp * t.dx
     xdd = _contact_acceleration(t, w_hat, v) + P

@@ -25,7 +25,7 @@ def _angle_differences(theta: jax.Array) -> tuple[jax.Array, jax.Array]:
     distinct pairs only (the cosines are symmetric with a unit diagonal, the sines
     antisymmetric with a zero one). Even with :func:`sincos` vectorised, this measured
     faster than the sines of the full matrix: its forward-mode Jacobian took half the time
-    (README, "Performance")."""
+    (docs/performance.md)."""
     n = theta.shape[0]
     i, j = np.triu_indices(n, 1)
     # (entry (i, j) takes position pick[i, j] of [1, cos] and [0, sin], times sign[i, j])
