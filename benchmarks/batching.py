@@ -7,7 +7,7 @@ Measures, in one run, float64, on the paper's force_position field:
   own;
 * what one evaluation of the closed-loop vector field is made of, from its compiled program:
   FLOPs (XLA's cost analysis), elements of XLA's own sine and cosine (scalar library calls;
-  none since dajax._trig), kernels (fusions and other top-level instructions of the loop
+  none since dajax.core._trig), kernels (fusions and other top-level instructions of the loop
   body);
 * the tuner's objective (a 1 s move) unbatched and ``jax.vmap``-ed over 12, 64 and 256 gain
   sets: time per gain set and field evaluation (four per RK4 step);
@@ -38,7 +38,7 @@ import jax.numpy as jnp
 jax.config.update("jax_enable_x64", True)
 
 import dajax  # noqa: E402
-from dajax._trig import sincos  # noqa: E402
+from dajax.core._trig import sincos  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _flops import compiled_flops  # noqa: E402

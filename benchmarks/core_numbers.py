@@ -18,10 +18,12 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import dajax  # noqa: E402
-from dajax import reference  # noqa: E402
-from dajax.simulation import passive_rollout  # noqa: E402
+from dajax.simulation.rollouts import passive_rollout  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+# the NumPy oracle lives with the tests, outside the installed package
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import numpy_reference as reference  # noqa: E402
 from _timing import median_time  # noqa: E402
 
 

@@ -1,7 +1,7 @@
 """Derivatives and reductions against one rollout, measured in one run (issue 16's rows).
 
     python benchmarks/derivatives.py                 # about 2 min on 2 cores
-    python benchmarks/derivatives.py --plain-loops   # without dajax.xla_flags.ONE_FUNCTION_LOOPS
+    python benchmarks/derivatives.py --plain-loops   # without dajax.core.xla_flags.ONE_FUNCTION_LOOPS
 
 The paper's 3 s case, ``force_position``, float64, critical preset. Ratios are to the jitted
 forward objective (the running cost, no trajectory stored), timed interleaved after warm-up
@@ -24,10 +24,10 @@ import time
 from functools import partial
 from pathlib import Path
 
-from dajax.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices  # noqa: E402
+from dajax.core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices  # noqa: E402
 
 # Before JAX starts: one XLA host device per core, so that the sweep's sharding uses every
-# core, and (unless --plain-loops) loops compiled into one function (dajax.xla_flags).
+# core, and (unless --plain-loops) loops compiled into one function (dajax.core.xla_flags).
 PLAIN_LOOPS = "--plain-loops" in sys.argv
 add_xla_flags(host_devices(os.cpu_count() or 1), *([] if PLAIN_LOOPS else [ONE_FUNCTION_LOOPS]))
 

@@ -40,7 +40,7 @@ def worker(batches, out: str) -> None:
     import numpy as np
 
     import dajax
-    from dajax.jobs import everywhere, spread
+    from dajax.core.jobs import everywhere, spread
 
     dajax.start_job()
     joined = time.perf_counter() - T0
@@ -95,7 +95,7 @@ def worker(batches, out: str) -> None:
 
 
 def job(n: int, devices: int, batches, out: str) -> dict:
-    from dajax.jobs import local_job_environment
+    from dajax.core.jobs import local_job_environment
 
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -19,7 +19,7 @@ import compare_tuners  # noqa: E402  (its problems and timing, and tune/_setup's
 import jax  # noqa: E402
 
 import dajax  # noqa: E402
-from dajax.runs import versions, write_json  # noqa: E402
+from dajax.core.storage import versions, write_json  # noqa: E402
 
 TOLERANCES = (0.0, 1e-4, 1e-3, 3e-3)
 

@@ -2,7 +2,7 @@
 
     python benchmarks/mujoco_bench.py      # about 2-3 min on 2 cores (3.4 M steps at batch 1024)
 
-The model is the MJCF that :func:`dajax.mjcf.dual_arm_mjcf` writes (two 3-link arms on hinges,
+The model is the MJCF that :func:`dajax.model.mjcf.dual_arm_mjcf` writes (two 3-link arms on hinges,
 payload welded to the leader's link 3, RK4, contacts off). It has no contact spring between the
 arms, so MuJoCo's open loop is *not* dajax's plant: it only gives a CPU reference for the cost of
 stepping the same two arms (two 3-dof trees, 4 RK4 stages per step) in compiled C.
@@ -30,7 +30,7 @@ import mujoco.rollout
 import numpy as np
 
 import dajax
-from dajax.mjcf import FOLLOWER_QPOS, LEADER_QPOS, dual_arm_mjcf
+from dajax.model.mjcf import FOLLOWER_QPOS, LEADER_QPOS, dual_arm_mjcf
 
 _STATE_SPEC = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
 _CTRL_SPEC = mujoco.mjtState.mjSTATE_CTRL.value

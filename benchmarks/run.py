@@ -25,10 +25,10 @@ from __future__ import annotations
 import os
 import sys
 
-from dajax.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices  # noqa: E402
+from dajax.core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices  # noqa: E402
 
 # Before JAX starts: one XLA host device per core, so that the sweep's sharding uses every
-# core, and (unless --plain-loops) loops compiled into one function (dajax.xla_flags).
+# core, and (unless --plain-loops) loops compiled into one function (dajax.core.xla_flags).
 PLAIN_LOOPS = "--plain-loops" in sys.argv
 add_xla_flags(host_devices(os.cpu_count() or 1), *([] if PLAIN_LOOPS else [ONE_FUNCTION_LOOPS]))
 
@@ -46,11 +46,13 @@ jax.config.update("jax_enable_x64", True)
 import numpy as np  # noqa: E402
 
 import dajax  # noqa: E402
-from dajax import reference  # noqa: E402
-from dajax.runs import versions, write_json  # noqa: E402
+from dajax.core.storage import versions, write_json  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+# the NumPy oracle lives with the tests, outside the installed package
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 import mujoco_bench  # noqa: E402
+import numpy_reference as reference  # noqa: E402
 from _flops import compiled_flops, matmul_gflops  # noqa: E402
 from _timing import first_call, interleaved_ratios, median_time  # noqa: E402
 
@@ -189,7 +191,7 @@ def main(argv=None) -> int:
     p.add_argument("--quick", action="store_true", help="small sizes, only to check that it runs")
     p.add_argument(
         "--plain-loops", action="store_true",
-        help="without dajax.xla_flags.ONE_FUNCTION_LOOPS (XLA's default: a task per kernel)",
+        help="without dajax.core.xla_flags.ONE_FUNCTION_LOOPS (XLA's default: a task per kernel)",
     )  # fmt: skip
     args = p.parse_args(argv)
     quick = args.quick

@@ -14,11 +14,11 @@ import textwrap
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy_reference as reference
 import pytest
 
 import dajax
-from dajax import reference
-from dajax.simulation import noise_draws, saturate
+from dajax.simulation.rollouts import noise_draws, saturate
 
 PARITY_ATOL = 1e-8  # as tests/test_parity.py, relative to max(1, field size)
 FLOAT32_REL = 2e-3  # as tests/test_float32.py
@@ -225,8 +225,8 @@ def test_zero_order_hold_each_step_departs_from_continuous_control_at_first_orde
 FLOAT32_SCRIPT = textwrap.dedent(
     """
     import dataclasses, json, jax, numpy as np, dajax
-    from dajax import reference
-    from dajax.simulation import noise_draws
+    import numpy_reference as reference
+    from dajax.simulation.rollouts import noise_draws
     assert not jax.config.jax_enable_x64
     # motion_time off the sample grid: float32 time cannot resolve t = T_m exactly.
     sc = dajax.paper_scenario(horizon=0.2, motion_time=0.1503, x_end=(1.4, 0.02, 0.0),

@@ -1,4 +1,4 @@
-"""dajax.plot.animate and save_animation, and ``dajax animate``: every frame draws the
+"""dajax.pictures.plot.animate and save_animation, and ``dajax animate``: every frame draws the
 library's kinematics of its sample, files are written atomically, and the command line writes
 the GIFs (tune and simulate too, unless told not to). Bad input: tests/test_bad_input.py."""
 
@@ -13,8 +13,8 @@ from PIL import Image
 
 import dajax
 from dajax import plot
-from dajax.dynamics import contact_pose, object_pose
-from dajax.kinematics import end_pose
+from dajax.model.dynamics import contact_pose, object_pose
+from dajax.model.kinematics import end_pose
 
 SCHEME = "force_position"
 SYSTEM = dajax.paper_system(SCHEME)

@@ -13,35 +13,50 @@ import pytest
 import dajax
 
 PACKAGE = Path(dajax.__file__).resolve().parent
+#: The layers, lowest first: a subpackage imports only from itself and the layers below it.
+LAYERS = ("core", "model", "simulation", "tuning", "pictures", "app", "cli")
+
+
+def _module_name(path: Path) -> str:
+    """``model/dynamics.py`` -> ``model.dynamics``; ``cli/__init__.py`` -> ``cli``."""
+    parts = path.relative_to(PACKAGE).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
 def _imports(path: Path) -> set[str]:
-    """The dajax modules a source file imports, at any depth (function-level included)."""
+    """The dajax modules (dotted, below the package) that a source file imports, at any
+    depth (function-level included)."""
+    here = _module_name(path).split(".")
+    package = here if path.name == "__init__.py" else here[:-1]
     tree = ast.parse(path.read_text())
     found = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
-            if node.level == 1:  # from .x import y / from . import y
-                base = node.module
-                found |= {base} if base else {alias.name for alias in node.names}
+            if node.level:
+                base = package[: len(package) - (node.level - 1)] if node.level > 1 else package
+                base = [p for p in base if p]
+                if node.module:
+                    found.add(".".join([*base, node.module]))
+                else:
+                    found |= {".".join([*base, alias.name]) for alias in node.names}
             elif node.module and node.module.split(".")[0] == "dajax":
                 rest = node.module.split(".")[1:]
-                found |= {rest[0]} if rest else {alias.name for alias in node.names}
+                found |= {".".join(rest)} if rest else {alias.name for alias in node.names}
         elif isinstance(node, ast.Import):
             for alias in node.names:
                 parts = alias.name.split(".")
                 if parts[0] == "dajax" and len(parts) > 1:
-                    found.add(parts[1])
-    return {m.split(".")[0] for m in found}
+                    found.add(".".join(parts[1:]))
+    return found
 
 
 def import_graph() -> dict[str, set[str]]:
-    modules = {p.stem for p in PACKAGE.glob("*.py")}
+    """Module -> the modules it imports, over every source file but the top ``__init__``."""
+    paths = {_module_name(p): p for p in PACKAGE.rglob("*.py") if p != PACKAGE / "__init__.py"}
+    modules = set(paths) | {"_version"}
     graph = {}
-    for path in PACKAGE.glob("*.py"):
-        if path.stem == "__init__":
-            continue
-        graph[path.stem] = (_imports(path) & modules) - {"__init__"}
+    for name, path in paths.items():
+        graph[name] = {m for m in _imports(path) if m in modules and m != name}
     return graph
 
 
@@ -71,18 +86,60 @@ def find_cycle(graph: dict[str, set[str]]):
 
 def test_no_import_cycle_in_the_package():
     graph = import_graph()
-    assert {"tuning", "robust", "runs", "objectives", "simulation"} <= set(graph)
+    assert {"tuning.tuner", "tuning.robust", "core.storage", "simulation.rollouts"} <= set(graph)
     assert find_cycle(graph) is None, find_cycle(graph)
     # No module imports the package itself (that is how a cycle through __init__ hides).
-    for path in PACKAGE.glob("*.py"):
-        if path.stem != "__init__":
+    for path in PACKAGE.rglob("*.py"):
+        if path != PACKAGE / "__init__.py":
             tree = ast.parse(path.read_text())
             for node in ast.walk(tree):
-                if isinstance(node, ast.ImportFrom) and node.level == 1 and not node.module:
-                    pytest.fail(f"{path.name} imports from the package itself")
-    assert "dajax" not in {m for deps in graph.values() for m in deps}
-    # the reference oracle stays independent of the package
-    assert graph["reference"] == set()
+                if isinstance(node, ast.ImportFrom) and not node.module:
+                    if node.level and _module_name(path).count(".") < node.level:
+                        pytest.fail(f"{path} imports from the package itself")
+                if isinstance(node, ast.ImportFrom) and node.module == "dajax":
+                    pytest.fail(f"{path} imports from the package itself")
+
+
+def upward_imports(graph: dict[str, set[str]]) -> list[tuple[str, str]]:
+    """The (module, imported module) pairs in which a layer imports from a layer above it."""
+
+    def layer(name: str) -> int:
+        return LAYERS.index(name.split(".")[0])
+
+    return sorted(
+        (name, dep)
+        for name, deps in graph.items()
+        for dep in deps
+        if name.split(".")[0] in LAYERS and dep.split(".")[0] in LAYERS and layer(dep) > layer(name)
+    )
+
+
+def test_imports_run_one_way_across_the_layers():
+    """Each subpackage imports only from itself and the layers below it (LAYERS)."""
+    graph = import_graph()
+    assert {name.split(".")[0] for name in graph} == {*LAYERS, "_version"}
+    assert upward_imports(graph) == []
+    # the check sees an import that climbs a layer, and allows one that goes down
+    assert upward_imports({"model.gains": {"tuning.costs", "core._pytree"}}) == [
+        ("model.gains", "tuning.costs")
+    ]
+
+
+def test_the_numpy_oracle_is_outside_the_package_and_imports_nothing_of_it():
+    assert not (PACKAGE / "reference.py").exists()
+    oracle = Path(__file__).resolve().parent / "numpy_reference.py"
+    tree = ast.parse(oracle.read_text())
+    imported = {
+        alias.name.split(".")[0]
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Import)
+        for alias in node.names
+    } | {
+        node.module.split(".")[0]
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.module
+    }
+    assert "dajax" not in imported and "numpy" in imported
 
 
 def test_the_cycle_finder_finds_a_cycle():
@@ -106,7 +163,9 @@ def test_public_names_are_flat_and_modules_never_share_a_function_name():
     ):  # fmt: skip
         assert name in dajax.__all__, name
         assert callable(getattr(dajax, name)) or isinstance(getattr(dajax, name), dict)
-    modules = {p.stem for p in PACKAGE.glob("*.py")}
+    modules = {p.stem for p in PACKAGE.rglob("*.py")} | {
+        p.name for p in PACKAGE.iterdir() if p.is_dir()
+    }
     assert not modules & set(dajax.__all__), modules & set(dajax.__all__)
 
 

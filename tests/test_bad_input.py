@@ -324,7 +324,7 @@ API_ELSEWHERE = [
     ("Scenario.x_end shape (2,)", "dajax.paper_scenario(x_end=(1.8, 0.0))", "test_validation.py::test_bad_scenario"),
     ("Scenario.motion_time < 0", "dajax.paper_scenario(motion_time=-2.0)", "test_validation.py::test_bad_scenario"),
     ("end out of reach", "rollout(SYSTEM, G, dajax.paper_scenario(x_end=(3.6, 0.0, 0.0)), FP)", "test_validation.py::test_unreachable_end_pose_raises_before_tracing"),
-    ("start out of reach", "dajax.simulation.check_start(SYSTEM, dajax.paper_scenario(x_start=(-4.0, 0.0, 0.0)))", "test_validation.py::test_unreachable_start_raises"),
+    ("start out of reach", "dajax.simulation.rollouts.check_start(SYSTEM, dajax.paper_scenario(x_start=(-4.0, 0.0, 0.0)))", "test_validation.py::test_unreachable_start_raises"),
     ("Gains shape (2,)", "Gains(**{**ONES, 'K_pb': (1.0, 1.0)})", "test_validation.py::test_bad_gains"),
     ("Gains entry < 0", "Gains(**{**ONES, 'K_df': (1.0, -1.0, 1.0)})", "test_validation.py::test_bad_gains"),
     ("unknown damping case", "dajax.paper_gains('soft')", "test_validation.py::test_bad_gains"),

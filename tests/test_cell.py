@@ -1,4 +1,4 @@
-"""Cell files (dajax.cell): the paper's template reads back to the paper's objects, units
+"""Cell files (dajax.app.cell): the paper's template reads back to the paper's objects, units
 convert, and every key of a file reaches the object it describes. (Their errors, with the key
 and its line, are rows of tests/test_bad_input.py.)"""
 
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.cell import FIELDS, RUN_DEFAULTS, TABLES, paper_cell_toml, read_cell
+from dajax.app.cell import FIELDS, RUN_DEFAULTS, TABLES, paper_cell_toml, read_cell
 
 EXAMPLE = Path(__file__).parents[1] / "docs" / "cells" / "heavy_payload.toml"
 

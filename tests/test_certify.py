@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.stability import force_position_threshold
+from dajax.model.stability import force_position_threshold
 
 LONG = 10.0  # s: the simulations that check a verdict
 
@@ -66,7 +66,7 @@ def _boundary(system, scenario, scheme, low, high, stable_above):
 @pytest.mark.parametrize(
     "scheme, period, bracket, stable_above",
     [
-        ("force_position", 0, (20.0, 60.0), True),  # the coupling (dajax.stability)
+        ("force_position", 0, (20.0, 60.0), True),  # the coupling (dajax.model.stability)
         ("force_position", 5, (20.0, 60.0), True),  # the same, with 5 ms control
         ("position_position", 10, (40.0, 200.0), False),  # 10 ms control, too fast a loop
     ],

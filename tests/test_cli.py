@@ -175,7 +175,7 @@ def test_bad_gains_file_is_a_clear_error(tmp_path, gains, message, run_cli):
 
 
 def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_path, run_cli):
-    from dajax.runs import fingerprint, gains_record
+    from dajax.core.storage import fingerprint, gains_record
 
     scenario = dajax.paper_scenario(horizon=0.1, motion_time=0.1)
     system, gains = dajax.paper_system(), dajax.paper_gains("critical")

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.controllers import leader_reference
-from dajax.dynamics import contact_jacobian, leader_dynamics
+from dajax.model.controllers import leader_reference
+from dajax.model.dynamics import contact_jacobian, leader_dynamics
 
 
 def second_order_free_response(t, k_p, k_d, y0):

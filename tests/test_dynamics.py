@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.dynamics import coriolis_matrix, follower_dynamics, leader_dynamics, total_energy
-from dajax.simulation import passive_rollout
+from dajax.model.dynamics import coriolis_matrix, follower_dynamics, leader_dynamics, total_energy
+from dajax.simulation.rollouts import passive_rollout
 
 DYNAMICS = {"leader": leader_dynamics, "follower": follower_dynamics}
 
@@ -57,7 +57,7 @@ def test_passive_energy_is_conserved(params, random_system):
 
 def test_energy_check_detects_a_wrong_sign(monkeypatch):
     """The energy test can fail: flipping the contact force on the leader breaks it."""
-    import dajax.simulation as ro
+    import dajax.simulation.rollouts as ro
 
     system = dajax.paper_system()
     x0 = dajax.initial_state(system, dajax.paper_scenario()).x
@@ -77,7 +77,7 @@ def test_energy_check_detects_a_wrong_sign(monkeypatch):
 def test_the_3x3_solve_and_its_derivatives_are_those_of_cramers_rule_differentiated():
     """solve3's hand-written derivative (forward, reverse and second order) equals the
     derivative of Cramer's rule itself, and its value solves the system."""
-    from dajax._linalg import _inverse_times_det, mv, solve3
+    from dajax.core._linalg import _inverse_times_det, mv, solve3
 
     def cramer(a, b):
         cof, det = _inverse_times_det(a)
@@ -109,7 +109,7 @@ def test_the_3x3_solve_and_its_derivatives_are_those_of_cramers_rule_differentia
 def test_angle_differences_and_their_derivatives_are_those_of_the_full_matrix(n):
     """The pairs-only cosines and sines, and their hand-written derivative (forward, reverse
     and second order), equal those of cos and sin of the full (n, n) difference matrix."""
-    from dajax.dynamics import _angle_differences
+    from dajax.model.dynamics import _angle_differences
 
     def full(theta):
         diff = theta[:, None] - theta[None, :]
@@ -137,7 +137,7 @@ def test_the_leader_is_the_four_link_chain_with_its_last_joint_locked(params, ra
     """``leader_dynamics`` (three angles, the payload a fourth body on link 3) equals the
     4-link chain of the leader's links and the payload, its 4th joint locked at 0 (the
     3x3 block and the first 3 entries, at q4 = qd4 = 0): values and forward derivatives."""
-    from dajax.dynamics import _chain_terms, _levers
+    from dajax.model.dynamics import _chain_terms, _levers
 
     system = dajax.paper_system() if params == "paper" else random_system
     arm, obj = system.leader, system.payload

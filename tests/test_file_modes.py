@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from dajax import plot, runs
-from dajax.runs import write_arrays, write_history_csv, write_json
+from dajax.core.storage import write_arrays, write_history_csv, write_json
 
 
 @pytest.fixture(params=[0o022, 0o077, 0o002])

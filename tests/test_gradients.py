@@ -6,11 +6,11 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy_reference as reference
 import pytest
 
 import dajax
-from dajax import reference
-from dajax.simulation import noise_draws
+from dajax.simulation.rollouts import noise_draws
 
 GAIN_NAMES = ("K_pb", "K_db", "K_pf", "K_df")
 # Short horizon, every wrench component excited, so that all 12 gains matter.

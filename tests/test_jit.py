@@ -4,7 +4,7 @@ import jax
 import numpy as np
 
 import dajax
-import dajax.simulation as simulation
+import dajax.simulation.rollouts as simulation
 
 
 def test_jit_matches_no_jit():

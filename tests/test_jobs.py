@@ -22,8 +22,8 @@ import numpy as np
 import pytest
 
 from dajax import in_job, is_lead, start_job
-from dajax.jobs import JOB_ENVIRONMENT, job_settings, local_job_environment
-from dajax.runs import read_arrays
+from dajax.core.jobs import JOB_ENVIRONMENT, job_settings, local_job_environment
+from dajax.core.storage import read_arrays
 
 #: How long a job may take before the test kills it [s]: a bound that catches a hang, not a
 #: timing. The 2-process job with tuning took about 40 s cold on 2026-12-17; on 2026-12-20 it

@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from dajax.kinematics import (
+from dajax.model.kinematics import (
     end_pose,
     inverse_kinematics,
     joint_positions,

@@ -7,7 +7,7 @@ import pytest
 
 import dajax
 from dajax import tuning
-from dajax.least_squares import model_decrease
+from dajax.tuning.least_squares import model_decrease
 
 # (the move of tests/test_tuning.py, whose rollouts are reused)
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.metrics import UNITS, move_end
+from dajax.simulation.metrics import UNITS, move_end
 
 
 def _trajectory():

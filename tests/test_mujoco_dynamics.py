@@ -1,8 +1,8 @@
-"""dajax's arm dynamics against MuJoCo's, on the MJCF model that dajax.mjcf writes.
+"""dajax's arm dynamics against MuJoCo's, on the MJCF model that dajax.model.mjcf writes.
 
 For each arm, MuJoCo's mass matrix and ``qfrc_bias`` (= C(q, q̇) q̇ + g(q)) restricted to that arm's
 joints must equal ``H`` and ``bias`` from ``leader_dynamics`` / ``follower_dynamics``. Both the JAX
-implementation (``dajax``) and the NumPy oracle (``dajax.reference``) are checked, on Table 1 and on
+implementation (``dajax``) and the NumPy oracle (``numpy_reference``) are checked, on Table 1 and on
 two random parameter sets with other gravities and bases.
 
 Tolerance: ``|dajax - MuJoCo| <= 1e-10 * max(1, max |MuJoCo|)`` entrywise, i.e. absolute 1e-10 for
@@ -20,12 +20,12 @@ import mujoco
 import numpy as np
 import pytest
 
-from dajax.mjcf import FOLLOWER_QPOS, JOINT_NAMES, LEADER_QPOS, dual_arm_mjcf
-from dajax.system import Arm, DualArm, Payload, paper_system
+from dajax.model.mjcf import FOLLOWER_QPOS, JOINT_NAMES, LEADER_QPOS, dual_arm_mjcf
+from dajax.model.system import Arm, DualArm, Payload, paper_system
 
 TOL = 1e-10
 N_STATES = 20
-IMPLEMENTATIONS = {"jax": "dajax", "reference": "dajax.reference"}
+IMPLEMENTATIONS = {"jax": "dajax", "reference": "numpy_reference"}
 
 
 def _random_arm(rng, base_box):
@@ -169,9 +169,9 @@ def test_payload_changes_leader_mass_matrix(system_name):
 
 
 def test_mjcf_module_does_not_import_mujoco():
-    import dajax.mjcf
+    import dajax.model.mjcf
 
-    src = os.path.dirname(os.path.dirname(os.path.abspath(dajax.mjcf.__file__)))
+    src = os.path.dirname(os.path.dirname(os.path.abspath(dajax.model.mjcf.__file__)))
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([src, os.environ.get("PYTHONPATH", "")]))
-    code = "import sys, dajax.mjcf; sys.exit('mujoco' in sys.modules)"
+    code = "import sys, dajax.model.mjcf; sys.exit('mujoco' in sys.modules)"
     assert subprocess.run([sys.executable, "-c", code], env=env).returncode == 0

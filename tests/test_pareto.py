@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.pareto import non_dominated
+from dajax.tuning.pareto import non_dominated
 
 # (the move and problem of tests/test_least_squares.py, whose compiled LM step is reused)
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
@@ -155,8 +155,8 @@ def test_dajax_pareto_writes_the_front_and_resumes_without_retuning(run_cli, tmp
 
 
 def test_the_figure_marks_the_front_the_default_and_the_presets(front, tmp_path):
-    from dajax.pareto import scores
-    from dajax.plot import pareto_figure, save_figure
+    from dajax.pictures.plot import pareto_figure, save_figure
+    from dajax.tuning.pareto import scores
 
     result, _ = front
     presets = {

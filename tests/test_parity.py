@@ -1,10 +1,10 @@
-"""dajax (JAX) against dajax.reference (NumPy, written independently) over full rollouts."""
+"""dajax (JAX) against numpy_reference (NumPy, written independently) over full rollouts."""
 
 import numpy as np
+import numpy_reference as reference
 import pytest
 
 import dajax
-from dajax import reference
 
 PARITY_ATOL = 1e-8  # float64, every field, whole 3 s horizon
 

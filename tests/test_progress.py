@@ -6,7 +6,7 @@ import io
 import jax.numpy as jnp
 
 import dajax
-from dajax._progress import Progress
+from dajax.core._progress import Progress
 
 
 def test_a_bar_counts_to_its_total_with_its_label_and_latest_note():

@@ -1,4 +1,4 @@
-"""dajax.robust: sampled plants, risk measures, evaluation on plants and robust tuning."""
+"""dajax.tuning.robust: sampled plants, risk measures, evaluation on plants and robust tuning."""
 
 import jax
 import jax.numpy as jnp

@@ -1,5 +1,5 @@
 """The plant and the controllers share one evaluation of the model's terms at a state
-(``dajax.dynamics.state_terms``) when the controllers read the plant's own state with the
+(``dajax.model.dynamics.state_terms``) when the controllers read the plant's own state with the
 plant as their model; sharing must change no value, and every law must give the same torques
 whether it is handed the terms or computes them."""
 
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.controllers import FOLLOWER_LAWS, Measurement, measured_terms, takes_terms
-from dajax.dynamics import (
+from dajax.model.controllers import FOLLOWER_LAWS, Measurement, measured_terms, takes_terms
+from dajax.model.dynamics import (
     contact_jacobian,
     contact_jdot_qdot,
     contact_offset,
@@ -18,7 +18,7 @@ from dajax.dynamics import (
     leader_dynamics,
     state_terms,
 )
-from dajax.kinematics import pose_jacobian, pose_jdot_qdot
+from dajax.model.kinematics import pose_jacobian, pose_jdot_qdot
 
 
 def an_equal_model(system):

@@ -1,10 +1,10 @@
-"""The frozen-pose coupling analysis (dajax.stability) against rollouts, and implied_damping."""
+"""The frozen-pose coupling analysis (dajax.model.stability) against rollouts, and implied_damping."""
 
 import numpy as np
 
 import dajax
 from dajax import damping_grid, sweep
-from dajax.stability import force_coupling_eigenvalues, force_position_threshold
+from dajax.model.stability import force_coupling_eigenvalues, force_position_threshold
 
 
 def _start_q_b(system):

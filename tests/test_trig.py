@@ -1,4 +1,4 @@
-"""dajax._trig.sincos: float64 sine and cosine from multiply-adds, against NumPy's."""
+"""dajax.core._trig.sincos: float64 sine and cosine from multiply-adds, against NumPy's."""
 
 import jax
 import jax.numpy as jnp
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax._trig import LIMIT, cos, sin, sincos
+from dajax.core._trig import LIMIT, cos, sin, sincos
 
 sincos_jit = jax.jit(sincos)
 

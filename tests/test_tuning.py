@@ -129,9 +129,9 @@ def test_a_custom_cost_may_be_a_callable_instance_that_cannot_be_hashed():
     assert len(prints) == 2
     # (names that hold in another process too: no memory address, as a plain repr has)
     partial = functools.partial(Scaled.__call__, Scaled(2.0))
-    name = dajax.objectives._scheme_name(partial)
+    name = dajax.tuning.objectives._scheme_name(partial)
     assert "Scaled(weight=2.0)" in name and " at 0x" not in name
-    assert " at 0x" not in dajax.objectives._scheme_name(type("Plain", (), {"__call__": id})())
+    assert " at 0x" not in dajax.tuning.objectives._scheme_name(type("Plain", (), {"__call__": id})())
 
 
 def test_damping_grid_and_bad_batches():
@@ -309,7 +309,7 @@ def test_a_tampered_or_truncated_checkpoint_is_refused_and_nothing_else_is_lost(
     tune(objective, start, steps=1, on_step=lambda ck: dajax.save_checkpoint(path, ck))
     (tmp_path / "gains.json").write_text("{}")
     good = path.read_bytes()
-    arrays, meta = dajax.runs.read_arrays(path)
+    arrays, meta = dajax.core.storage.read_arrays(path)
     folder_before = sorted(p.name for p in tmp_path.iterdir())
 
     path.write_bytes(good[: len(good) // 2])  # truncated
@@ -329,7 +329,7 @@ def test_a_tampered_or_truncated_checkpoint_is_refused_and_nothing_else_is_lost(
         dajax.load_checkpoint(path, dajax.TuneCheckpoint)
     # Tampered metadata: a history of the wrong shape, or a sweep read as a tuning run.
     meta_bad = dict(meta, history={**meta["history"], "cost": []})
-    dajax.runs.write_arrays(path, {**arrays, "params/K_pb": np.ones(3)}, meta_bad)
+    dajax.core.storage.write_arrays(path, {**arrays, "params/K_pb": np.ones(3)}, meta_bad)
     with pytest.raises(ValueError, match="history columns differ"):
         dajax.load_checkpoint(path, dajax.TuneCheckpoint)
     with pytest.raises(ValueError, match="not a SweepCheckpoint"):

@@ -1,4 +1,4 @@
-"""dajax.xla_flags: what an application adds to XLA_FLAGS, and that ONE_FUNCTION_LOOPS
+"""dajax.core.xla_flags: what an application adds to XLA_FLAGS, and that ONE_FUNCTION_LOOPS
 compiles a rollout's loops into one function, with the same results to rounding."""
 
 import subprocess
@@ -8,13 +8,13 @@ import jax
 import numpy as np
 
 import dajax
-from dajax.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices
+from dajax.core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices
 
 # (in a fresh process, before JAX starts: XLA reads XLA_FLAGS once)
 _CHILD = """
 import os, sys
 import numpy as np
-from dajax.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags
+from dajax.core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags
 os.environ.pop("XLA_FLAGS", None)
 if sys.argv[1] == "one":
     assert add_xla_flags(ONE_FUNCTION_LOOPS) == [ONE_FUNCTION_LOOPS]
@@ -38,7 +38,7 @@ def test_flags_are_added_once_and_a_users_own_setting_wins():
     assert add_xla_flags(host_devices(2), ONE_FUNCTION_LOOPS, environ=env) == []
     assert env == {}
     code = (
-        "from dajax.xla_flags import add_xla_flags, host_devices, ONE_FUNCTION_LOOPS as L\n"
+        "from dajax.core.xla_flags import add_xla_flags, host_devices, ONE_FUNCTION_LOOPS as L\n"
         "env = {'XLA_FLAGS': '--xla_force_host_platform_device_count=4'}\n"
         "assert add_xla_flags(host_devices(2), L, environ=env) == [L], env\n"
         "assert env['XLA_FLAGS'] == '--xla_force_host_platform_device_count=4 ' + L, env\n"

@@ -1,5 +1,5 @@
 """Shared start-up for the tune/ scripts: one XLA host device per core, loops compiled into
-one function (dajax.xla_flags), float64.
+one function (dajax.core.xla_flags), float64.
 
 Must be imported before JAX computes anything. On a CPU one device runs a batched scan on
 one core, so splitting the host into one device per core lets the sweep's sharding use
@@ -8,7 +8,7 @@ every core.
 
 import os
 
-from dajax.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices
+from dajax.core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices
 
 add_xla_flags(host_devices(os.cpu_count() or 1), ONE_FUNCTION_LOOPS)
 

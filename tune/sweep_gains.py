@@ -18,9 +18,9 @@ import jax
 import numpy as np
 
 import dajax
-from dajax.figures import mean_follower_damping
-from dajax.plot import save_figure, sweep_heatmap
-from dajax.runs import versions, write_json
+from dajax.core.storage import versions, write_json
+from dajax.pictures.figures import mean_follower_damping
+from dajax.pictures.plot import save_figure, sweep_heatmap
 
 
 def main(argv=None):

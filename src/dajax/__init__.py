@@ -5,9 +5,45 @@ the modules hold the implementation and are named for what they hold.
 """
 
 from ._version import __version__
-from .certificates import Certificate, certify
-from .controllers import FOLLOWER_LAWS, Measurement, follower_law
-from .costs import (
+from .core.jobs import in_job, is_lead, start_job
+from .core.storage import load_checkpoint, save_checkpoint
+from .core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices
+from .model.controllers import FOLLOWER_LAWS, Measurement, follower_law
+from .model.dynamics import (
+    contact_jacobian,
+    contact_offset,
+    contact_wrench,
+    follower_dynamics,
+    leader_dynamics,
+    total_energy,
+)
+from .model.gains import (
+    DAMPING_CASES,
+    LEADER_PRESET,
+    Gains,
+    damping_fields,
+    implied_damping,
+    paper_gains,
+)
+from .model.kinematics import joint_positions, pose_jacobian, pose_jdot_qdot
+from .model.scenario import Scenario, paper_scenario
+from .model.stability import force_position_threshold
+from .model.system import FORCE_SCHEMES, SCHEMES, Arm, DualArm, Payload, paper_system
+from .simulation.integrator import PoleReport, pole_report, rk4_growth
+from .simulation.metrics import trajectory_metrics
+from .simulation.reductions import Every, Reduced, Sample, reduce_rollout
+from .simulation.rollouts import (
+    SATURATION_KNEE,
+    InitialState,
+    Trajectory,
+    closed_loop_field,
+    initial_state,
+    noise_draws,
+    rollout,
+    saturate,
+)
+from .tuning.certificates import Certificate, certify
+from .tuning.costs import (
     TERMS,
     CostWeights,
     RunningCost,
@@ -16,31 +52,10 @@ from .costs import (
     cost_terms,
     weighted_sum,
 )
-from .dynamics import (
-    contact_jacobian,
-    contact_offset,
-    contact_wrench,
-    follower_dynamics,
-    leader_dynamics,
-    total_energy,
-)
-from .gains import (
-    DAMPING_CASES,
-    LEADER_PRESET,
-    Gains,
-    damping_fields,
-    implied_damping,
-    paper_gains,
-)
-from .gradient_quality import GradientCheck, GradientWarning, gradient_check
-from .integrator import PoleReport, pole_report, rk4_growth
-from .jobs import in_job, is_lead, start_job
-from .kinematics import joint_positions, pose_jacobian, pose_jdot_qdot
-from .metrics import trajectory_metrics
-from .objectives import Evaluation, Objective, objective
-from .pareto import DEFAULT_TRADES, TRADED_TERMS, ParetoFront, ParetoPoint, pareto_front
-from .reductions import Every, Reduced, Sample, reduce_rollout
-from .robust import (
+from .tuning.gradient_quality import GradientCheck, GradientWarning, gradient_check
+from .tuning.objectives import Evaluation, Objective, objective
+from .tuning.pareto import DEFAULT_TRADES, TRADED_TERMS, ParetoFront, ParetoPoint, pareto_front
+from .tuning.robust import (
     RISKS,
     SPREAD_GROUPS,
     PlantReport,
@@ -51,20 +66,7 @@ from .robust import (
     robust_tune,
     sample_systems,
 )
-from .runs import load_checkpoint, save_checkpoint
-from .scenario import Scenario, paper_scenario
-from .simulation import (
-    SATURATION_KNEE,
-    InitialState,
-    Trajectory,
-    closed_loop_field,
-    initial_state,
-    noise_draws,
-    rollout,
-    saturate,
-)
-from .stability import force_position_threshold
-from .sweeping import (
+from .tuning.sweeping import (
     BestCell,
     SweepCheckpoint,
     SweepResult,
@@ -73,9 +75,7 @@ from .sweeping import (
     stack_gains,
     sweep,
 )
-from .system import FORCE_SCHEMES, SCHEMES, Arm, DualArm, Payload, paper_system
-from .tuning import OPTIMIZERS, TuneCheckpoint, TuneResult, tune
-from .xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices
+from .tuning.tuner import OPTIMIZERS, TuneCheckpoint, TuneResult, tune
 
 __all__ = [
     "ONE_FUNCTION_LOOPS",

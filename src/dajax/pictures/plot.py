@@ -4,9 +4,9 @@ Every function takes plain arrays or :class:`~dajax.Trajectory` objects (JAX or 
 float32 or float64) and returns a :class:`matplotlib.figure.Figure`. Figures are built with
 the object-oriented API only: no pyplot, no backend selection, nothing is shown. Use
 :func:`save_figure` to write one to PNG. :func:`animate` and :func:`save_animation` (from
-:mod:`dajax.animation`) make and write an animation of the arms (GIF or MP4).
+:mod:`dajax.pictures.animation`) make and write an animation of the arms (GIF or MP4).
 
-matplotlib is imported when the first figure is made, so ``import dajax.plot`` is cheap.
+matplotlib is imported when the first figure is made, so ``import dajax.pictures.plot`` is cheap.
 """
 
 from __future__ import annotations
@@ -18,13 +18,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..core.storage import atomic_write_bytes
 from .animation import ArmsAnimation, animate, save_animation
-from .runs import atomic_write_bytes
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-    from .simulation import Trajectory
+    from ..simulation.rollouts import Trajectory
 
 __all__ = [
     "ArmsAnimation",
@@ -408,7 +408,7 @@ def sweep_heatmap(
             )  # fmt: skip
         )
     if good.size:
-        from .sweeping import best_cell
+        from ..tuning.sweeping import best_cell
 
         best = best_cell(np.where(bad, np.inf, cost), ("ω", "ζ"))
         (i, j), edge = best.index, " (on the grid's edge)" if best.edges else ""
@@ -545,7 +545,7 @@ def tuning_history_figure(history: dict[str, np.ndarray], title: str | None = No
     if "cost" not in history:
         raise ValueError(f"history must contain 'cost'; got keys {sorted(history)}")
     cost = _arr(history["cost"]).ravel()
-    from .costs import TERMS
+    from ..tuning.costs import TERMS
 
     terms = {k: _arr(history[k]).ravel() for k in TERMS if k in history}
 
@@ -662,7 +662,7 @@ def pareto_figure(
     and joined in the order of the factors. Points on the front are edged in black, the
     others faded; the default weighting's optimum is ringed by a star. ``presets[label]``:
     a dict with ``tracking_rms`` [m], ``force_rms`` [N] and ``effort_rms`` [N m] (as
-    :func:`dajax.pareto.scores` gives), marked in black. Tracking is on a log axis. Returns
+    :func:`dajax.tuning.pareto.scores` gives), marked in black. Tracking is on a log axis. Returns
     the Figure (2 axes)."""
     from matplotlib.colors import LogNorm
     from matplotlib.lines import Line2D

@@ -1,6 +1,6 @@
 """Rigid-body dynamics of the two arms in closed form (model.md section 4), and the contact.
 
-Every function takes a :class:`~dajax.system.DualArm` and joint states of shape (3,), and
+Every function takes a :class:`~dajax.model.system.DualArm` and joint states of shape (3,), and
 returns joint-space quantities: ``H q'' + bias = tau + (contact term)`` with
 ``bias = C(q, q') q' + g(q)``.
 """
@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._linalg import mm, mv
-from ._trig import cos, sin, sincos
+from ..core._linalg import mm, mv
+from ..core._trig import cos, sin, sincos
 from .kinematics import end_pose, pose_jacobian, pose_jdot_qdot
 from .system import Arm, DualArm
 

@@ -7,8 +7,8 @@ import math
 import jax
 import numpy as np
 
-from ._pytree import pytree_dataclass, set_field
-from ._validate import finite_array, is_concrete, positive_array
+from ..core._pytree import pytree_dataclass, set_field
+from ..core._validate import finite_array, is_concrete, positive_array
 from .system import per_joint_array
 
 #: The Scenario fields that hold measurement-noise standard deviations.
@@ -32,7 +32,7 @@ class Scenario:
     w0: initial contact wrench (fx [N], fy [N], m [N m]) set by the follower's start pose.
     w_d: desired contact wrench, shape (3,); the paper regulates to zero.
     max_joint_speed [rad/s], max_wrench [N or N m]: bounds past which a rollout is
-    declared diverged (see :mod:`dajax.simulation`).
+    declared diverged (see :mod:`dajax.simulation.rollouts`).
 
     Measurement noise (zero-mean Gaussian standard deviations, shape (3,), a scalar is
     broadcast; default 0): sigma_q [rad] and sigma_qd [rad/s] on each joint angle and rate of

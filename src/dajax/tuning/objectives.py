@@ -19,10 +19,22 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._pytree import partition, pytree_dataclass
-from ._validate import check_type
+from ..core._pytree import partition, pytree_dataclass
+from ..core._validate import check_type
+from ..core.storage import fingerprint
+from ..model.controllers import check_law
+from ..model.gains import Gains
+from ..model.scenario import Scenario
+from ..model.system import DualArm
+from ..simulation.reductions import _reduce
+from ..simulation.rollouts import (
+    _rollout,
+    check_grad_checkpoint,
+    check_key,
+    check_start,
+    noise_key,
+)
 from .certificates import Certificate, certify
-from .controllers import check_law
 from .costs import (
     CostWeights,
     RunningCost,
@@ -32,18 +44,6 @@ from .costs import (
     lost_fraction,
     weighted_sum,
 )
-from .gains import Gains
-from .reductions import _reduce
-from .runs import fingerprint
-from .scenario import Scenario
-from .simulation import (
-    _rollout,
-    check_grad_checkpoint,
-    check_key,
-    check_start,
-    noise_key,
-)
-from .system import DualArm
 
 
 class Evaluation(NamedTuple):

@@ -1,7 +1,7 @@
 """The leader's computed-torque controller and the follower's four control schemes.
 
 Every function here is what the controller computes: it uses the ``model`` (a
-:class:`~dajax.system.DualArm` the controller believes in), the measured joint states and,
+:class:`~dajax.model.system.DualArm` the controller believes in), the measured joint states and,
 in the force schemes, the sensor's wrench and wrench rate. Equations: model.md section 5.
 """
 
@@ -12,7 +12,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._linalg import mv, solve3
+from ..core._linalg import mv, solve3
 from .dynamics import StateTerms, state_terms
 from .gains import Gains
 from .system import DualArm
@@ -60,12 +60,12 @@ def leader_command(gains: Gains, ref: Reference, q_b, qd_b) -> jax.Array:
 def leader_torque(terms: StateTerms, v: jax.Array, ref: Reference):
     """Computed torque ``tau_b = H*_hat v + b*_hat`` [N m], (3,), and its feedback part
     ``H*_hat (v - q''_r)``: what the PD adds to the reference's feedforward. ``terms``: the
-    model's :class:`~dajax.dynamics.StateTerms` at the measurement."""
+    model's :class:`~dajax.model.dynamics.StateTerms` at the measurement."""
     return mv(terms.H_b, v) + terms.b_b, mv(terms.H_b, v - ref.qdd)
 
 
 def measured_terms(model: DualArm, m: Measurement, terms: StateTerms | None = None) -> StateTerms:
-    """The model's :class:`~dajax.dynamics.StateTerms` at the measured joint states: ``terms``
+    """The model's :class:`~dajax.model.dynamics.StateTerms` at the measured joint states: ``terms``
     when given (what the simulator already computed there), computed otherwise."""
     return state_terms(model, m.q_a, m.qd_a, m.q_b, m.qd_b) if terms is None else terms
 
@@ -128,7 +128,7 @@ def position_position_feedforward(model, gains, w_d, v, m, terms=None):
 #: (a DualArm), the Gains, the desired wrench ``w_d`` (3,), the leader's commanded acceleration
 #: ``v`` (3,) [rad/s^2], and the :class:`Measurement`; it returns the follower's torque and its
 #: feedback part (what the gains add), (3,) each [N m]. These four also take ``terms=``, the
-#: model's :class:`~dajax.dynamics.StateTerms` at the measurement, which the simulator passes
+#: model's :class:`~dajax.model.dynamics.StateTerms` at the measurement, which the simulator passes
 #: so that what the plant has computed is not computed again (:func:`takes_terms`).
 FOLLOWER_LAWS = {
     "force_position": force_position,

@@ -81,11 +81,11 @@ def _arm(which: str) -> dict[str, Field]:
 
 
 def _fields() -> dict[str, Field]:
-    from .costs import TERMS
-    from .gains import DAMPING_CASES
-    from .robust import RISKS
-    from .system import SCHEMES
-    from .tuning import OPTIMIZERS
+    from ..model.gains import DAMPING_CASES
+    from ..model.system import SCHEMES
+    from ..tuning.costs import TERMS
+    from ..tuning.robust import RISKS
+    from ..tuning.tuner import OPTIMIZERS
 
     pose, wrench = ("m", "m", "rad"), ("N", "N", "N m")
     fields = {
@@ -245,7 +245,7 @@ class Cell:
 
     def system(self, scheme: str):
         """The :class:`~dajax.DualArm` of the cell for ``scheme`` (the paper's where not given)."""
-        from .system import Arm, DualArm, Payload, paper_system
+        from ..model.system import Arm, DualArm, Payload, paper_system
 
         base = paper_system(scheme)
         parts = {}
@@ -257,14 +257,14 @@ class Cell:
 
     def scenario(self):
         """The :class:`~dajax.Scenario` of the cell (the paper's where not given)."""
-        from .scenario import paper_scenario
+        from ..model.scenario import paper_scenario
 
         self.check_move()
         return self._built(paper_scenario, self._table("scenario"), "scenario", None)
 
     def check_move(self) -> None:
         """Refuse a horizon shorter than the leader's move, naming where both came from."""
-        from .scenario import Scenario
+        from ..model.scenario import Scenario
 
         horizon = float(self.get("scenario.horizon", Scenario.horizon))
         move = float(self.get("scenario.motion_time", Scenario.motion_time))
@@ -277,7 +277,7 @@ class Cell:
 
     def weights(self):
         """The :class:`~dajax.CostWeights` of the cell (the defaults where not given)."""
-        from .costs import CostWeights
+        from ..tuning.costs import CostWeights
 
         return self._built(CostWeights, self._table("cost"), "cost", None)
 
@@ -498,9 +498,9 @@ def paper_cell_toml(scheme: str | None = None) -> str:
     and ``run.schemes`` are commented out too (absent, each command does as without a file:
     the stiff sensor in the force schemes, the soft material in the position ones); with a
     scheme, they are that scheme's."""
-    from .costs import CostWeights
-    from .scenario import paper_scenario
-    from .system import check_scheme, paper_system
+    from ..model.scenario import paper_scenario
+    from ..model.system import check_scheme, paper_system
+    from ..tuning.costs import CostWeights
 
     shown = "force_position" if scheme is None else check_scheme(scheme)
     objects = {"system": paper_system(shown), "scenario": paper_scenario(), "cost": CostWeights()}

@@ -37,10 +37,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._linalg import mv, solve3
-from ._trig import sin, sincos
-from ._validate import is_concrete
-from .controllers import (
+from ..core._linalg import mv, solve3
+from ..core._trig import sin, sincos
+from ..core._validate import is_concrete
+from ..model.controllers import (
     Measurement,
     check_law,
     follower_law,
@@ -50,17 +50,17 @@ from .controllers import (
     measured_terms,
     takes_terms,
 )
-from .dynamics import (
+from ..model.dynamics import (
     StateTerms,
     contact_pose,
     contact_wrench,
     object_pose,
     state_terms,
 )
-from .gains import Gains, check_gain_set
-from .kinematics import REACH_TOLERANCE, inverse_kinematics
-from .scenario import NOISE_FIELDS, Scenario
-from .system import DualArm
+from ..model.gains import Gains, check_gain_set
+from ..model.kinematics import REACH_TOLERANCE, inverse_kinematics
+from ..model.scenario import NOISE_FIELDS, Scenario
+from ..model.system import DualArm
 
 #: A follower start with |sin q_a2| below this is singular (its Jacobian has no inverse).
 SINGULAR_SIN_Q2 = 1e-3
@@ -200,13 +200,13 @@ def initial_state(
 
 
 def _plant_terms(system: DualArm, x: jax.Array) -> StateTerms:
-    """The plant's :class:`~dajax.dynamics.StateTerms` at the state ``x`` (12,)."""
+    """The plant's :class:`~dajax.model.dynamics.StateTerms` at the state ``x`` (12,)."""
     return state_terms(system, *_split(x))
 
 
 def _wrench(system: DualArm, terms: StateTerms) -> jax.Array:
     """The contact wrench ``K_pp dx`` [N, N, N m] (3,) at the plant's ``terms``
-    (:func:`~dajax.dynamics.contact_wrench`)."""
+    (:func:`~dajax.model.dynamics.contact_wrench`)."""
     return system.K_pp * terms.dx
 
 

@@ -20,15 +20,15 @@ import tempfile
 import threading
 from pathlib import Path
 
-from .animation import FPS
-from .cell import FIELDS as CELL_FIELDS
-from .cell import RUN_DEFAULTS
-from .certificates import EQUILIBRIUM_TOLERANCE
-from .gains import DAMPING_CASES
-from .pareto import DEFAULT_TRADES, TRADED_TERMS, trade_factors
-from .system import SCHEMES
-from .tuning import OPTIMIZERS
-from .xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags
+from ..app.cell import FIELDS as CELL_FIELDS
+from ..app.cell import RUN_DEFAULTS
+from ..core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags
+from ..model.gains import DAMPING_CASES
+from ..model.system import SCHEMES
+from ..pictures.animation import FPS
+from ..tuning.certificates import EQUILIBRIUM_TOLERANCE
+from ..tuning.pareto import DEFAULT_TRADES, TRADED_TERMS, trade_factors
+from ..tuning.tuner import OPTIMIZERS
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -74,7 +74,7 @@ class _Watchdog:
                 break
         if self.handled.wait(SIGNAL_GRACE):
             return
-        from .runs import remove_partial_files
+        from ..core.storage import remove_partial_files
 
         remove_partial_files()  # (os._exit unwinds nothing: an unfinished write's temp file)
         sys.stderr.write(self._message(data[0]) + "\n")
@@ -110,12 +110,12 @@ class _Parser(argparse.ArgumentParser):
 
 def _load_gains(path, scheme: str, force: bool = False, cell_fingerprint: str | None = None):
     """Gains from a JSON file written by ``dajax tune`` or ``simulate`` (``Gains.to_dict``
-    layout, plus the record of :func:`dajax.runs.gains_record`), for ``scheme``: gains
+    layout, plus the record of :func:`dajax.core.storage.gains_record`), for ``scheme``: gains
     recorded for another scheme are refused unless ``force``; a file without the record (an
     older one) is used with a one-line notice on stderr, and so are gains recorded for
     another system or scenario than ``cell_fingerprint``'s (running them there is a fair
     question to ask, but the user should know)."""
-    from .gains import Gains
+    from ..model.gains import Gains
 
     data = _read_gains_file(path)
     try:  # (a bad file: its one error, and no notice)
@@ -161,14 +161,14 @@ def _read_gains_file(path):
 def _simulate(args) -> int:
     import jax
 
-    from .costs import cost
-    from .gains import paper_gains
-    from .integrator import divergence_verdict, pole_report
-    from .metrics import UNITS as METRIC_UNITS
-    from .metrics import trajectory_metrics
-    from .plot import damping_comparison_figure, save_figure, trajectory_figure
-    from .runs import fingerprint, gains_record, versions, write_json
-    from .simulation import rollout
+    from ..core.storage import fingerprint, gains_record, versions, write_json
+    from ..model.gains import paper_gains
+    from ..pictures.plot import damping_comparison_figure, save_figure, trajectory_figure
+    from ..simulation.integrator import divergence_verdict, pole_report
+    from ..simulation.metrics import UNITS as METRIC_UNITS
+    from ..simulation.metrics import trajectory_metrics
+    from ..simulation.rollouts import rollout
+    from ..tuning.costs import cost
 
     cell = _cell(args)
     _check_cell(cell, "simulate")  # (a bad cell fails here, before a folder)
@@ -236,7 +236,7 @@ def _simulate(args) -> int:
 
 
 def _config(args) -> int:
-    from .cell import paper_cell_toml, read_cell
+    from ..app.cell import paper_cell_toml, read_cell
 
     if args.paper:
         sys.stdout.write(paper_cell_toml(args.scheme))
@@ -254,7 +254,7 @@ def _config(args) -> int:
 
 
 def _figures(args) -> int:
-    from .figures import make_figures
+    from ..pictures.figures import make_figures
 
     for path in make_figures(args.out, tune_steps=args.tune_steps, progress=not args.quiet):
         print(path)
@@ -266,7 +266,7 @@ def _animation(stem: Path, system, trajectories: dict, title: str, fps=FPS) -> l
     ``stem``.gif, and to ``stem``.mp4 when ffmpeg is installed; returns the paths."""
     from matplotlib.animation import writers
 
-    from .animation import animate, save_animation
+    from ..pictures.animation import animate, save_animation
 
     anim = animate(
         system, list(trajectories.values()), labels=list(trajectories), fps=fps, title=title
@@ -283,8 +283,8 @@ def _cases_title(scheme: str, cases) -> str:
 def _animate(args) -> int:
     import jax
 
-    from .gains import paper_gains
-    from .simulation import rollout
+    from ..model.gains import paper_gains
+    from ..simulation.rollouts import rollout
 
     if args.run_folder:
         out, (cell, jobs) = Path(args.out or args.run_folder), _run_animations(args)
@@ -313,7 +313,7 @@ def _run_animations(args) -> tuple:
     """The cell of the run folder ``args.run_folder`` and the (file stem, scheme, scenario,
     {label: gains}, title) of each animation that ``dajax tune`` or ``dajax simulate`` wrote
     into it, for its final gains."""
-    from .gains import paper_gains
+    from ..model.gains import paper_gains
 
     folder = Path(args.run_folder)
     extra = sorted(
@@ -391,9 +391,9 @@ def _cases(case: str) -> list[str]:
 
 
 def _cell(args):
-    """The :class:`~dajax.cell.Cell` of a new run: ``--config``'s file (if given), with each
+    """The :class:`~dajax.app.cell.Cell` of a new run: ``--config``'s file (if given), with each
     flag the command has overriding it where given, and filling in where the file is silent."""
-    from .cell import Cell, read_cell
+    from ..app.cell import Cell, read_cell
 
     cell = read_cell(args.config) if getattr(args, "config", None) is not None else Cell({}, {})
     values, origins = {}, {}
@@ -411,7 +411,7 @@ def _check_cell(cell, command: str, schemes=None) -> None:
     folder is made, beyond its keys' own checks: its objects build, and its start and end
     poses are in reach for each scheme it runs; for tune, robust LM needs the mean risk and
     the work must fit in memory; for sweep, the grid's ranges are the right way up and fit."""
-    from .simulation import check_start, check_trajectory_memory
+    from ..simulation.rollouts import check_start, check_trajectory_memory
 
     if schemes is None:
         schemes = cell.get("run.schemes") if command == "tune" else [_one_scheme(cell, command)]
@@ -457,7 +457,7 @@ def _check_cell(cell, command: str, schemes=None) -> None:
 def _check_fits(need: float, what: str, hint: str) -> None:
     """Refuse, before a run folder is made, work whose arrays alone (``need`` bytes, a lower
     bound) exceed this machine's memory."""
-    from .simulation import _physical_memory
+    from ..simulation.rollouts import _physical_memory
 
     memory = _physical_memory()
     if memory is not None and need > memory:
@@ -492,7 +492,7 @@ def _one_scheme(cell, command: str, flag: str = "--scheme") -> str:
 def _recorded_cell(config: dict, where: str):
     """The cell a run folder's ``config.json`` recorded; for a run written before cell files,
     the paper's cell with its recorded horizon, dt, move and run settings."""
-    from .cell import FIELDS, Cell, _checked
+    from ..app.cell import FIELDS, Cell, _checked
 
     recorded = config.get("cell")
     if recorded is None:
@@ -530,7 +530,7 @@ PAPER_MOTION_TIME = 2.0
 def _paper_scenario(horizon: float, dt: float, motion_time: float | None):
     """The paper's scenario; ``motion_time=None`` (a run folder written before
     ``--motion-time`` existed): the rule such runs used, the paper's move cut to the horizon."""
-    from .scenario import paper_scenario
+    from ..model.scenario import paper_scenario
 
     if motion_time is None:
         motion_time = min(PAPER_MOTION_TIME, horizon)
@@ -631,7 +631,7 @@ def _resumed_config(args, command: str, spec: dict) -> tuple[Path, dict]:
             f"--resume {folder}: not a {command} run (its config.json's command is {found!r})"
         )
     _check_config(f"--resume {folder}", config, spec)
-    from .runs import remove_stale_partial_files
+    from ..core.storage import remove_stale_partial_files
 
     for stale in remove_stale_partial_files(folder):
         print(f"dajax: removed {stale}, a file a stopped run left half-written", file=sys.stderr)
@@ -684,7 +684,7 @@ def _start_run(args, command: str, cell, settings: dict) -> tuple:
     """Make the run folder of a new ``command`` run and write its config.json: the command's
     own ``settings`` and what every run records (the cell, its scenario and weights, the
     float type, the cell file and the versions). Returns (folder, config, cell)."""
-    from .runs import versions, write_json
+    from ..core.storage import versions, write_json
 
     folder = _new_run_folder(args, command)
     scenario = cell.scenario()
@@ -758,7 +758,7 @@ def _read_json(path: Path, what: str, keys=()):
 
 def _load_run_checkpoint(path: Path, kind, what: str):
     """The checkpoint at ``path`` if there is one, else None; a clear error if corrupt."""
-    from .runs import load_checkpoint
+    from ..core.storage import load_checkpoint
 
     if not path.exists():
         old = path.with_suffix(".pkl")
@@ -778,16 +778,16 @@ def _load_run_checkpoint(path: Path, kind, what: str):
 def _tune(args) -> int:
     import jax
 
-    from .costs import TERMS
-    from .gains import Gains, implied_damping, paper_gains
-    from .gradient_quality import gradient_check
-    from .metrics import trajectory_metrics
-    from .objectives import objective
-    from .plot import before_after_figure, save_figure, tuning_history_figure
-    from .robust import evaluate_on_plants, robust_objective, sample_systems
-    from .runs import gains_record, save_checkpoint, write_history_csv, write_json
-    from .simulation import rollout
-    from .tuning import TuneCheckpoint, tune
+    from ..core.storage import gains_record, save_checkpoint, write_history_csv, write_json
+    from ..model.gains import Gains, implied_damping, paper_gains
+    from ..pictures.plot import before_after_figure, save_figure, tuning_history_figure
+    from ..simulation.metrics import trajectory_metrics
+    from ..simulation.rollouts import rollout
+    from ..tuning.costs import TERMS
+    from ..tuning.gradient_quality import gradient_check
+    from ..tuning.objectives import objective
+    from ..tuning.robust import evaluate_on_plants, robust_objective, sample_systems
+    from ..tuning.tuner import TuneCheckpoint, tune
 
     folder, config, cell = _tune_config(args)
     scenario, weights = cell.scenario(), cell.weights()
@@ -933,8 +933,8 @@ def _tune(args) -> int:
 def _check_starts_keep(margin, cell, scenario) -> None:
     """Refuse ``--require-stable margin`` up front, before any tuning, naming each preset
     start of the run that does not have it on the cell's system."""
-    from .certificates import certify
-    from .gains import paper_gains
+    from ..model.gains import paper_gains
+    from ..tuning.certificates import certify
 
     if margin is None:
         return
@@ -976,7 +976,7 @@ def _job_run(args, start) -> tuple:
     job only process 0 calls it (it alone writes the folder) and says which folder, or the
     error that stopped it, which the others raise too; they then read the run's config.json,
     and every process checks that all read the same one."""
-    from .jobs import broadcast_text, in_job, is_lead
+    from ..core.jobs import broadcast_text, in_job, is_lead
 
     if not in_job():
         return start(args)
@@ -1006,7 +1006,7 @@ def _job_run(args, start) -> tuple:
 def _same_in_every_process(what: str, text: str) -> None:
     """Raise ``ValueError`` in every process of a job unless all of them read the same
     ``text`` from ``what``; nothing outside a job."""
-    from .jobs import all_agree
+    from ..core.jobs import all_agree
 
     if not all_agree(text):
         raise ValueError(
@@ -1051,12 +1051,12 @@ def _sweep(args) -> int:
     import jax
     import numpy as np
 
-    from .gains import LEADER_PRESET
-    from .integrator import pole_report
-    from .jobs import is_lead
-    from .plot import save_figure, sweep_heatmap
-    from .runs import save_checkpoint, write_json
-    from .sweeping import SweepCheckpoint, best_cell, damping_grid, sweep
+    from ..core.jobs import is_lead
+    from ..core.storage import save_checkpoint, write_json
+    from ..model.gains import LEADER_PRESET
+    from ..pictures.plot import save_figure, sweep_heatmap
+    from ..simulation.integrator import pole_report
+    from ..tuning.sweeping import SweepCheckpoint, best_cell, damping_grid, sweep
 
     folder, config, cell = _job_run(args, _sweep_config)
     scheme = config["scheme"]
@@ -1216,10 +1216,10 @@ def _pareto_rows(points) -> list[dict]:
 def _pareto(args) -> int:
     import jax
 
-    from .gains import Gains, paper_gains
-    from .pareto import pareto_front, preset_scores
-    from .plot import pareto_figure, save_figure
-    from .runs import write_json, write_rows_csv
+    from ..core.storage import write_json, write_rows_csv
+    from ..model.gains import Gains, paper_gains
+    from ..pictures.plot import pareto_figure, save_figure
+    from ..tuning.pareto import pareto_front, preset_scores
 
     folder, config, cell = _pareto_config(args)
     scheme = config["scheme"]
@@ -1379,8 +1379,8 @@ def _gradient_line(check: dict) -> str:
 
 
 def _certify(args) -> int:
-    from .certificates import certify
-    from .gains import paper_gains
+    from ..model.gains import paper_gains
+    from ..tuning.certificates import certify
 
     if args.path is None:  # the presets
         cell = _cell(args)
@@ -1722,7 +1722,7 @@ def main(argv=None) -> int:
         if threading.current_thread() is threading.main_thread():
             for sig in SIGNALS:
                 handlers[sig] = signal.signal(sig, _on_signal)
-        # (an application: XLA's flags are its to set, before JAX starts; dajax.xla_flags)
+        # (an application: XLA's flags are its to set, before JAX starts; dajax.core.xla_flags)
         add_xla_flags(ONE_FUNCTION_LOOPS)
         if not args.float32:
             import jax
@@ -1731,7 +1731,7 @@ def main(argv=None) -> int:
             # (Importing the dajax package never changes JAX's configuration.)
             jax.config.update("jax_enable_x64", True)
         if args.command == "sweep":
-            from .jobs import start_job
+            from ..core.jobs import start_job
 
             start_job(args.coordinator, args.num_processes, args.process_id, detect=args.detect_job)
         return args.run(args)

@@ -31,14 +31,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import set_field
-from ._validate import check_number
-from .controllers import follower_law, leader_reference
-from .dynamics import contact_pose
-from .gains import Gains
-from .kinematics import inverse_kinematics
-from .scenario import Scenario
-from .simulation import (
+from ..core._pytree import set_field
+from ..core._validate import check_number
+from ..model.controllers import follower_law, leader_reference
+from ..model.dynamics import contact_pose
+from ..model.gains import Gains
+from ..model.kinematics import inverse_kinematics
+from ..model.scenario import Scenario
+from ..model.stability import force_coupling_matrix
+from ..model.system import DualArm
+from ..simulation.rollouts import (
     _closed_loop,
     _controller,
     _plant_terms,
@@ -48,8 +50,6 @@ from .simulation import (
     check_rollout_inputs,
     held_torque_field,
 )
-from .stability import force_coupling_matrix
-from .system import DualArm
 
 #: Newton iterations for each pose's equilibrium (quadratic convergence: 8 reach rounding
 #: from the preload's start; the residual is reported).
@@ -75,7 +75,7 @@ class Certificate(NamedTuple):
     ``|x'|`` left at each equilibrium (above :data:`EQUILIBRIUM_TOLERANCE`: none was found,
     and the verdict at that pose is void). ``coupling_margin``:
     for the force schemes, ``1 - lambda_max(K_pf^-1 G)`` at the worst pose of the hold
-    (:mod:`dajax.stability`'s threshold for any gains: > 0 when the force loop's stiffness
+    (:mod:`dajax.model.stability`'s threshold for any gains: > 0 when the force loop's stiffness
     exceeds the leader's coupling ``G`` along every direction; with an isotropic
     ``K_pf = omega_f^2`` it is ``1 - (omega_threshold / omega_f)^2``); None otherwise.
     ``digital``: whether the sampled-data map was used. ``abscissa`` [1/s]: the largest

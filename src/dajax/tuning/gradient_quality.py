@@ -29,9 +29,9 @@ import jax.numpy as jnp
 import numpy as np
 from jax.flatten_util import ravel_pytree
 
-from ._pytree import Static, bind_static, combine, partition
-from ._validate import check_number
-from .gains import Gains, check_gain_set
+from ..core._pytree import Static, bind_static, combine, partition
+from ..core._validate import check_number
+from ..model.gains import Gains, check_gain_set
 
 #: The steps tried, in units of eps^(1/3): the first whose differences settle (``|D(h) - R|``
 #: within the tolerance) is used. Ten and a hundred times the rule's step serve an objective

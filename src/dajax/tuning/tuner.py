@@ -13,15 +13,15 @@ import numpy as np
 import optax
 from jax.flatten_util import ravel_pytree
 
-from ._progress import Progress
-from ._pytree import bind_static, combine, partition
-from ._validate import check_number
+from ..core._progress import Progress
+from ..core._pytree import bind_static, combine, partition
+from ..core._validate import check_number
+from ..core.jobs import replicated
+from ..core.storage import StoredTree, fingerprint
+from ..model.gains import Gains, check_gain_set
 from .certificates import Certificate
 from .costs import TERMS
-from .gains import Gains, check_gain_set
-from .jobs import replicated
 from .least_squares import lm_init, lm_step
-from .runs import StoredTree, fingerprint
 
 #: The optimisers :func:`tune` knows by name (any optax transformation works too): "auto"
 #: (the default) picks "lm" or "lbfgs" for the problem (see :func:`tune`).
@@ -72,8 +72,8 @@ class TuneCheckpoint(NamedTuple):
     history (lists), the best log-gains and cost so far, the stopping counters, the
     fingerprint of the problem it belongs to (None: unchecked), and the steps halved to keep
     a stability margin. ``save_checkpoint`` and
-    ``load_checkpoint`` (:mod:`dajax.runs`) write and read it as ``.npz`` + JSON; a loaded one
-    holds its optimiser state as a :class:`~dajax.runs.StoredTree` until ``tune`` resumes."""
+    ``load_checkpoint`` (:mod:`dajax.core.storage`) write and read it as ``.npz`` + JSON; a loaded one
+    holds its optimiser state as a :class:`~dajax.core.storage.StoredTree` until ``tune`` resumes."""
 
     step: int
     params: Gains
@@ -224,7 +224,7 @@ def _tune_step(params, opt_state, arrays, *, static, tx, needs_value_fn):
 
 @partial(jax.jit, static_argnames=("static", "max_step"))
 def _lm_tune_step(params, state, arrays, model_rtol, last, *, static, max_step):
-    """One guarded Levenberg-Marquardt step (see :mod:`dajax.least_squares`) on log-gains of
+    """One guarded Levenberg-Marquardt step (see :mod:`dajax.tuning.least_squares`) on log-gains of
     the objective ``combine(arrays, static)``, which has ``residuals(gains)``, and maybe
     ``residuals_and_value(gains)`` (both from one pass). ``last``: the run's last step, which
     does not linearise its trial."""
@@ -315,13 +315,13 @@ def tune(
     string, if present, is stored in the checkpoints, and
     ``resume`` refuses a checkpoint of another problem. An objective whose
     ``splits_over_devices`` is true (the robust one, with several devices) starts from gains
-    placed on every device (:func:`~dajax.jobs.replicated`), so its step compiles once.
+    placed on every device (:func:`~dajax.core.jobs.replicated`), so its step compiles once.
 
     optimizer: "auto" (default: "lm" when the objective has ``residuals`` and the start does
     not diverge, else "lbfgs"; ``TuneResult.optimizer`` and the message say which), "lbfgs"
     (optax.lbfgs with its zoom line search), "adam", "lm" (Levenberg-Marquardt on the
     objective's ``residuals(gains)``, with a forward-mode Jacobian in the 12 log-gains:
-    :mod:`dajax.least_squares`; an objective that also has ``residuals_and_value(gains) ->
+    :mod:`dajax.tuning.least_squares`; an objective that also has ``residuals_and_value(gains) ->
     (residuals, (value, aux))`` from one pass, as :func:`~dajax.objective`'s, lets a step
     value its trial in its Jacobian's pass), or any optax transformation. The step
     in log-gains is clipped to ``max_step`` (global norm; default None: 1.0, and for "lm"
@@ -332,7 +332,7 @@ def tune(
     best gains met, which are always finite and > 0. Stops after ``steps`` steps or once the
     cost improved by less than ``rtol`` (relative) for ``patience`` steps in a row; "lm" also
     stops once its Gauss-Newton model predicts that less than ``model_rtol`` of the cost
-    (relative) is left to gain (:func:`~dajax.least_squares.model_decrease`; default 0.3 %:
+    (relative) is left to gain (:func:`~dajax.tuning.least_squares.model_decrease`; default 0.3 %:
     on the README's eight problems it ended within 0.17 % of the flat rule's cost; 0 turns
     it off).
     ``on_step(checkpoint)`` receives a :class:`TuneCheckpoint` after every step; passing one

@@ -22,12 +22,12 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._pytree import bind_static, combine, partition, pytree_dataclass
-from .dynamics import object_pose
-from .gains import Gains
-from .scenario import Scenario
-from .simulation import Trajectory, _loop, _scan_steps, check_rollout_inputs
-from .system import DualArm
+from ..core._pytree import bind_static, combine, partition, pytree_dataclass
+from ..model.dynamics import object_pose
+from ..model.gains import Gains
+from ..model.scenario import Scenario
+from ..model.system import DualArm
+from .rollouts import Trajectory, _loop, _scan_steps, check_rollout_inputs
 
 #: A Sample's fields: a Trajectory's per-row ones between the row index and the lost flag.
 _SAMPLE_FIELDS = (

@@ -1,4 +1,4 @@
-"""MJCF (MuJoCo XML) text of the dual-arm system, built from a :class:`~dajax.system.DualArm`.
+"""MJCF (MuJoCo XML) text of the dual-arm system, built from a :class:`~dajax.model.system.DualArm`.
 
 The string is meant for cross-checking dajax's dynamics against MuJoCo and for viewing the arms.
 This module only writes text: it never imports mujoco, so dajax itself does not depend on it.

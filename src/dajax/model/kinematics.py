@@ -9,8 +9,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from ._linalg import vdot
-from ._trig import sincos
+from ..core._linalg import vdot
+from ..core._trig import sincos
 
 #: |cos q2| may exceed 1 by this much (rounding) before a pose counts as unreachable.
 REACH_TOLERANCE = 1e-12

@@ -13,8 +13,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import pytree_dataclass
-from ._validate import is_concrete
+from ..core._pytree import pytree_dataclass
+from ..core._validate import is_concrete
 
 TERMS = ("tracking", "force", "moment", "effort", "torque_rate", "divergence")
 

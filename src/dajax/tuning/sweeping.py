@@ -1,6 +1,6 @@
 """Batched evaluation of many gain sets: ``vmap`` over the batch, chunks to bound memory,
 and the batch split over every device when there are several: this process's, or every
-process's in a multi-process job (:func:`dajax.jobs.spread`)."""
+process's in a multi-process job (:func:`dajax.core.jobs.spread`)."""
 
 from __future__ import annotations
 
@@ -10,15 +10,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._progress import Progress
-from ._validate import check_number
+from ..core._progress import Progress
+from ..core._validate import check_number
+from ..core.jobs import everywhere, is_lead, spread
+from ..core.storage import fingerprint
+from ..model.gains import Gains, check_gain_set, damping_fields
+from ..model.scenario import Scenario
+from ..model.system import DualArm, check_scheme
 from .costs import CostWeights
-from .gains import Gains, check_gain_set, damping_fields
-from .jobs import everywhere, is_lead, spread
 from .objectives import Objective, objective
-from .runs import fingerprint
-from .scenario import Scenario
-from .system import DualArm, check_scheme
 
 #: The default chunk: gain sets per device in one compiled call. 64 ran fastest on the 2-core
 #: machine (benchmarks/jobs.py: 202 sets/s at 64 sets a device, 96-120 at 128 and more; the
@@ -44,7 +44,7 @@ _RESULT_ARRAYS = ("cost", "diverged", "diverged_step")
 class SweepCheckpoint(NamedTuple):
     """A sweep's first ``done`` results (a :class:`SweepResult` of that length) and the
     fingerprint of the sweep they belong to; pass it back to :func:`sweep` as ``resume`` to
-    evaluate only the rest. ``save_checkpoint`` / ``load_checkpoint`` (:mod:`dajax.runs`)
+    evaluate only the rest. ``save_checkpoint`` / ``load_checkpoint`` (:mod:`dajax.core.storage`)
     write and read it as ``.npz`` + JSON."""
 
     done: int
@@ -206,7 +206,7 @@ def sweep(
     :data:`CHUNK_PER_DEVICE` per device; rounded up to a multiple of the device count), each
     one compiled call of a vmapped rollout; the last
     chunk is padded so that nothing recompiles. With several devices each chunk is
-    split over all of them along the batch axis (:func:`~dajax.jobs.spread`). In a multi-process job
+    split over all of them along the batch axis (:func:`~dajax.core.jobs.spread`). In a multi-process job
     (:func:`~dajax.start_job`) every process calls ``sweep`` with the same arguments; each
     chunk is then split over every device of the job, and every process gets the whole
     result (and the same checkpoints: let one process write them, e.g. where

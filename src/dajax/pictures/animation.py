@@ -7,7 +7,7 @@ show. Every frame has both arms' links and joints, the object the leader holds, 
 at its reference pose as a grey ghost, the force the follower applies to the object as an
 arrow scaled in newtons (each panel has a scale bar) and the time. :func:`save_animation`
 writes a GIF or an MP4, atomically. The geometry is :func:`dajax.joint_positions` and
-:func:`dajax.dynamics.contact_pose` of the trajectory's joint angles.
+:func:`dajax.model.dynamics.contact_pose` of the trajectory's joint angles.
 
 Frames are taken every ``1 / fps`` seconds of simulated time (25 per second by default) and
 play in real time. A 3 s rollout of the paper's scenario gives 76 frames; its GIF, at the
@@ -26,12 +26,12 @@ from typing import TYPE_CHECKING, NamedTuple
 import jax
 import numpy as np
 
-from ._validate import check_number, check_type
-from .dynamics import contact_pose, object_pose
-from .kinematics import joint_positions
-from .runs import atomic_path
-from .simulation import Trajectory
-from .system import DualArm
+from ..core._validate import check_number, check_type
+from ..core.storage import atomic_path
+from ..model.dynamics import contact_pose, object_pose
+from ..model.kinematics import joint_positions
+from ..model.system import DualArm
+from ..simulation.rollouts import Trajectory
 
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.animation import FuncAnimation

@@ -147,7 +147,7 @@ def write_history_csv(path, history: dict) -> Path:
 def versions() -> dict[str, str]:
     import optax
 
-    from ._version import __version__
+    from .._version import __version__
 
     return {
         "dajax": __version__,

@@ -21,10 +21,11 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .controllers import follower_law
-from .gains import Gains
-from .scenario import Scenario
-from .simulation import (
+from ..model.controllers import follower_law
+from ..model.gains import Gains
+from ..model.scenario import Scenario
+from ..model.system import DualArm
+from .rollouts import (
     _controller,
     _plant_terms,
     _split,
@@ -33,7 +34,6 @@ from .simulation import (
     closed_loop_field,
     held_torque_field,
 )
-from .system import DualArm
 
 
 def rk4_growth(z: jax.Array) -> jax.Array:

@@ -8,8 +8,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import pytree_dataclass, set_field
-from ._validate import as_float_array, finite_array, is_concrete, positive_array
+from ..core._pytree import pytree_dataclass, set_field
+from ..core._validate import as_float_array, finite_array, is_concrete, positive_array
 
 SCHEMES = (
     "force_position",
@@ -90,7 +90,7 @@ class DualArm:
     tau_max_a, tau_max_b: the follower's and the leader's per-joint torque limits [N m],
     shape (3,) (a scalar is broadcast), each > 0; inf (the default) is unlimited. The motors
     deliver a commanded ``tau`` exactly up to 0.9 ``tau_max`` in magnitude and saturate
-    smoothly (C², below ``tau_max``) beyond (``dajax.simulation.saturate``). Only the plant's limits
+    smoothly (C², below ``tau_max``) beyond (``dajax.simulation.rollouts.saturate``). Only the plant's limits
     act; a controller model's are ignored (the controllers do not know them).
     """
 

@@ -16,17 +16,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import pytree_dataclass
+from ..core._pytree import pytree_dataclass
+from ..core.jobs import everywhere, spread
+from ..core.storage import fingerprint
+from ..model.gains import Gains, check_gain_set
+from ..model.scenario import Scenario
+from ..model.system import DualArm
+from ..simulation.rollouts import check_grad_checkpoint, noise_key
 from .certificates import Certificate, certify
 from .costs import CostWeights
-from .gains import Gains, check_gain_set
-from .jobs import everywhere, spread
 from .objectives import Evaluation, Objective, check_problem
-from .runs import fingerprint
-from .scenario import Scenario
-from .simulation import check_grad_checkpoint, noise_key
-from .system import DualArm
-from .tuning import tune
+from .tuner import tune
 
 #: The parameter groups :func:`sample_systems` perturbs, each with its own relative spread.
 SPREAD_GROUPS = ("links", "payload", "K_pp")
@@ -131,10 +131,10 @@ def _statics(o: Objective) -> tuple:
 @pytree_dataclass(static=("risk", "alpha"))
 class RobustObjective:
     """``objective(gains) -> (risk, terms)``: the ``risk`` measure (at level ``alpha``) of the
-    costs of one :class:`~dajax.objectives.Objective` per plant (its leaves batched over the
+    costs of one :class:`~dajax.tuning.objectives.Objective` per plant (its leaves batched over the
     plants, and the noise keys when there are some), with the terms' means over the plants.
     Build it with :func:`robust_objective`; ``evaluate(gains)`` gives the per-plant
-    :class:`~dajax.objectives.Evaluation` (arrays of shape (n,))."""
+    :class:`~dajax.tuning.objectives.Evaluation` (arrays of shape (n,))."""
 
     per_plant: Objective
     risk: str = "mean"
@@ -142,7 +142,7 @@ class RobustObjective:
 
     def _per_plant(self, method: str, gains: Gains):
         """``method`` of the per-plant objective, vmapped over the plants (and keys), which a
-        multi-process job splits over its devices (:func:`~dajax.jobs.spread`); the
+        multi-process job splits over its devices (:func:`~dajax.core.jobs.spread`); the
         scenario, model and weights are shared. With several devices the gains go in as one
         copy per plant, split alike, so that a reverse pass sums their cotangent over the
         plants once, after its loop, and not with a collective at every step of it; with

@@ -6,8 +6,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import pytree_dataclass, set_field
-from ._validate import positive_array
+from ..core._pytree import pytree_dataclass, set_field
+from ..core._validate import positive_array
 from .system import FORCE_SCHEMES, check_scheme, paper_system
 
 DAMPING_CASES = {"overdamped": 3.0, "critical": 1.0, "underdamped": 0.2}
@@ -19,7 +19,7 @@ POSITION_OMEGA = 20.0
 
 
 #: What a run folder's gains file records beside the gains: the scheme they were tuned or
-#: chosen for, and a fingerprint of the system and scenario (:func:`dajax.runs.gains_record`).
+#: chosen for, and a fingerprint of the system and scenario (:func:`dajax.core.storage.gains_record`).
 GAINS_RECORD = ("scheme", "fingerprint")
 
 

@@ -19,16 +19,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._validate import check_number
+from ..core._validate import check_number
+from ..model.gains import DAMPING_CASES, Gains, paper_gains
+from ..model.scenario import Scenario
+from ..model.system import DualArm
+from ..simulation.metrics import trajectory_metrics
+from ..simulation.rollouts import rollout
 from .costs import TERMS, CostWeights, check_weights
-from .gains import DAMPING_CASES, Gains, paper_gains
-from .metrics import trajectory_metrics
 from .objectives import objective
-from .scenario import Scenario
-from .simulation import rollout
 from .sweeping import stack_gains
-from .system import DualArm
-from .tuning import tune
+from .tuner import tune
 
 #: The default trade factors: 9 points, 1/100 to 100, evenly spaced in log, 1 included.
 DEFAULT_TRADES = tuple(float(t) for t in np.geomspace(1e-2, 1e2, 9))

@@ -14,13 +14,13 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .gains import DAMPING_CASES, LEADER_PRESET, Gains, implied_damping, paper_gains
-from .objectives import objective
-from .scenario import Scenario, paper_scenario
-from .simulation import Trajectory, rollout
-from .sweeping import damping_grid, sweep
-from .system import paper_system
-from .tuning import tune
+from ..model.gains import DAMPING_CASES, LEADER_PRESET, Gains, implied_damping, paper_gains
+from ..model.scenario import Scenario, paper_scenario
+from ..model.system import paper_system
+from ..simulation.rollouts import Trajectory, rollout
+from ..tuning.objectives import objective
+from ..tuning.sweeping import damping_grid, sweep
+from ..tuning.tuner import tune
 
 #: (omega_min, omega_max) [rad/s] and (zeta_min, zeta_max) of the follower sweeps, per scheme.
 SWEEP_BOX = {
@@ -109,7 +109,7 @@ STILL_TIME = 0.3
 
 def animation_still(scheme: str, before: Trajectory, after: Trajectory, t: float = STILL_TIME):
     """The frame at ``t`` [s] of the animation of ``before`` (the critical preset) and
-    ``after`` (tuned) overlaid (:func:`dajax.plot.animate`); returns its Figure."""
+    ``after`` (tuned) overlaid (:func:`dajax.pictures.plot.animate`); returns its Figure."""
     from .plot import animate
 
     anim = animate(
@@ -126,7 +126,7 @@ def pareto_of_preset(scheme: str, case: str = "critical", *, scenario=None, **op
     """``(front, figure)``: :func:`dajax.pareto_front` of ``scheme`` from the ``case`` preset
     (``options`` go to it: default trade factors and tuner), and its figure with the three
     presets marked."""
-    from .pareto import pareto_front, preset_scores
+    from ..tuning.pareto import pareto_front, preset_scores
     from .plot import pareto_figure
 
     scenario = paper_scenario() if scenario is None else scenario
@@ -144,7 +144,7 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
     trajectory_<scheme>.png: the critical preset, paper-style; tuned_<scheme>.png and
     history_<scheme>.png: L-BFGS from the critical preset (``tune_steps`` steps);
     animation_frame.png: for force_position, that preset and the tuned gains overlaid in the
-    frame of :func:`dajax.plot.animate` at ``STILL_TIME``;
+    frame of :func:`dajax.pictures.plot.animate` at ``STILL_TIME``;
     sweep_<scheme>.png: follower (omega, zeta) cost maps with the tuned gains' mean implied
     damping starred, and for force_position the decoupled variant's divergence region as the
     boundary line; pareto_<scheme>.png: :func:`pareto_of_preset` from the critical preset.

@@ -1,0 +1,1 @@
+"""Pictures of results: single figures, the README's figure set and the animation."""
