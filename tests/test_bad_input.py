@@ -27,7 +27,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax import plot
+from dajax import pictures as plot
 from dajax.cli import main
 
 ARM = dict(lengths=(1.0, 1.0, 0.5), masses=(2.0, 2.0, 1.0), inertias=(0.2, 0.2, 0.1), base=(0, 0))
@@ -234,6 +234,11 @@ API = [
     # CostWeights
     ("CostWeights weight a string", "CostWeights(tracking='a')", ValueError, r"CostWeights.tracking must be a finite number"),
     ("CostWeights weight < 0", "CostWeights(force=-1.0)", ValueError, r"CostWeights.force must be a finite number >= 0"),
+    ("CostWeights scale 1e300", "CostWeights(force_scale=1e300)", ValueError, r"CostWeights.force_scale must be within \[1e-09, 1e\+09\] \(a scale in SI units: the cost divides by its square\), so that the cost stays finite in float32, got 1e\+300"),
+    ("CostWeights scale 1e-300", "CostWeights(position_scale=1e-300)", ValueError, r"CostWeights.position_scale must be within \[1e-09, 1e\+09\] .*, got 1e-300"),
+    ("CostWeights scale just under 1e-9", "CostWeights(torque_scale=0.99e-9)", ValueError, r"CostWeights.torque_scale must be within \[1e-09, 1e\+09\] .*, got 9.9e-10"),
+    ("CostWeights weight 1e300", "CostWeights(divergence=1e300)", ValueError, r"CostWeights.divergence must be within \[0, 1e\+09\] \(a weight: the cost multiplies by it\), so that the cost stays finite in float32, got 1e\+300"),
+    ("CostWeights weight 2e9", "CostWeights(tracking=2e9)", ValueError, r"CostWeights.tracking must be within \[0, 1e\+09\] .*, got 2000000000.0"),
     # objective (what tune minimises)
     ("objective unknown scheme", "objective(SYSTEM, SC, 'hybrid')", ValueError, r"unknown scheme 'hybrid'; valid schemes are force_position, .*, or a follower law"),
     ("objective system a string", "objective('s', SC, FP)", ValueError, r"system must be a DualArm, got str"),
@@ -242,6 +247,7 @@ API = [
     ("objective weight < 0", "objective(SYSTEM, SC, FP, weights=CostWeights(effort=-1.0))", ValueError, r"CostWeights.effort must be a finite number >= 0, got -1.0"),
     ("objective weight a string", "objective(SYSTEM, SC, FP, weights=CostWeights(tracking='a'))", ValueError, r"CostWeights.tracking must be a finite number >= 0, got 'a'"),
     ("objective scale inf", "objective(SYSTEM, SC, FP, weights=CostWeights(force_scale=np.inf))", ValueError, r"CostWeights.force_scale must be a finite number > 0, got inf"),
+    ("objective scale 1e300", "objective(SYSTEM, SC, FP, weights=CostWeights(moment_scale=1e300))", ValueError, r"CostWeights.moment_scale must be within \[1e-09, 1e\+09\] .*, got 1e\+300"),
     ("objective of a noisy scenario", "objective(SYSTEM, Scenario(sigma_w=0.1, horizon=0.05, motion_time=0.05), FP)", ValueError, r"Scenario.sigma_w=\[0.1, 0.1, 0.1\] asks for measurement noise, which needs a PRNG key: key=jax.random.key\(seed\) \(rollout, objective, sweep\), or keys= with one key per plant"),
     ("objective start out of reach", "objective(SYSTEM, Scenario(x_start=(10.0, 0, 0), horizon=0.05, motion_time=0.05), FP)", ValueError, r"the leader's start pose \(plant\) \[9.933, 0.0, 0.0\] is out of reach"),
     ("objective grad_checkpoint 0", "objective(SYSTEM, SC, FP, grad_checkpoint=0)", ValueError, r"grad_checkpoint must be a positive int or None, got 0"),

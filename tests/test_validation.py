@@ -1,7 +1,10 @@
 """Bad input raises ValueError, before any tracing, with a message naming the bad value."""
 
 import dataclasses
+import re
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -116,3 +119,57 @@ def test_singular_follower_start_raises():
     )
     with pytest.raises(ValueError, match=r"singular configuration"):
         dajax.rollout(stretched, dajax.paper_gains("critical"), scenario, "force_position")
+
+
+WEIGHT_FIELDS = [f.name for f in dataclasses.fields(dajax.CostWeights) if "scale" not in f.name]
+SCALE_FIELDS = [f.name for f in dataclasses.fields(dajax.CostWeights) if "scale" in f.name]
+
+
+@pytest.mark.parametrize("name", WEIGHT_FIELDS + SCALE_FIELDS)
+def test_cost_weights_bounds(name):
+    """Each field is accepted at its bounds (1e-9 and 1e9 for a scale, 0 and 1e9 for a weight)
+    and refused, naming the field and the value, just past them (1e300 gave an
+    OverflowError, 1e-300 an infinite cost)."""
+    low, high = (1e-9, 1e9) if "scale" in name else (0.0, 1e9)
+    for value in (low, high):
+        dajax.CostWeights(**{name: value})
+    outside = [np.nextafter(high, np.inf), 1e300]
+    outside += [np.nextafter(low, 0.0), 1e-300] if low > 0 else [-1e-300]
+    for value in map(float, outside):
+        with pytest.raises(
+            ValueError, match=rf"CostWeights.{name} must be .*got {re.escape(repr(value))}$"
+        ):
+            dajax.CostWeights(**{name: value})
+
+
+def _float32(tree):
+    floating = lambda a: jnp.issubdtype(a.dtype, jnp.floating)  # noqa: E731
+    return jax.tree.map(lambda a: a.astype(jnp.float32) if floating(a) else a, tree)
+
+
+def test_cost_at_the_weights_bounds_is_finite_in_float32_and_float64():
+    """At the extreme weights and scales the checks accept, the cost and its residuals stay
+    finite, in float64 and in float32, for a real rollout and for one whose every error
+    component is 1e5 SI units (the bound SCALE_RANGE's comment states)."""
+    system, scenario = dajax.paper_system(), dajax.paper_scenario(horizon=0.05, motion_time=0.05)
+    tr = dajax.rollout(system, dajax.paper_gains("critical"), scenario, "force_position")
+    assert not bool(tr.diverged)
+    ramp = 1e5 * np.repeat(np.asarray(tr.t)[:, None], 3, 1)  # 1e5 N m/s, up to 5e3 N m
+    big = tr._replace(
+        x_obj=tr.x_obj_ref + 1e5, wrench=np.full_like(tr.wrench, 1e5), tau_fb_a=ramp,
+        tau_fb_b=ramp,
+    )  # fmt: skip
+    extremes = [
+        dajax.CostWeights(**dict.fromkeys(WEIGHT_FIELDS, 1e9), **dict.fromkeys(SCALE_FIELDS, 1e-9)),
+        dajax.CostWeights(**dict.fromkeys(WEIGHT_FIELDS, 1e-9), **dict.fromkeys(SCALE_FIELDS, 1e9)),
+        dajax.CostWeights(**dict.fromkeys(SCALE_FIELDS, 1e-9)),
+        dajax.CostWeights(**dict.fromkeys(SCALE_FIELDS, 1e9)),
+    ]
+    for trajectory in (tr, big):
+        for cast in (lambda t: t, _float32):
+            t = cast(trajectory)
+            for weights in extremes:
+                cost = dajax.cost(t, weights)
+                assert cost.dtype == t.t.dtype
+                assert np.isfinite(cost), (weights, cost)
+                assert np.all(np.isfinite(dajax.cost_residuals(t, weights))), weights

@@ -17,6 +17,16 @@ from ..core._pytree import pytree_dataclass
 from ..core._validate import is_concrete
 
 TERMS = ("tracking", "force", "moment", "effort", "torque_rate", "divergence")
+#: The scales a CostWeights accepts [SI units], and its largest weight. A term is
+#: ``weight * mean(e**2) / scale**2``: these keep ``scale**2`` (1e-18 to 1e18) inside float32's
+#: normal range (1.2e-38 to 3.4e38; a smaller square flushes to 0, a larger one is inf, and
+#: Python's own ``**`` raises OverflowError past 1.3e154) and the factor ``weight / scale**2``
+#: at most 1e27. So the cost, a sum over the 18 error components of a row (position 2,
+#: orientation 1, force 2, moment 1, feedback torque 6, torque rate 6), stays finite in float32
+#: for rms errors up to 1e5 SI units in every component (past a non-diverged rollout's: 1e4 N
+#: is ``Scenario.max_wrench``'s default), in float64 up to 1e140.
+SCALE_RANGE = (1e-9, 1e9)
+MAX_WEIGHT = 1e9
 
 
 @pytree_dataclass
@@ -24,8 +34,9 @@ class CostWeights:
     """Weights (dimensionless) and scales (SI units) of :func:`cost`. All leaves, so new
     values do not recompile a tuner.
 
-    Checked when built: every weight a finite number >= 0, every scale (``*_scale``) one
-    > 0, else ``ValueError``; values under a JAX transform (tracers) are not checked."""
+    Checked when built: every weight a number in [0, 1e9], every scale (``*_scale``) one in
+    [1e-9, 1e9] (:data:`SCALE_RANGE`, :data:`MAX_WEIGHT`: so that the cost stays finite in
+    float32), else ``ValueError``; values under a JAX transform (tracers) are not checked."""
 
     tracking: float = 1.0
     force: float = 1.0
@@ -53,6 +64,17 @@ class CostWeights:
                 raise ValueError(
                     f"CostWeights.{name} must be a finite number {'>' if scale else '>='} 0, "
                     f"got {value!r}"
+                )
+            low, high = SCALE_RANGE if scale else (0.0, MAX_WEIGHT)
+            if not low <= float(arr) <= high:
+                what = (
+                    "a scale in SI units: the cost divides by its square"
+                    if scale
+                    else "a weight: the cost multiplies by it"
+                )
+                raise ValueError(
+                    f"CostWeights.{name} must be within [{low:g}, {high:g}] ({what}), so that "
+                    f"the cost stays finite in float32, got {value!r}"
                 )
 
 
