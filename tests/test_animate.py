@@ -1,4 +1,4 @@
-"""dajax.pictures.plot.animate and save_animation, and ``dajax animate``: every frame draws the
+"""dajax.pictures.animate and save_animation, and ``dajax animate``: every frame draws the
 library's kinematics of its sample, files are written atomically, and the command line writes
 the GIFs (tune and simulate too, unless told not to). Bad input: tests/test_bad_input.py."""
 
@@ -12,7 +12,7 @@ from matplotlib.quiver import QuiverKey
 from PIL import Image
 
 import dajax
-from dajax import plot
+from dajax import pictures as plot
 from dajax.model.dynamics import contact_pose, object_pose
 from dajax.model.kinematics import end_pose
 

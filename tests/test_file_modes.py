@@ -7,7 +7,8 @@ import stat
 import numpy as np
 import pytest
 
-from dajax import plot, runs
+from dajax import pictures as plot
+from dajax.core import storage as runs
 from dajax.core.storage import write_arrays, write_history_csv, write_json
 
 

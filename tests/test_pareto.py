@@ -155,7 +155,7 @@ def test_dajax_pareto_writes_the_front_and_resumes_without_retuning(run_cli, tmp
 
 
 def test_the_figure_marks_the_front_the_default_and_the_presets(front, tmp_path):
-    from dajax.pictures.plot import pareto_figure, save_figure
+    from dajax.pictures import pareto_figure, save_figure
     from dajax.tuning.pareto import scores
 
     result, _ = front

@@ -1,4 +1,4 @@
-"""dajax.pictures.plot: every figure builds from real rollouts, is titled and labelled, and saves."""
+"""dajax.pictures: every figure builds from real rollouts, is titled and labelled, and saves."""
 
 import subprocess
 import sys
@@ -8,7 +8,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import dajax
-from dajax import plot
+from dajax import pictures as plot
 
 SCHEME = "force_position"
 
@@ -191,6 +191,6 @@ def test_save_figure(tmp_path, rollouts, diverged):
 
 
 def test_import_is_cheap():
-    code = "import sys, dajax.pictures.plot; print(any(m.startswith('matplotlib') for m in sys.modules))"
+    code = "import sys, dajax.pictures; print(any(m.startswith('matplotlib') for m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

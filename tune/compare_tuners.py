@@ -44,7 +44,7 @@ import optuna
 import dajax
 from dajax.core._progress import Progress
 from dajax.core.storage import versions, write_json
-from dajax.pictures.plot import budget_figure, save_figure
+from dajax.pictures import budget_figure, save_figure
 
 NAMES = ("K_pb", "K_db", "K_pf", "K_df")
 GRADIENT = ("lm", "lbfgs", "adam")

@@ -19,8 +19,8 @@ import numpy as np
 
 import dajax
 from dajax.core.storage import versions, write_json
+from dajax.pictures import save_figure, sweep_heatmap
 from dajax.pictures.figures import mean_follower_damping
-from dajax.pictures.plot import save_figure, sweep_heatmap
 
 
 def main(argv=None):

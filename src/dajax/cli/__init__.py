@@ -163,7 +163,7 @@ def _simulate(args) -> int:
 
     from ..core.storage import fingerprint, gains_record, versions, write_json
     from ..model.gains import paper_gains
-    from ..pictures.plot import damping_comparison_figure, save_figure, trajectory_figure
+    from ..pictures import damping_comparison_figure, save_figure, trajectory_figure
     from ..simulation.integrator import divergence_verdict, pole_report
     from ..simulation.metrics import UNITS as METRIC_UNITS
     from ..simulation.metrics import trajectory_metrics
@@ -780,7 +780,7 @@ def _tune(args) -> int:
 
     from ..core.storage import gains_record, save_checkpoint, write_history_csv, write_json
     from ..model.gains import Gains, implied_damping, paper_gains
-    from ..pictures.plot import before_after_figure, save_figure, tuning_history_figure
+    from ..pictures import before_after_figure, save_figure, tuning_history_figure
     from ..simulation.metrics import trajectory_metrics
     from ..simulation.rollouts import rollout
     from ..tuning.costs import TERMS
@@ -1054,7 +1054,7 @@ def _sweep(args) -> int:
     from ..core.jobs import is_lead
     from ..core.storage import save_checkpoint, write_json
     from ..model.gains import LEADER_PRESET
-    from ..pictures.plot import save_figure, sweep_heatmap
+    from ..pictures import save_figure, sweep_heatmap
     from ..simulation.integrator import pole_report
     from ..tuning.sweeping import SweepCheckpoint, best_cell, damping_grid, sweep
 
@@ -1218,7 +1218,7 @@ def _pareto(args) -> int:
 
     from ..core.storage import write_json, write_rows_csv
     from ..model.gains import Gains, paper_gains
-    from ..pictures.plot import pareto_figure, save_figure
+    from ..pictures import pareto_figure, save_figure
     from ..tuning.pareto import pareto_front, preset_scores
 
     folder, config, cell = _pareto_config(args)

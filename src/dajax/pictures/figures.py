@@ -109,8 +109,8 @@ STILL_TIME = 0.3
 
 def animation_still(scheme: str, before: Trajectory, after: Trajectory, t: float = STILL_TIME):
     """The frame at ``t`` [s] of the animation of ``before`` (the critical preset) and
-    ``after`` (tuned) overlaid (:func:`dajax.pictures.plot.animate`); returns its Figure."""
-    from .plot import animate
+    ``after`` (tuned) overlaid (:func:`dajax.pictures.animate`); returns its Figure."""
+    from .animation import animate
 
     anim = animate(
         paper_system(scheme),
@@ -127,7 +127,7 @@ def pareto_of_preset(scheme: str, case: str = "critical", *, scenario=None, **op
     (``options`` go to it: default trade factors and tuner), and its figure with the three
     presets marked."""
     from ..tuning.pareto import pareto_front, preset_scores
-    from .plot import pareto_figure
+    from .tuning_figures import pareto_figure
 
     scenario = paper_scenario() if scenario is None else scenario
     system = paper_system(scheme)
@@ -144,19 +144,15 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
     trajectory_<scheme>.png: the critical preset, paper-style; tuned_<scheme>.png and
     history_<scheme>.png: L-BFGS from the critical preset (``tune_steps`` steps);
     animation_frame.png: for force_position, that preset and the tuned gains overlaid in the
-    frame of :func:`dajax.pictures.plot.animate` at ``STILL_TIME``;
+    frame of :func:`dajax.pictures.animate` at ``STILL_TIME``;
     sweep_<scheme>.png: follower (omega, zeta) cost maps with the tuned gains' mean implied
     damping starred, and for force_position the decoupled variant's divergence region as the
     boundary line; pareto_<scheme>.png: :func:`pareto_of_preset` from the critical preset.
     Schemes: force_position and position_position."""
-    from .plot import (
-        before_after_figure,
-        damping_comparison_figure,
-        save_figure,
-        sweep_heatmap,
-        trajectory_figure,
-        tuning_history_figure,
-    )
+    from .saving import save_figure
+    from .sweep_maps import sweep_heatmap
+    from .trajectories import before_after_figure, damping_comparison_figure, trajectory_figure
+    from .tuning_figures import tuning_history_figure
 
     out = Path(out)
     written = []
