@@ -1,7 +1,10 @@
-"""Every file or folder of this repository that the README names exists in a clone."""
+"""The README: every file or folder it names exists in a clone, it stays a short guide
+without commits, dates or times of day, and its quickstart runs."""
 
 import re
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 # Paths in the README's text (under a top-level folder of the repository, or the folder above
@@ -34,3 +37,54 @@ def test_the_check_sees_a_path_that_is_not_there():
         "docs/figures/no_such.png",
         "shared/design/model.md",
     ]
+
+
+# The README is a user's guide: short, and free of what goes stale (a commit, a date, a time
+# of day). Measurements live on docs/benchmarks.md, which benchmarks/run.py writes, and
+# their history in git and docs/performance.md.
+MAX_LINES = 250
+# a commit hash: 7-40 hex characters with at least one digit and one letter a-f
+COMMIT = re.compile(r"\b(?=[0-9a-f]*[0-9])(?=[0-9a-f]*[a-f])[0-9a-f]{7,40}\b")
+DATE = re.compile(r"\b\d{4}-\d{2}-\d{2}\b")
+CLOCK = re.compile(r"\b(?:[01]?\d|2[0-3]):[0-5]\d\b")
+QUICKSTART = re.compile(r"^## Quickstart\n(?:(?!^## ).)*?^```python\n(.*?)^```", re.M | re.S)
+
+
+def stale(text: str) -> dict[str, list[str]]:
+    found = {"commit": COMMIT.findall(text), "date": DATE.findall(text)}
+    found["clock time"] = CLOCK.findall(text)
+    return {kind: hits for kind, hits in found.items() if hits}
+
+
+def test_the_readme_is_short():
+    n = len((ROOT / "README.md").read_text().splitlines())
+    assert n <= MAX_LINES, f"README.md has {n} lines; at most {MAX_LINES}"
+
+
+def test_the_readme_has_no_commit_date_or_clock_time():
+    assert stale((ROOT / "README.md").read_text()) == {}
+
+
+def test_the_stale_check_sees_a_commit_a_date_and_a_time():
+    text = "measured at 3d3cb90 on 2026-12-20 at 23:10; 1000000 B, deadbeef, 10:1, cafe00"
+    assert stale(text) == {"commit": ["3d3cb90"], "date": ["2026-12-20"], "clock time": ["23:10"]}
+    assert stale("a 1e-4 tolerance, 12 log-gains, 0.5 s, ratio 2.5-5, node0:1234") == {}
+
+
+def quickstart() -> str:
+    found = QUICKSTART.search((ROOT / "README.md").read_text())
+    assert found, "README.md has no ```python block under '## Quickstart'"
+    return found.group(1)
+
+
+def test_the_quickstart_is_at_most_20_lines():
+    lines = quickstart().splitlines()
+    assert 0 < len(lines) <= 20, f"the quickstart has {len(lines)} lines; at most 20"
+
+
+@pytest.mark.slow
+def test_the_quickstart_runs(capsys):
+    """The README's quickstart, as it is: simulate, tune, certify the paper's case."""
+    exec(compile(quickstart(), "README.md (quickstart)", "exec"), {"__name__": "quickstart"})
+    out = capsys.readouterr().out
+    assert "diverged: False" in out and "(lm)" in out and "stable: True" in out, out
