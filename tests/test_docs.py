@@ -71,3 +71,19 @@ def test_the_site_builds_strictly(tmp_path):
     assert done.returncode == 0 and problems == [], f"mkdocs build --strict failed:\n{output}"
     assert (tmp_path / "index.html").is_file()
     assert (tmp_path / "api" / "tuning" / "index.html").is_file()
+
+
+def test_every_path_the_docs_name_exists():
+    """Files and folders of the repository that a page names (``src/dajax/...``,
+    ``tests/...``, ...) exist: a module that moves takes its mentions along. The dated
+    performance log is history, and keeps the paths of its day."""
+    from test_readme import NAMED, exists
+
+    missing = {}
+    for page in sorted((ROOT / "docs").rglob("*.md")):
+        if page.name == "performance.md":
+            continue
+        gone = sorted(p for p in set(NAMED.findall(page.read_text())) if not exists(p))
+        if gone:
+            missing[str(page.relative_to(ROOT))] = gone
+    assert missing == {}
