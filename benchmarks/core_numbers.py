@@ -18,7 +18,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import dajax  # noqa: E402
-from dajax.simulation.rollouts import passive_rollout  # noqa: E402
+from dajax.simulation.stepping import passive_rollout  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # the NumPy oracle lives with the tests, outside the installed package

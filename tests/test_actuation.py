@@ -18,7 +18,7 @@ import numpy_reference as reference
 import pytest
 
 import dajax
-from dajax.simulation.rollouts import noise_draws, saturate
+from dajax.simulation.plant import noise_draws, saturate
 
 PARITY_ATOL = 1e-8  # as tests/test_parity.py, relative to max(1, field size)
 FLOAT32_REL = 2e-3  # as tests/test_float32.py
@@ -226,7 +226,7 @@ FLOAT32_SCRIPT = textwrap.dedent(
     """
     import dataclasses, json, jax, numpy as np, dajax
     import numpy_reference as reference
-    from dajax.simulation.rollouts import noise_draws
+    from dajax.simulation.plant import noise_draws
     assert not jax.config.jax_enable_x64
     # motion_time off the sample grid: float32 time cannot resolve t = T_m exactly.
     sc = dajax.paper_scenario(horizon=0.2, motion_time=0.1503, x_end=(1.4, 0.02, 0.0),

@@ -56,7 +56,7 @@ def test_non_finite_state_is_caught_even_with_bounds_disabled():
 def test_a_discarded_step_evaluates_every_stage_at_its_start():
     """Past a divergence the step is thrown away: its four stages stay at x (so a wild
     closed loop never takes sines of huge angles), which makes it an Euler step there."""
-    from dajax.simulation.rollouts import _rk4_step
+    from dajax.simulation.stepping import _rk4_step
 
     def field(t, x):
         return jnp.stack([x[1], -(x[0] ** 3)]), x

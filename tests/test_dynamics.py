@@ -7,7 +7,7 @@ import pytest
 
 import dajax
 from dajax.model.dynamics import coriolis_matrix, follower_dynamics, leader_dynamics, total_energy
-from dajax.simulation.rollouts import passive_rollout
+from dajax.simulation.stepping import passive_rollout
 
 DYNAMICS = {"leader": leader_dynamics, "follower": follower_dynamics}
 
@@ -57,7 +57,7 @@ def test_passive_energy_is_conserved(params, random_system):
 
 def test_energy_check_detects_a_wrong_sign(monkeypatch):
     """The energy test can fail: flipping the contact force on the leader breaks it."""
-    import dajax.simulation.rollouts as ro
+    import dajax.simulation.plant as ro
 
     system = dajax.paper_system()
     x0 = dajax.initial_state(system, dajax.paper_scenario()).x

@@ -10,7 +10,7 @@ import numpy_reference as reference
 import pytest
 
 import dajax
-from dajax.simulation.rollouts import noise_draws
+from dajax.simulation.plant import noise_draws
 
 GAIN_NAMES = ("K_pb", "K_db", "K_pf", "K_df")
 # Short horizon, every wrench component excited, so that all 12 gains matter.

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax.simulation.rollouts import check_start
+from dajax.simulation.start_state import check_start
 
 TABLE = dict(lengths=(1.0, 1.0, 0.5), masses=(2.0, 2.0, 1.0), inertias=(0.2, 0.2, 0.1))
 

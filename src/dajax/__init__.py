@@ -31,17 +31,11 @@ from .model.stability import force_position_threshold
 from .model.system import FORCE_SCHEMES, SCHEMES, Arm, DualArm, Payload, paper_system
 from .simulation.integrator import PoleReport, pole_report, rk4_growth
 from .simulation.metrics import trajectory_metrics
+from .simulation.plant import SATURATION_KNEE, noise_draws, saturate
 from .simulation.reductions import Every, Reduced, Sample, reduce_rollout
-from .simulation.rollouts import (
-    SATURATION_KNEE,
-    InitialState,
-    Trajectory,
-    closed_loop_field,
-    initial_state,
-    noise_draws,
-    rollout,
-    saturate,
-)
+from .simulation.rollouts import Trajectory, rollout
+from .simulation.start_state import InitialState, initial_state
+from .simulation.stepping import closed_loop_field
 from .tuning.certificates import Certificate, certify
 from .tuning.costs import (
     TERMS,

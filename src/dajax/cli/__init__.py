@@ -411,7 +411,8 @@ def _check_cell(cell, command: str, schemes=None) -> None:
     folder is made, beyond its keys' own checks: its objects build, and its start and end
     poses are in reach for each scheme it runs; for tune, robust LM needs the mean risk and
     the work must fit in memory; for sweep, the grid's ranges are the right way up and fit."""
-    from ..simulation.rollouts import check_start, check_trajectory_memory
+    from ..simulation.rollouts import check_trajectory_memory
+    from ..simulation.start_state import check_start
 
     if schemes is None:
         schemes = cell.get("run.schemes") if command == "tune" else [_one_scheme(cell, command)]

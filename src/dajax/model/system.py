@@ -90,7 +90,7 @@ class DualArm:
     tau_max_a, tau_max_b: the follower's and the leader's per-joint torque limits [N m],
     shape (3,) (a scalar is broadcast), each > 0; inf (the default) is unlimited. The motors
     deliver a commanded ``tau`` exactly up to 0.9 ``tau_max`` in magnitude and saturate
-    smoothly (C², below ``tau_max``) beyond (``dajax.simulation.rollouts.saturate``). Only the plant's limits
+    smoothly (C², below ``tau_max``) beyond (``dajax.saturate``). Only the plant's limits
     act; a controller model's are ignored (the controllers do not know them).
     """
 

@@ -25,15 +25,10 @@ from ..model.controllers import follower_law
 from ..model.gains import Gains
 from ..model.scenario import Scenario
 from ..model.system import DualArm
-from .rollouts import (
-    _controller,
-    _plant_terms,
-    _split,
-    _start,
-    check_rollout_inputs,
-    closed_loop_field,
-    held_torque_field,
-)
+from .plant import _controller, _plant_terms, _split
+from .rollouts import check_rollout_inputs
+from .start_state import _start
+from .stepping import closed_loop_field, held_torque_field
 
 
 def rk4_growth(z: jax.Array) -> jax.Array:

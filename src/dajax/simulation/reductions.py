@@ -27,7 +27,8 @@ from ..model.dynamics import object_pose
 from ..model.gains import Gains
 from ..model.scenario import Scenario
 from ..model.system import DualArm
-from .rollouts import Trajectory, _loop, _scan_steps, check_rollout_inputs
+from .rollouts import Trajectory, _loop, check_rollout_inputs
+from .stepping import _scan_steps
 
 #: A Sample's fields: a Trajectory's per-row ones between the row index and the lost flag.
 _SAMPLE_FIELDS = (

@@ -40,16 +40,10 @@ from ..model.kinematics import inverse_kinematics
 from ..model.scenario import Scenario
 from ..model.stability import force_coupling_matrix
 from ..model.system import DualArm
-from ..simulation.rollouts import (
-    _closed_loop,
-    _controller,
-    _plant_terms,
-    _rk4_step,
-    _split,
-    _start,
-    check_rollout_inputs,
-    held_torque_field,
-)
+from ..simulation.plant import _controller, _plant_terms, _split
+from ..simulation.rollouts import check_rollout_inputs
+from ..simulation.start_state import _start
+from ..simulation.stepping import _closed_loop, _rk4_step, held_torque_field
 
 #: Newton iterations for each pose's equilibrium (quadratic convergence: 8 reach rounding
 #: from the preload's start; the residual is reported).

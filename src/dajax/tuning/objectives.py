@@ -27,13 +27,8 @@ from ..model.gains import Gains
 from ..model.scenario import Scenario
 from ..model.system import DualArm
 from ..simulation.reductions import _reduce
-from ..simulation.rollouts import (
-    _rollout,
-    check_grad_checkpoint,
-    check_key,
-    check_start,
-    noise_key,
-)
+from ..simulation.rollouts import _rollout, check_grad_checkpoint, check_key, noise_key
+from ..simulation.start_state import check_start
 from .certificates import Certificate, certify
 from .costs import (
     CostWeights,
