@@ -4,6 +4,11 @@
     python benchmarks/run.py            # about 8-10 min on a 2-core machine
     python benchmarks/run.py --quick    # small sizes, to check that it runs (about 2 min)
 
+A full run rewrites the documentation's benchmarks page, docs/benchmarks.md (``--page``
+moves it; a ``--quick`` run writes no page unless given ``--page``), and writes every number
+as JSON (``--out``); ``--page-from JSON`` rewrites the page from such a file, measuring
+nothing. The README quotes a few of the page's numbers.
+
 Sections (float64 unless said otherwise; medians over repeats, after warm-up):
 
 * rollout: per scheme, one jitted 3 s paper rollout (dt = 1 ms, RK4), its first-call
@@ -34,6 +39,7 @@ add_xla_flags(host_devices(os.cpu_count() or 1), *([] if PLAIN_LOOPS else [ONE_F
 
 import argparse  # noqa: E402
 import datetime  # noqa: E402
+import json  # noqa: E402
 import platform  # noqa: E402
 import resource  # noqa: E402
 import subprocess  # noqa: E402
@@ -57,6 +63,8 @@ from _flops import compiled_flops, matmul_gflops  # noqa: E402
 from _timing import first_call, interleaved_ratios, median_time  # noqa: E402
 
 SCHEME_FOR_BATCH = "force_position"
+ROOT = Path(__file__).resolve().parents[1]
+PAGE = ROOT / "docs" / "benchmarks.md"
 
 
 def bench_rollouts(scenario, repeats: int) -> dict:
@@ -190,10 +198,23 @@ def main(argv=None) -> int:
     p.add_argument("--out", default="runs/bench/bench.json", help="JSON file to write")
     p.add_argument("--quick", action="store_true", help="small sizes, only to check that it runs")
     p.add_argument(
+        "--page", type=Path, default=None,
+        help=f"the Markdown page to write (default {PAGE.relative_to(ROOT)}; none with --quick)",
+    )  # fmt: skip
+    p.add_argument(
         "--plain-loops", action="store_true",
         help="without dajax.core.xla_flags.ONE_FUNCTION_LOOPS (XLA's default: a task per kernel)",
     )  # fmt: skip
+    p.add_argument(
+        "--page-from", type=Path, default=None, metavar="JSON",
+        help="only rewrite the page from an earlier run's JSON, measuring nothing",
+    )  # fmt: skip
     args = p.parse_args(argv)
+    if args.page_from is not None:
+        page = args.page if args.page is not None else PAGE
+        page.write_text(benchmarks_page(json.loads(args.page_from.read_text())))
+        print(f"wrote {page} from {args.page_from}")
+        return 0
     quick = args.quick
     repeats = 3 if quick else 5
     scenario = dajax.paper_scenario()
@@ -255,7 +276,8 @@ def main(argv=None) -> int:
         "30 s horizon value_and_grad, peak RSS:" if not quick else "2 s horizon value_and_grad:",
         flush=True,
     )
-    result["memory"] = bench_memory(2.0 if quick else 30.0, ("none", 1, 200))
+    result["memory_horizon_s"] = 2.0 if quick else 30.0
+    result["memory"] = bench_memory(result["memory_horizon_s"], ("none", 1, 200))
 
     fps = flops_per_step()
     best = max(result["batched"].values(), key=lambda r: r["steps_per_s"])
@@ -294,13 +316,18 @@ def main(argv=None) -> int:
     print_table(result)
     write_json(Path(args.out), result)
     print(f"wrote {args.out}")
+    page = args.page if args.page is not None else (None if quick else PAGE)
+    if page is not None:
+        page.write_text(benchmarks_page(result))
+        print(f"wrote {page}")
     print(
         f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB"
     )
     return 0
 
 
-def print_table(r: dict) -> None:
+def target_rows(r: dict) -> list[tuple[str, str, str]]:
+    """``(what, measured, target)`` for the performance issue's targets, as in this run."""
     t, f = r["targets"], r["flops"]
     rows = [
         (
@@ -313,7 +340,11 @@ def print_table(r: dict) -> None:
             f"{t['single_rollout_mujoco_over_dajax']:.2f}",
             ">= 1",
         ),
-        ("value_and_grad / forward (worst scheme)", f"{t['grad_to_forward_worst']:.2f}x", "<= 2.5x"),
+        (
+            "value_and_grad / forward (worst scheme)",
+            f"{t['grad_to_forward_worst']:.2f}x",
+            "<= 2.5x",
+        ),
         (
             "first-call compile, rollout (worst scheme)",
             f"{t['compile_forward_worst_s']:.1f} s",
@@ -325,7 +356,7 @@ def print_table(r: dict) -> None:
             "<= 10 s",
         ),
         (
-            "30 s value_and_grad peak RSS, checkpointed",
+            f"{r.get('memory_horizon_s', 30.0):g} s value_and_grad peak RSS, checkpointed",
             f"{t['peak_rss_checkpointed_MiB']:.0f} MiB",
             "< 1024 MiB",
         ),
@@ -346,10 +377,146 @@ def print_table(r: dict) -> None:
             "",
         ),
     ]
+    return rows
+
+
+def print_table(r: dict) -> None:
     print()
     print("| what | measured | target |\n|---|---|---|")
-    for what, value, target in rows:
+    for what, value, target in target_rows(r):
         print(f"| {what} | {value} | {target} |")
+
+
+def _table(header: tuple[str, ...], rows) -> list[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
+
+
+def _mujoco_case(key: str) -> str:
+    """``"batch1024_2threads"`` -> ``"1024 rollouts, 2 threads"``."""
+    case, threads = key.split("_")
+    n = threads.removesuffix("threads").removesuffix("thread")
+    size = "one 3 s rollout" if case == "single" else f"{case.removeprefix('batch')} rollouts"
+    return f"{size}, {n} thread{'s' if n != '1' else ''}"
+
+
+def benchmarks_page(r: dict) -> str:
+    """The documentation's benchmarks page: this run's numbers, and where they came from."""
+    m, v = r["machine"], r["versions"]
+    load = r["load_average"]
+    cpus = m["cpu_count"] or 1
+    mj = r["mujoco"]
+    lines = [
+        "# Benchmarks",
+        "",
+        "<!-- Generated by benchmarks/run.py: edit that script, not this page. -->",
+        "",
+        "This page is written by `python benchmarks/run.py` (about 8-10 minutes on 2 cores),",
+        "which measures everything on it in one run, float64 unless a row says otherwise,",
+        "medians over repeats after warm-up. Run it again to measure your machine. How the",
+        "numbers got here is in the [performance log](performance.md), and",
+        "`python benchmarks/derivatives.py` profiles where each derivative's time goes. The",
+        "README quotes a few numbers of this page.",
+        "",
+        f"**Machine**: {m['platform']}, {m['processor']}, {cpus} CPUs, "
+        f"{len(m['jax_devices'])} XLA host devices, `XLA_FLAGS={m['XLA_FLAGS']}`. "
+        f"**Versions**: "
+        + ", ".join(f"{k} {val}" for k, val in v.items())
+        + f", MuJoCo {mujoco_bench.mujoco.__version__}. "
+        f"**Run**: {r['date'][:10]}{', quick sizes' if r['quick'] else ''}; load average "
+        f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1 / 5 / 15 min) at the end.",
+        "",
+    ]
+    if max(load) > 1.2 * cpus:
+        lines += [
+            '!!! note "A shared machine"',
+            f"    The load average passed the {cpus} CPUs during this run: other work shared",
+            "    the machine, so these numbers are likely slower than the machine's own. Ratios",
+            "    measured within one run (the two sides timed in turn) suffer least.",
+            "",
+        ]
+    lines += ["## Targets", ""]
+    lines += _table(("what", "measured", "target"), target_rows(r))
+    lines += ["", "## One 3 s rollout per scheme", ""]
+    lines += _table(
+        (
+            "scheme",
+            "rollout [ms]",
+            "value_and_grad [ms]",
+            "ratio",
+            "first call: rollout / value_and_grad [s]",
+        ),
+        (
+            (
+                f"`{scheme}`",
+                f"{x['forward_s'] * 1e3:.1f}",
+                f"{x['value_and_grad_s'] * 1e3:.1f}",
+                f"{x['grad_to_forward']:.2f}",
+                f"{x['compile_forward_s']:.1f} / {x['compile_value_and_grad_s']:.1f}",
+            )
+            for scheme, x in r["rollout"].items()
+        ),
+    )
+    lines += ["", "## Batched closed-loop throughput, through `dajax.sweep`", ""]
+    lines += _table(
+        ("dtype", "gain sets", "steps per set", "wall [s]", "steps/s"),
+        (
+            (
+                k.split("/")[0],
+                x["batch"],
+                x["n_steps"],
+                f"{x['wall_s']:.2f}",
+                f"{x['steps_per_s']:.3g}",
+            )
+            for k, x in r["batched"].items()
+        ),
+    )
+    ref = r["reference"]
+    lines += ["", "## Against MuJoCo and the NumPy reference", ""]
+    rows = [
+        (
+            "max abs. difference from MuJoCo: mass matrix / bias",
+            f"{mj['check']['mass_matrix']:.1e} / {mj['check']['bias']:.1e} ({mj['check']['n_states']} states)",
+        ),
+        *(
+            (
+                f"MuJoCo open loop, {_mujoco_case(k)} [steps/s]",
+                f"{x['steps_per_s']:.3g} ({x['median_s'] * 1e3:.1f} ms)",
+            )
+            for k, x in mj.items()
+            if k != "check"
+        ),
+        (
+            "NumPy reference, one 3 s rollout [s]",
+            f"{ref['wall_s']:.2f} ({ref['steps_per_s']:.3g} steps/s)",
+        ),
+    ]
+    lines += _table(("what", "measured"), rows)
+    horizon = r.get("memory_horizon_s", 30.0)
+    lines += ["", f"## Memory: `value_and_grad` over {horizon:g} s, each in a fresh process", ""]
+    lines += _table(
+        ("setting", "peak RSS [MiB]", "after compile [MiB]", "XLA temp [MiB]", "wall [s]"),
+        (
+            (
+                f"`{k}`",
+                f"{x['peak_rss_MiB']:.0f}",
+                f"{x['rss_after_compile_MiB']:.0f}",
+                f"{x['xla_temp_MiB']:.1f}",
+                f"{x['wall_s']:.2f}",
+            )
+            for k, x in r["memory"].items()
+        ),
+    )
+    f = r["flops"]
+    lines += [
+        "",
+        f"XLA counts {f['per_step']:.0f} FLOPs per closed-loop RK4 step; the best batched "
+        f"float64 run reached {f['best_float64_batched_gflops']:.2f} GFLOP/s, against "
+        f"{f['matmul_float64_gflops']:.1f} GFLOP/s for a float64 matrix product on the same "
+        "machine.",
+        "",
+    ]
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

@@ -88,3 +88,14 @@ def test_the_quickstart_runs(capsys):
     exec(compile(quickstart(), "README.md (quickstart)", "exec"), {"__name__": "quickstart"})
     out = capsys.readouterr().out
     assert "diverged: False" in out and "(lm)" in out and "stable: True" in out, out
+
+
+def test_the_readmes_speed_numbers_come_from_the_benchmarks_page():
+    """The README quotes docs/benchmarks.md, which benchmarks/run.py writes: a number in its
+    "Speed" section that the page does not hold was measured elsewhere, or has gone stale."""
+    readme = (ROOT / "README.md").read_text()
+    section = re.search(r"^## Speed\n(.*?)(?=^## )", readme, re.M | re.S)
+    assert section, "README.md has no '## Speed' section"
+    page = (ROOT / "docs" / "benchmarks.md").read_text()
+    numbers = re.findall(r"(?<![\w.])\d+(?:[.,]\d+)*(?:e[+-]?\d+)?(?!\w)", section.group(1))
+    assert [n for n in numbers if n not in page] == []
