@@ -276,7 +276,7 @@ def test_every_help_shows_every_default():
 def test_a_run_recorded_before_motion_time_keeps_the_rule_it_ran_under():
     """Run folders written before ``--motion-time`` existed recorded no motion time; they ran
     the paper's 2 s move cut to the horizon, and are resumed and animated so."""
-    from dajax.cli import _recorded_scenario
+    from dajax.app.recorded import recorded_scenario as _recorded_scenario
 
     old = {"horizon": 0.5, "dt": 1e-3, "scenario": {"horizon": 0.5, "dt": 1e-3}}
     assert float(_recorded_scenario(old).motion_time) == 0.5

@@ -160,9 +160,9 @@ WATCHED = textwrap.dedent(
     """
     import signal
     import numpy as np
-    from dajax import cli
-    signal.signal(signal.SIGTERM, cli._on_signal)
-    cli._watchdog = cli._Watchdog(lambda s: f"stopped by {signal.Signals(s).name}")
+    from dajax.cli import _signals
+    signal.signal(signal.SIGTERM, _signals.on_signal)
+    watchdog = _signals.Watchdog(lambda s: f"stopped by {signal.Signals(s).name}")
     a = np.random.default_rng(0).normal(size=(3000, 3000))
     print("ready", flush=True)
     np.linalg.eigvals(a)  # (about 10 s of LAPACK, which runs no Python signal handler)
