@@ -10,9 +10,7 @@ writes a GIF or an MP4, atomically. The geometry is :func:`dajax.joint_positions
 :func:`dajax.model.dynamics.contact_pose` of the trajectory's joint angles.
 
 Frames are taken every ``1 / fps`` seconds of simulated time (25 per second by default) and
-play in real time. A 3 s rollout of the paper's scenario gives 76 frames; its GIF, at the
-default 80 dpi (775 x 356 pixels), is 0.73 MB for one rollout and 1.0 MB for two or three
-overlaid (measured), and takes 8-12 s to draw on 2 cores.
+play in real time: a 3 s rollout gives 76 frames.
 
 matplotlib is imported when the first animation is made.
 """
@@ -54,9 +52,15 @@ WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
 
 
 class FrameArtists(NamedTuple):
-    """What is drawn of one trajectory in one panel: the leader's and the follower's chains
-    (base, joints 2 and 3, tip), the object (leader tip to far end), the object at its
-    reference pose, and the force on the object (a Quiver in N, at the far end)."""
+    """What is drawn of one trajectory in one panel of an :class:`ArmsAnimation`.
+
+    Attributes:
+        leader: the leader's chain (base, joints 2 and 3, tip), a matplotlib Line2D.
+        follower: the follower's chain, likewise.
+        payload: the object, from the leader's tip to its far end (Line2D).
+        reference: the object at its reference pose (Line2D).
+        force: the follower's force on the object, an arrow in N at the far end (a Quiver).
+    """
 
     leader: Line2D
     follower: Line2D
@@ -216,12 +220,18 @@ def _figure(aspect: float):
 class ArmsAnimation:
     """Frames of one or more rollouts of one system, made by :func:`animate`.
 
-    ``figure``: the matplotlib Figure (two panels: ``panels[0]`` the workspace,
-    ``panels[1]`` the close-up); ``t`` (N+1,) [s]: the sample times; ``samples``
-    (n_frames,): the sample each frame shows; ``fps``: frames per second of playback (real
-    time); ``labels``: one per trajectory; ``artists[p][i]``: the :class:`FrameArtists` of
-    trajectory i in panel p. :meth:`draw` draws a sample; :meth:`func_animation` is the
-    matplotlib animation (``.to_jshtml()`` shows it in a notebook).
+    :meth:`draw` draws a sample; :meth:`func_animation` is the matplotlib animation
+    (``.to_jshtml()`` shows it in a notebook).
+
+    Attributes:
+        figure: the matplotlib Figure.
+        panels: its two axes: ``panels[0]`` the workspace, ``panels[1]`` the close-up.
+        t: the sample times, shape (N + 1,) [s].
+        samples: the sample each frame shows, shape (n_frames,).
+        fps: frames per second of playback (real time).
+        labels: one name per trajectory.
+        close_up: the half-width of the close-up panel [m].
+        artists: ``artists[p][i]``, the :class:`FrameArtists` of trajectory i in panel p.
     """
 
     def __init__(self, geometry: list[_Geometry], t, labels, fps: float, close_up, title):
@@ -316,8 +326,14 @@ class ArmsAnimation:
         return tuple(artists)
 
     def draw(self, k: int) -> list:
-        """Draw sample ``k`` of the trajectories (any sample, not only a frame's); returns the
-        artists that changed."""
+        """Draw one sample of the trajectories (any sample, not only a frame's).
+
+        Args:
+            k: the sample's index, in [0, N].
+
+        Returns:
+            The artists that changed (a list).
+        """
         k = int(k)
         changed = [self.clock, self.status]
         for panel in self.artists:
@@ -343,7 +359,11 @@ class ArmsAnimation:
         return changed
 
     def func_animation(self) -> FuncAnimation:
-        """The matplotlib animation of these frames (``save``, ``to_jshtml``, ...)."""
+        """The matplotlib animation of these frames.
+
+        Returns:
+            A matplotlib ``FuncAnimation`` (``save``, ``to_jshtml``, ...).
+        """
         from matplotlib.animation import FuncAnimation
 
         return FuncAnimation(
@@ -364,17 +384,32 @@ def animate(
     close_up: float = CLOSE_UP,
     title: str | None = None,
 ) -> ArmsAnimation:
-    """An animation of ``trajectory`` (a :class:`~dajax.Trajectory` of ``system``, or a
-    sequence of them, overlaid: trajectory i in colour Ci, the first solid, the others
-    dashed), one frame every ``1 / fps`` s of simulated time, playing in real time.
+    """An animation of one rollout, or of several overlaid, one frame every ``1 / fps`` s.
 
-    ``labels`` name the trajectories in the legend; ``close_up`` [m] is the half-width of
-    the close-up panel. Forces are drawn to scale in each panel, with a scale bar in N: in
-    the workspace the largest is 12 % of its width long, in the close-up the 90th
-    percentile of the force is 17.5 % (larger ones run out of it). Raises ``ValueError`` naming the bad value: not a trajectory, no
-    samples, overlaid trajectories sampled at other times, or a trajectory whose object pose
-    or wrench does not fit ``system``'s kinematics (a rollout of another system). Write it
-    with :func:`save_animation`.
+    Trajectory i is drawn in colour Ci, the first solid, the others dashed; the frames play
+    in real time. Forces are drawn to scale in each panel, with a scale bar in N: in the
+    workspace the largest is 12 % of its width long, in the close-up the 90th percentile of
+    the force is 17.5 % (larger ones run out of it). Write it with :func:`save_animation`.
+
+    Args:
+        system: the system the trajectories are rollouts of (a :class:`~dajax.DualArm`).
+        trajectory: a :class:`~dajax.Trajectory`, or a non-empty sequence of them sampled at
+            the same times.
+        labels: one name per trajectory, for the legend; default "rollout", or "rollout i"
+            for several.
+        fps: frames per second of simulated time, > 0.
+        close_up: the half-width of the close-up panel, > 0 [m].
+        title: the figure's title; default "Cooperating arms: leader (b) holds the object".
+
+    Returns:
+        The :class:`ArmsAnimation`.
+
+    Raises:
+        ValueError: naming the bad value: a system that is not a DualArm, not a trajectory,
+            no samples, overlaid trajectories sampled at other times, a trajectory whose
+            object pose or wrench does not fit ``system``'s kinematics (a rollout of another
+            system), labels not one string per trajectory, or ``fps`` or ``close_up`` not a
+            number > 0.
     """
     check_type("system", system, DualArm)
     trajectories = _trajectories(trajectory)
@@ -387,12 +422,23 @@ def animate(
 
 
 def save_animation(animation: ArmsAnimation, path, *, dpi: float = DPI) -> Path:
-    """Write ``animation`` to ``path``: a GIF (matplotlib's PillowWriter) or, when ffmpeg is
-    installed, an MP4, by the suffix. Returns ``path`` as a Path.
+    """Write an animation to a GIF or, when ffmpeg is installed, an MP4 file, by the suffix.
 
     The file is written under a temporary name in the same folder and moved into place with
     ``os.replace``: ``path`` holds the old file or the whole new one, never a part, and a
     failed write leaves nothing behind.
+
+    Args:
+        animation: the :class:`ArmsAnimation` (from :func:`animate`).
+        path: the file to write, ending in ``.gif`` or ``.mp4``.
+        dpi: the resolution [dots per inch].
+
+    Returns:
+        ``path``, as a Path.
+
+    Raises:
+        ValueError: if ``animation`` is not an ArmsAnimation, the suffix is neither
+            ``.gif`` nor ``.mp4``, or its writer (Pillow, ffmpeg) is not installed.
     """
     from matplotlib import animation as mpl_animation
 

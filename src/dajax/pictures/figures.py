@@ -32,7 +32,15 @@ SWEEP_BOX = {
 
 
 def damping_cases(scheme: str, scenario: Scenario | None = None) -> dict[str, Trajectory]:
-    """Rollouts of the three damping presets (overdamped, critical, underdamped) of ``scheme``."""
+    """Rollouts of the three damping presets of a scheme, on the paper's system.
+
+    Args:
+        scheme: a name of :data:`~dajax.SCHEMES`.
+        scenario: the move and the simulation settings; default ``paper_scenario()``.
+
+    Returns:
+        A dict from each preset's name (overdamped, critical, underdamped) to its rollout.
+    """
     scenario = paper_scenario() if scenario is None else scenario
     system = paper_system(scheme)
     return {
@@ -41,8 +49,14 @@ def damping_cases(scheme: str, scenario: Scenario | None = None) -> dict[str, Tr
 
 
 class FollowerSweep(NamedTuple):
-    """A follower (omega, zeta) sweep at fixed leader gains: ``omega`` (n,) [rad/s], ``zeta``
-    (m,), and ``cost``, ``diverged`` of shape (n, m)."""
+    """A sweep of the follower's (omega, zeta) at fixed leader gains (from :func:`follower_sweep`).
+
+    Attributes:
+        omega: the follower's natural frequencies, shape (n,) [rad/s].
+        zeta: the follower's damping ratios, shape (m,) [-].
+        cost: the cost of each cell, shape (n, m) [-].
+        diverged: which cells diverged, shape (n, m) bool.
+    """
 
     omega: np.ndarray
     zeta: np.ndarray
@@ -61,10 +75,23 @@ def follower_sweep(
     K_pp=None,
     progress: bool = False,
 ) -> FollowerSweep:
-    """Sweep the follower's isotropic (omega, zeta) on a log grid over ``box`` (default
-    :data:`SWEEP_BOX`), leader fixed at ``leader = (omega, zeta)``, in one vmapped
-    :func:`~dajax.sweep`. ``K_pp`` (3,) replaces the plant's contact stiffness (and is the one
-    the position schemes' gains are scaled by)."""
+    """Sweep the follower's isotropic (omega, zeta) on a log grid, the leader's gains fixed.
+
+    Args:
+        scheme: a name of :data:`~dajax.SCHEMES`; the plant is ``paper_system(scheme)``.
+        n_omega: the number of natural frequencies.
+        n_zeta: the number of damping ratios.
+        scenario: the move and the simulation settings; default ``paper_scenario()``.
+        leader: the leader's ``(omega [rad/s], zeta [-])``.
+        box: ``((omega_min, omega_max), (zeta_min, zeta_max))`` [rad/s, -]; default
+            :data:`SWEEP_BOX` of the scheme.
+        K_pp: None, or a contact stiffness, shape (3,) [N/m, N/m, N m/rad], that replaces the
+            plant's (and scales the position schemes' gains).
+        progress: whether to show a progress bar.
+
+    Returns:
+        The :class:`FollowerSweep`.
+    """
     scenario = paper_scenario() if scenario is None else scenario
     (w_lo, w_hi), (z_lo, z_hi) = SWEEP_BOX[scheme] if box is None else box
     omega, zeta = np.geomspace(w_lo, w_hi, n_omega), np.geomspace(z_lo, z_hi, n_zeta)
@@ -83,8 +110,19 @@ def follower_sweep(
 def tune_from_preset(
     scheme: str, case: str = "critical", steps: int = 20, *, scenario=None, progress=False
 ):
-    """L-BFGS-tune ``scheme`` from the ``case`` preset; returns ``(TuneResult, before, after)``
-    with the two rollouts."""
+    """Tune a scheme's gains with L-BFGS from a preset, on the paper's system.
+
+    Args:
+        scheme: a name of :data:`~dajax.SCHEMES`.
+        case: the preset to start from, one of :data:`~dajax.DAMPING_CASES`.
+        steps: the tuning steps.
+        scenario: the move and the simulation settings; default ``paper_scenario()``.
+        progress: whether to show a progress bar.
+
+    Returns:
+        ``(result, before, after)``: the :class:`~dajax.TuneResult`, and the rollouts of the
+        preset and of the tuned gains.
+    """
     scenario = paper_scenario() if scenario is None else scenario
     system, start = paper_system(scheme), paper_gains(case, scheme)
     label = f"tune {scheme}" if progress else False
@@ -96,8 +134,16 @@ def tune_from_preset(
 
 
 def mean_follower_damping(gains: Gains, scheme: str) -> tuple[float, float]:
-    """Geometric means over the axes of the follower's implied (omega [rad/s], zeta): where
-    anisotropic gains sit on an isotropic (omega, zeta) sweep."""
+    """Where anisotropic gains sit on an isotropic (omega, zeta) sweep of the follower.
+
+    Args:
+        gains: one gain set.
+        scheme: a name of :data:`~dajax.SCHEMES`.
+
+    Returns:
+        ``(omega, zeta)``: the geometric means over the axes of the follower's implied
+        natural frequency [rad/s] and damping ratio [-].
+    """
     d = implied_damping(gains, scheme)
     return tuple(float(np.exp(np.mean(np.log(d[k])))) for k in ("follower_omega", "follower_zeta"))
 
@@ -108,8 +154,17 @@ STILL_TIME = 0.3
 
 
 def animation_still(scheme: str, before: Trajectory, after: Trajectory, t: float = STILL_TIME):
-    """The frame at ``t`` [s] of the animation of ``before`` (the critical preset) and
-    ``after`` (tuned) overlaid (:func:`dajax.pictures.animate`); returns its Figure."""
+    """One frame of the animation of a preset's and tuned gains' rollouts, overlaid.
+
+    Args:
+        scheme: a name of :data:`~dajax.SCHEMES`; the system is ``paper_system(scheme)``.
+        before: the critical preset's rollout.
+        after: the tuned gains' rollout, sampled at the same times.
+        t: the frame's time [s].
+
+    Returns:
+        The Figure of :func:`~dajax.pictures.animate`, drawn at ``t``.
+    """
     from .animation import animate
 
     anim = animate(
@@ -123,9 +178,17 @@ def animation_still(scheme: str, before: Trajectory, after: Trajectory, t: float
 
 
 def pareto_of_preset(scheme: str, case: str = "critical", *, scenario=None, **options):
-    """``(front, figure)``: :func:`dajax.pareto_front` of ``scheme`` from the ``case`` preset
-    (``options`` go to it: default trade factors and tuner), and its figure with the three
-    presets marked."""
+    """The Pareto front of a scheme from a preset, and its figure with the presets marked.
+
+    Args:
+        scheme: a name of :data:`~dajax.SCHEMES`; the system is ``paper_system(scheme)``.
+        case: the preset to start from, one of :data:`~dajax.DAMPING_CASES`.
+        scenario: the move and the simulation settings; default ``paper_scenario()``.
+        **options: keyword arguments of :func:`~dajax.pareto_front`.
+
+    Returns:
+        ``(front, figure)``: the :class:`~dajax.ParetoFront` and its Figure.
+    """
     from ..tuning.pareto import pareto_front, preset_scores
     from .tuning_figures import pareto_figure
 
@@ -138,17 +201,25 @@ def pareto_of_preset(scheme: str, case: str = "critical", *, scenario=None, **op
 
 
 def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = False) -> list[Path]:
-    """Write every README figure into ``out`` and return their paths (about 5-6 min on 2 cores).
+    """Write every README figure into a folder (the force_position and position_position schemes).
 
-    damping_<scheme>.png: the three presets side by side (the paper's Figs. 2-4);
-    trajectory_<scheme>.png: the critical preset, paper-style; tuned_<scheme>.png and
-    history_<scheme>.png: L-BFGS from the critical preset (``tune_steps`` steps);
-    animation_frame.png: for force_position, that preset and the tuned gains overlaid in the
-    frame of :func:`dajax.pictures.animate` at ``STILL_TIME``;
-    sweep_<scheme>.png: follower (omega, zeta) cost maps with the tuned gains' mean implied
-    damping starred, and for force_position the decoupled variant's divergence region as the
-    boundary line; pareto_<scheme>.png: :func:`pareto_of_preset` from the critical preset.
-    Schemes: force_position and position_position."""
+    The files: damping_<scheme>.png, the three presets side by side (the paper's Figs. 2-4);
+    trajectory_<scheme>.png, the critical preset, paper-style; tuned_<scheme>.png and
+    history_<scheme>.png, L-BFGS from the critical preset; animation_frame.png, for
+    force_position, that preset and the tuned gains overlaid in the frame of
+    :func:`~dajax.pictures.animate` at :data:`STILL_TIME`; sweep_<scheme>.png, follower
+    (omega, zeta) cost maps with the tuned gains' mean implied damping starred, and for
+    force_position the decoupled variant's divergence region as the boundary line; and
+    pareto_<scheme>.png, :func:`pareto_of_preset` from the critical preset.
+
+    Args:
+        out: the folder to write into.
+        tune_steps: the L-BFGS steps of the tuned figures.
+        progress: whether to show progress bars.
+
+    Returns:
+        The paths written.
+    """
     from .saving import save_figure
     from .sweep_maps import sweep_heatmap
     from .trajectories import before_after_figure, damping_comparison_figure, trajectory_figure

@@ -17,11 +17,18 @@ DPI = 120
 
 
 def save_figure(fig: Figure, path) -> Path:
-    """Write ``fig`` to ``path`` as a PNG at 120 dpi and close it; returns ``path`` as a Path.
+    """Write a figure to a PNG file at :data:`DPI` dots per inch, and close it.
 
     The parent folder is created if needed. The image goes to a temporary file in the same
     folder first and is moved into place with ``os.replace``, so ``path`` never holds a
     partial image.
+
+    Args:
+        fig: a matplotlib Figure (from pyplot or not).
+        path: the file to write.
+
+    Returns:
+        ``path``, as a Path.
     """
     from matplotlib.backend_bases import FigureCanvasBase
     from matplotlib.backends.backend_agg import FigureCanvasAgg

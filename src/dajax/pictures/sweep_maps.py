@@ -175,19 +175,32 @@ def sweep_heatmap(
     title: str | None = None,
     cost_label: str = "cost",
 ) -> Figure:
-    """Heatmap of a gain sweep: ``cost[i, j]`` at natural frequency ``omega[i]`` [rad/s]
-    (x axis) and damping ratio ``zeta[j]`` [-] (y axis); ``cost`` has shape
-    (len(omega), len(zeta)).
+    """A heatmap of a gain sweep's cost over natural frequency (x) and damping ratio (y).
 
     An axis is logarithmic when its values span more than 10x, the colour scale when the
-    finite cost spans more than 100x. ``diverged`` (bool, same shape as ``cost``) cells, and
-    cells whose cost is not finite, are drawn flat grey. ``boundary`` (bool, same shape) has
-    its 0.5 contour drawn as the "stability boundary" line. ``integrator`` (bool, same shape)
-    cells are crossed: gains that RK4 cannot integrate at the sweep's step
-    (:func:`dajax.pole_report`). ``marker = (omega, zeta, label)`` adds a labelled star (e.g.
-    the tuned gains). The grid's lowest finite, non-diverged cost is marked "sweep best" (and
-    said to be on the grid's edge when it is). ``cost_label`` names the colour bar.
-    Returns the Figure (the heatmap axes plus its colour bar).
+    finite cost spans more than 100x. Diverged cells, and cells whose cost is not finite,
+    are drawn flat grey. The grid's lowest finite, non-diverged cost is marked "sweep best"
+    (and said to be on the grid's edge when it is).
+
+    Args:
+        omega: the natural frequencies, shape (n,) [rad/s].
+        zeta: the damping ratios, shape (m,) [-].
+        cost: the cost of each cell, shape (n, m): ``cost[i, j]`` at ``(omega[i], zeta[j])``.
+        diverged: None, or which cells diverged, shape (n, m) bool.
+        marker: None, or ``(omega, zeta, label)``: a labelled star (e.g. the tuned gains).
+        boundary: None, or a shape (n, m) bool whose 0.5 contour is drawn as the "stability
+            boundary" line.
+        integrator: None, or which cells to cross, shape (n, m) bool: gains that RK4 cannot
+            integrate at the sweep's step (:func:`~dajax.pole_report`).
+        title: the axes' title; default "Gain sweep: <cost_label>".
+        cost_label: the colour bar's label.
+
+    Returns:
+        The Figure: the heatmap axes and its colour bar.
+
+    Raises:
+        ValueError: if ``cost``, ``diverged``, ``boundary`` or ``integrator`` is not of shape
+            (len(omega), len(zeta)).
     """
     omega, zeta, cost, bad, boundary, integrator = _sorted_sweep(
         omega, zeta, cost, diverged, boundary, integrator
@@ -235,12 +248,26 @@ def sweep_heatmap(
 def certificate_map(
     omega, zeta, margin, *, diverged=None, horizon: float | None = None, title: str | None = None
 ) -> Figure:
-    """The certificate's margin over a follower (omega, zeta) slice against simulation:
-    ``margin[i, j]`` (the least damping ratio, :func:`dajax.certify`) at ``omega[i]`` [rad/s]
-    and ``zeta[j]`` [-], coloured red (unstable) to blue (stable) about 0, with its zero
-    contour (the certified boundary); ``diverged`` (bool, same shape) cells, which diverged
-    in a rollout of ``horizon`` [s], are crossed. Axes are logarithmic when their values
-    span more than 10x. Returns the Figure."""
+    """A map of the certificate's margin over the follower's gains, against simulation.
+
+    The margin is coloured red (unstable) to blue (stable) about 0, with its zero contour
+    (the certified boundary). An axis is logarithmic when its values span more than 10x.
+
+    Args:
+        omega: the follower's natural frequencies, shape (n,) [rad/s].
+        zeta: the follower's damping ratios, shape (m,) [-].
+        margin: the certificate's margin (:attr:`~dajax.Certificate.margin`, the least
+            damping ratio) of each cell, shape (n, m) [-].
+        diverged: None, or which cells diverged in a rollout, shape (n, m) bool: crossed.
+        horizon: the rollouts' horizon, for the legend [s].
+        title: the axes' title; default "Stability certificate against simulation".
+
+    Returns:
+        The Figure: the map's axes and its colour bar.
+
+    Raises:
+        ValueError: if ``margin`` or ``diverged`` is not of shape (len(omega), len(zeta)).
+    """
     from matplotlib.colors import TwoSlopeNorm
     from matplotlib.lines import Line2D
 

@@ -26,16 +26,58 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..simulation.rollouts import Trajectory
 
 
-def trajectory_figure(tr: Trajectory, title: str | None = None) -> Figure:
-    """Paper-style 2x2 figure of one rollout ``tr`` (a :class:`~dajax.Trajectory`).
+def _object_panel(ax_x, t, x_obj, x_ref, t_div, t_end: float) -> None:
+    """Panel (b) of :func:`trajectory_figure`: the object centre's x against its reference on
+    ``ax_x``, and y on a twin axis of its own scale (it moves millimetres while x moves
+    decimetres)."""
+    ax_y = ax_x.twinx()
+    lines = ax_x.plot(t, x_obj[:, 0], color="C0", lw=1.6, label="x")
+    lines += ax_x.plot(t, x_ref[:, 0], color="C0", lw=1.2, ls="--", label="x ref.")
+    lines += ax_y.plot(t, x_obj[:, 1], color="C3", lw=1.6, label="y (right axis)")
+    lines += ax_y.plot(t, x_ref[:, 1], color="C3", lw=1.2, ls="--", label="y ref. (right axis)")
+    ax_x.set_ylabel("object centre x [m]", color="C0")
+    ax_y.set_ylabel("object centre y [m]", color="C3")
+    ax_x.tick_params(axis="y", colors="C0")
+    ax_y.tick_params(axis="y", colors="C3")
+    _mark_divergence(ax_x, t_div, t_end)
+    _legend_on_top(ax_y, lines, ncol=2, scaled=(ax_x, ax_y))
+    ax_x.set_title("(b) object centre vs reference")
 
-    (a) leader joint angles q_b (solid) against the reference q_ref (dashed) [rad];
-    (b) object-centre x (left axis) and y (right axis) against their references [m];
-    (c) contact wrench fx, fy [N] (left axis) and moment m [N m] (right axis, dashed);
-    (d) joint torques of the follower tau_a (solid) and the leader tau_b (dashed) [N m].
-    Time t [s] on every x axis. A diverged rollout gets a dotted vertical line at
-    t[diverged_step] in every panel, its frozen remainder shaded, and says so in the title. Returns the Figure
-    (4 panels plus 2 twin axes).
+
+def _wrench_panel(ax_w, t, w, t_div, t_end: float) -> None:
+    """Panel (c) of :func:`trajectory_figure`: the contact forces on ``ax_w``, and the moment
+    on a twin axis whose zero is level with the forces' zero."""
+    ax_m = ax_w.twinx()
+    lines = ax_w.plot(t, w[:, 0], color="C0", lw=1.6, label="$f_x$")
+    lines += ax_w.plot(t, w[:, 1], color="C1", lw=1.6, label="$f_y$")
+    lines += ax_m.plot(t, w[:, 2], color="C2", lw=1.3, ls="--", label="$m$ (right axis)")
+    ax_w.axhline(0.0, color="0.6", lw=0.8)
+    ax_w.set_ylabel("contact force $f_x$, $f_y$ [N]")
+    ax_m.set_ylabel("contact moment $m$ [N m]", color="C2")
+    ax_m.tick_params(axis="y", colors="C2")
+    _mark_divergence(ax_w, t_div, t_end)
+    _align_zeros(ax_w, ax_m)
+    _legend_on_top(ax_m, lines, ncol=3, scaled=(ax_w, ax_m))
+    ax_w.set_title("(c) contact wrench, follower on object")
+    ax_w.set_xlabel("time t [s]")
+
+
+def trajectory_figure(tr: Trajectory, title: str | None = None) -> Figure:
+    """A paper-style 2x2 figure of one rollout.
+
+    The panels, against time t [s]: (a) the leader's joint angles q_b (solid) against the
+    reference q_ref (dashed) [rad]; (b) the object centre's x (left axis) and y (right axis)
+    against their references [m]; (c) the contact wrench fx, fy [N] (left axis) and moment m
+    [N m] (right axis, dashed); (d) the joint torques of the follower tau_a (solid) and the
+    leader tau_b (dashed) [N m]. A diverged rollout gets a dotted vertical line at
+    t[diverged_step] in every panel, its frozen remainder shaded, and says so in the title.
+
+    Args:
+        tr: one rollout (a :class:`~dajax.Trajectory`).
+        title: the figure's title; default "Cooperating arms: one rollout".
+
+    Returns:
+        The Figure: 4 panels plus 2 twin axes.
     """
     t = _arr(tr.t)
     q_b, q_ref = _arr(tr.q_b), _arr(tr.q_ref)
@@ -57,34 +99,8 @@ def trajectory_figure(tr: Trajectory, title: str | None = None) -> Figure:
     ax_q.set_title("(a) leader joints $q_b$ (solid) vs reference $q_r$ (dashed)")
     _legend_on_top(ax_q, [ax_q.lines[i] for i in _BY_JOINT], ncol=3)
 
-    # (b) object centre, y on its own scale (it moves millimetres while x moves decimetres)
-    ax_y = ax_x.twinx()
-    lines = ax_x.plot(t, x_obj[:, 0], color="C0", lw=1.6, label="x")
-    lines += ax_x.plot(t, x_ref[:, 0], color="C0", lw=1.2, ls="--", label="x ref.")
-    lines += ax_y.plot(t, x_obj[:, 1], color="C3", lw=1.6, label="y (right axis)")
-    lines += ax_y.plot(t, x_ref[:, 1], color="C3", lw=1.2, ls="--", label="y ref. (right axis)")
-    ax_x.set_ylabel("object centre x [m]", color="C0")
-    ax_y.set_ylabel("object centre y [m]", color="C3")
-    ax_x.tick_params(axis="y", colors="C0")
-    ax_y.tick_params(axis="y", colors="C3")
-    _mark_divergence(ax_x, t_div, t_end)
-    _legend_on_top(ax_y, lines, ncol=2, scaled=(ax_x, ax_y))
-    ax_x.set_title("(b) object centre vs reference")
-
-    # (c) wrench, moment on a twin axis whose zero is level with the forces' zero
-    ax_m = ax_w.twinx()
-    lines = ax_w.plot(t, w[:, 0], color="C0", lw=1.6, label="$f_x$")
-    lines += ax_w.plot(t, w[:, 1], color="C1", lw=1.6, label="$f_y$")
-    lines += ax_m.plot(t, w[:, 2], color="C2", lw=1.3, ls="--", label="$m$ (right axis)")
-    ax_w.axhline(0.0, color="0.6", lw=0.8)
-    ax_w.set_ylabel("contact force $f_x$, $f_y$ [N]")
-    ax_m.set_ylabel("contact moment $m$ [N m]", color="C2")
-    ax_m.tick_params(axis="y", colors="C2")
-    _mark_divergence(ax_w, t_div, t_end)
-    _align_zeros(ax_w, ax_m)
-    _legend_on_top(ax_m, lines, ncol=3, scaled=(ax_w, ax_m))
-    ax_w.set_title("(c) contact wrench, follower on object")
-    ax_w.set_xlabel("time t [s]")
+    _object_panel(ax_x, t, x_obj, x_ref, t_div, t_end)
+    _wrench_panel(ax_w, t, w, t_div, t_end)
 
     # (d) torques
     for j, c in enumerate(_JOINT_COLOURS):
@@ -107,12 +123,23 @@ def trajectory_figure(tr: Trajectory, title: str | None = None) -> Figure:
 def damping_comparison_figure(
     trajectories: dict[str, Trajectory], title: str | None = None
 ) -> Figure:
-    """Side-by-side rollouts, one column per entry of ``trajectories`` (label -> Trajectory).
+    """Rollouts side by side, one column each: tracking error above, contact forces below.
 
-    Top row: object-centre tracking error |x_obj[:, :2] - x_obj_ref[:, :2]| [mm]; bottom
-    row: contact forces fx and fy [N]; time t [s] across. The y axes are shared along each
-    row, so the columns compare directly. Diverged cases get a dotted vertical line, their
-    frozen remainder shaded and "diverged" in their column title. Returns the Figure (2 x len(trajectories) axes).
+    The top row is the object centre's tracking error |x_obj[:, :2] - x_obj_ref[:, :2]| [mm],
+    the bottom row the contact forces fx and fy [N], against time t [s]. The y axes are
+    shared along each row, so the columns compare directly. Diverged cases get a dotted
+    vertical line, their frozen remainder shaded and "diverged" in their column title.
+
+    Args:
+        trajectories: a dict from each column's label to its rollout (a
+            :class:`~dajax.Trajectory`).
+        title: the figure's title; default "Damping cases compared".
+
+    Returns:
+        The Figure: 2 x len(trajectories) axes.
+
+    Raises:
+        ValueError: if ``trajectories`` is empty.
     """
     if not trajectories:
         raise ValueError("damping_comparison_figure needs at least one trajectory")
@@ -147,11 +174,21 @@ def before_after_figure(
     labels: tuple[str, str] = ("preset", "tuned"),
     title: str | None = None,
 ) -> Figure:
-    """Two rollouts overlaid (``before`` solid, ``after`` dashed), in three stacked panels
-    sharing time t [s]: object-centre tracking error norm [mm], contact force norm
-    |(fx, fy)| [N] (the paper regulates it to zero) and follower torque norm |tau_a| [N m].
-    ``labels`` name the two. A diverged rollout gets a dotted vertical line in its colour
-    and its frozen remainder shaded. Returns the Figure (3 axes).
+    """Two rollouts overlaid, in three stacked panels: tracking error, force and torque.
+
+    The panels, against time t [s]: the object centre's tracking error norm [mm], the contact
+    force norm |(fx, fy)| [N] (the paper regulates it to zero) and the follower's torque norm
+    |tau_a| [N m]. A diverged rollout gets a dotted vertical line in its colour and its
+    frozen remainder shaded.
+
+    Args:
+        before: the first rollout (a :class:`~dajax.Trajectory`), drawn solid.
+        after: the second rollout, drawn dashed.
+        labels: the names of the two.
+        title: the figure's title; default "<labels[0]> vs <labels[1]>".
+
+    Returns:
+        The Figure: 3 axes.
     """
     fig = _figure((9.0, 8.5))
     axes = fig.subplots(3, 1, sharex=True)

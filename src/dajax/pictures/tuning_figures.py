@@ -23,14 +23,24 @@ def _positive_scale(ax, values: list[np.ndarray]) -> None:
 
 
 def tuning_history_figure(history: dict[str, np.ndarray], title: str | None = None) -> Figure:
-    """Progress of a gain-tuning run; ``history`` maps names to 1-D arrays over steps.
+    """The progress of a gain-tuning run: the cost, and the cost terms relative to their start.
 
-    ``history["cost"]`` (required) is drawn on a log y axis with its lowest value marked;
-    every cost term present (:data:`~dajax.cost.TERMS`; other bookkeeping such as
-    "grad_norm" or "evaluations" is left out) is divided by its first finite non-zero
-    value and drawn, log y, in a second panel, so all terms start at 1. x = tuning step.
-    Without other entries the figure has one panel. Values that are not all positive use a
-    symmetric-log axis instead. Returns the Figure.
+    The cost is drawn on a log y axis with its lowest value marked. Every cost term present
+    (of :data:`~dajax.TERMS`; other bookkeeping such as "grad_norm" or "evaluations" is left
+    out) is divided by its first finite non-zero value and drawn, log y, in a second panel,
+    so that all terms start at 1. Values that are not all positive get a symmetric-log axis
+    instead.
+
+    Args:
+        history: a dict from names to 1-D arrays over the tuning steps; ``"cost"`` is
+            required.
+        title: the figure's title; default "Gain tuning history".
+
+    Returns:
+        The Figure: one panel, or two when a cost term is present.
+
+    Raises:
+        ValueError: if ``history`` has no ``"cost"``.
     """
     if "cost" not in history:
         raise ValueError(f"history must contain 'cost'; got keys {sorted(history)}")
@@ -96,10 +106,17 @@ def budget_figure(
     title: str | None = None,
     reference: dict[str, float] | None = None,
 ) -> Figure:
-    """Best cost so far against the rollouts spent, one panel per problem.
+    """The best cost so far against the rollouts spent, one panel per problem.
 
-    ``panels[problem][method] = (rollouts, best_cost)`` (1-D arrays); ``reference[problem]``
-    is an optional horizontal line (e.g. a dense sweep's best cost).
+    Args:
+        panels: ``panels[problem][method] = (rollouts, best_cost)``, two 1-D arrays of one
+            length: rollout-equivalents spent, and the best cost [-] after them.
+        title: the figure's title; default "best cost against budget".
+        reference: None, or ``reference[problem]``: a horizontal line at that cost (e.g. a
+            dense sweep's best) [-].
+
+    Returns:
+        The Figure: one axes per problem.
     """
     fig = _figure((4.2 * len(panels), 3.8))
     axes = np.atleast_1d(fig.subplots(1, len(panels), squeeze=False)[0])
@@ -119,19 +136,55 @@ def budget_figure(
     return fig
 
 
+def _pareto_handles(markers: dict[str, str]) -> list:
+    """The legend of :func:`pareto_figure`: the tuned points, on and off the front, the
+    default weighting's optimum, and each preset by its marker in ``markers``."""
+    from matplotlib.lines import Line2D
+
+    dot = dict(ls="none", markersize=7)
+    return [
+        Line2D(
+            [], [], marker="o", color="C2", markeredgecolor="k", label="tuned, on the front", **dot
+        ),
+        Line2D([], [], marker="o", color="C2", alpha=0.45, label="tuned, dominated", **dot),
+        Line2D(
+            [],
+            [],
+            marker="*",
+            color="crimson",
+            markerfacecolor="none",
+            markersize=14,
+            ls="none",
+            label="default weights' optimum",
+        ),  # fmt: skip
+        *(
+            Line2D([], [], marker=m, color="k", label=f"{label} preset", **dot)
+            for label, m in markers.items()
+        ),
+    ]
+
+
 def pareto_figure(
     front, presets: dict[str, dict] | None = None, title: str | None = None
 ) -> Figure:
-    """The trade between tracking, force regulation and effort of a
-    :class:`~dajax.ParetoFront`: each tuned point's tracking RMS [mm] against its force RMS
-    [N] (left) and its effort RMS [N m] (right), coloured by its trade factor (log scale)
-    and joined in the order of the factors. Points on the front are edged in black, the
-    others faded; the default weighting's optimum is ringed by a star. ``presets[label]``:
-    a dict with ``tracking_rms`` [m], ``force_rms`` [N] and ``effort_rms`` [N m] (as
-    :func:`dajax.tuning.pareto.scores` gives), marked in black. Tracking is on a log axis. Returns
-    the Figure (2 axes)."""
+    """The trade between tracking, force regulation and effort along a Pareto front.
+
+    Each tuned point's tracking RMS [mm] is drawn against its force RMS [N] (left) and its
+    effort RMS [N m] (right), coloured by its trade factor (log scale) and joined in the
+    order of the factors. Points on the front are edged in black, the others faded; the
+    default weighting's optimum is ringed by a star. Tracking is on a log axis.
+
+    Args:
+        front: a :class:`~dajax.ParetoFront`.
+        presets: None, or a dict from a label to a dict with ``tracking_rms`` [m],
+            ``force_rms`` [N] and ``effort_rms`` [N m] (as
+            :func:`dajax.tuning.pareto.scores` gives), marked in black; at most 4.
+        title: the figure's title; default "tracking, force and effort of the tuned gains".
+
+    Returns:
+        The Figure: 2 axes, and a colour bar when the trade factors differ.
+    """
     from matplotlib.colors import LogNorm
-    from matplotlib.lines import Line2D
 
     trade, on_front, default = front.column("trade"), np.asarray(front.on_front), front.default
     tracking = 1e3 * front.column("tracking_rms")
@@ -166,28 +219,7 @@ def pareto_figure(
         ax.grid(True, which="both", alpha=0.3)
     _plain_log_ticks(axes[0].yaxis)
     axes[0].set_ylabel("tracking RMS [mm]")
-    dot = dict(ls="none", markersize=7)
-    handles = [
-        Line2D(
-            [], [], marker="o", color="C2", markeredgecolor="k", label="tuned, on the front", **dot
-        ),
-        Line2D([], [], marker="o", color="C2", alpha=0.45, label="tuned, dominated", **dot),
-        Line2D(
-            [],
-            [],
-            marker="*",
-            color="crimson",
-            markerfacecolor="none",
-            markersize=14,
-            ls="none",
-            label="default weights' optimum",
-        ),  # fmt: skip
-        *(
-            Line2D([], [], marker=m, color="k", label=f"{label} preset", **dot)
-            for label, m in markers.items()
-        ),
-    ]
-    axes[0].legend(handles=handles, fontsize="small", loc="center right")
+    axes[0].legend(handles=_pareto_handles(markers), fontsize="small", loc="center right")
     if norm is not None and coloured is not None:
         bar = fig.colorbar(coloured, ax=axes, shrink=0.9)
         bar.set_label("trade factor on the traded weights")

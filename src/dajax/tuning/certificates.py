@@ -56,26 +56,36 @@ EQUILIBRIUM_TOLERANCE = 1e-6
 
 
 class Certificate(NamedTuple):
-    """The linearised closed loop at each frozen pose, and the verdict.
+    """The linearised closed loop at each frozen pose, and the verdict (from :func:`certify`).
 
-    ``times`` (P,) [s]: where along the move each pose's reference is frozen (the last is
-    the end, where the reference holds). ``eigenvalues`` (P, 12) complex: ``lambda`` [1/s]
-    (continuous) or ``z`` (digital, per period). ``growth`` (P,): the spectral abscissa
-    ``max Re lambda`` [1/s] (continuous) or the spectral radius ``max |z|`` (digital).
-    ``damping`` (P,): each pose's smallest damping ratio. ``worst``: the index of the pose
-    with the smallest. ``zeta``, ``omega`` [rad/s]: the damping ratio and natural frequency
-    ``|s|`` of the least damped mode there. ``margin``: ``zeta`` (> 0 when stable). ``stable``:
-    ``margin > 0`` with an equilibrium found at every pose. ``residual`` (P,): the largest
-    ``|x'|`` left at each equilibrium (above :data:`EQUILIBRIUM_TOLERANCE`: none was found,
-    and the verdict at that pose is void). ``coupling_margin``:
-    for the force schemes, ``1 - lambda_max(K_pf^-1 G)`` at the worst pose of the hold
-    (:mod:`dajax.model.stability`'s threshold for any gains: > 0 when the force loop's stiffness
-    exceeds the leader's coupling ``G`` along every direction; with an isotropic
-    ``K_pf = omega_f^2`` it is ``1 - (omega_threshold / omega_f)^2``); None otherwise.
-    ``digital``: whether the sampled-data map was used. ``abscissa`` [1/s]: the largest
-    growth rate ``Re s`` of any mode at any pose, in both modes (> 0: the e-folding time
-    ``1 / abscissa`` of the fastest growing mode; the margin of a real unstable pole is -1
-    however slowly it grows)."""
+    P is the number of poses. A mode's ``s`` is its eigenvalue ``lambda`` (continuous control)
+    or ``log(z) / (p dt)`` (digital control, period ``p dt``), and its damping ratio is
+    ``-Re s / |s|``.
+
+    Attributes:
+        times: where along the move each pose's reference is frozen, shape (P,) [s]; the last
+            is the end, where the reference holds.
+        eigenvalues: the closed loop's eigenvalues at each pose, shape (P, 12), complex:
+            ``lambda`` [1/s] (continuous) or ``z`` [-] (digital, per period).
+        growth: each pose's spectral abscissa ``max Re lambda`` [1/s] (continuous) or
+            spectral radius ``max |z|`` [-] (digital), shape (P,).
+        damping: each pose's smallest damping ratio, shape (P,) [-].
+        worst: the index of the pose with the smallest damping ratio.
+        zeta: the damping ratio of the least damped mode, at pose ``worst`` [-].
+        omega: the natural frequency ``|s|`` of that mode [rad/s].
+        margin: ``zeta``, in [-1, 1], [-]; > 0 when every mode decays.
+        stable: whether ``margin > 0`` with an equilibrium found at every pose.
+        residual: the largest ``|x'|`` left at each pose's equilibrium, shape (P,); above
+            :data:`EQUILIBRIUM_TOLERANCE` none was found, and the verdict at that pose is void.
+        coupling_margin: for the force_position scheme, ``1 - lambda_max(K_pf^-1 G)`` at the
+            last pose (the hold) [-]: > 0 when the force loop's stiffness exceeds the leader's
+            coupling ``G`` along every direction (:mod:`dajax.model.stability`); None for the
+            other schemes.
+        digital: whether the sampled-data map was linearised (digital control).
+        abscissa: the largest growth rate ``Re s`` of any mode at any pose [1/s]; when > 0,
+            ``1 / abscissa`` is the e-folding time of the fastest growing mode (the margin of a
+            real unstable pole is -1 however slowly it grows).
+    """
 
     times: np.ndarray
     eigenvalues: np.ndarray
@@ -92,8 +102,14 @@ class Certificate(NamedTuple):
     abscissa: float = float("nan")
 
     def keeps(self, margin: float) -> bool:
-        """Whether the margin is at least ``margin`` with an equilibrium found at every pose
-        (a NaN margin, or a pose without one, does not keep any)."""
+        """Whether the margin is at least ``margin``, with an equilibrium found at every pose.
+
+        Args:
+            margin: the least damping ratio asked for [-].
+
+        Returns:
+            True when it is kept; a NaN margin, or a pose without an equilibrium, keeps none.
+        """
         found = bool(np.all(self.residual <= EQUILIBRIUM_TOLERANCE))
         return found and bool(self.margin >= margin)
 
@@ -182,13 +198,29 @@ def certify(
     model: DualArm | None = None,
     poses: int = 5,
 ) -> Certificate:
-    """The :class:`Certificate` of one gain set: the closed loop linearised at ``poses``
-    frozen poses evenly spaced in time along the move (the first at the start, the last at
-    the end, where the reference holds), under the scenario's control (continuous, or digital
-    with its period). ``model``: what the controllers believe (default the plant).
-    Measurement noise and torque limits: the noise is left out; the limits' smooth saturation
-    is linearised as it is (inside the knee, the identity). Raises ``ValueError`` for the
-    inputs :func:`dajax.rollout` refuses and for ``poses`` < 2."""
+    """Certify one gain set: linearise the closed loop about its equilibria along the move.
+
+    The poses are evenly spaced in time along the move, the first at the start and the last
+    at the end, where the reference holds; the control is the scenario's (continuous, or
+    digital with its period). Measurement noise is left out; the torque limits' smooth
+    saturation is linearised as it is (inside the knee, the identity).
+
+    Args:
+        system: the plant (a :class:`~dajax.DualArm`).
+        gains: one gain set (a :class:`~dajax.Gains`, unbatched).
+        scenario: the move and the control (a :class:`~dajax.Scenario`); its horizon is not
+            used.
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        model: what the controllers believe (a :class:`~dajax.DualArm`); default the plant.
+        poses: the number of frozen poses, >= 2.
+
+    Returns:
+        The :class:`Certificate`.
+
+    Raises:
+        ValueError: for the inputs :func:`~dajax.rollout` refuses, and for ``poses`` < 2 or
+            not an integer.
+    """
     check_rollout_inputs(system, gains, scenario, scheme, model, None, jax.random.key(0))
     poses = check_number("poses", poses, low=2, strict=False, integer=True)
     model = system if model is None else model

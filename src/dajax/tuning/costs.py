@@ -31,12 +31,32 @@ MAX_WEIGHT = 1e9
 
 @pytree_dataclass
 class CostWeights:
-    """Weights (dimensionless) and scales (SI units) of :func:`cost`. All leaves, so new
-    values do not recompile a tuner.
+    """Weights and scales of :func:`cost`.
 
-    Checked when built: every weight a number in [0, 1e9], every scale (``*_scale``) one in
-    [1e-9, 1e9] (:data:`SCALE_RANGE`, :data:`MAX_WEIGHT`: so that the cost stays finite in
-    float32), else ``ValueError``; values under a JAX transform (tracers) are not checked."""
+    A term is ``weight * mean(error**2) / scale**2``: a scale is the size of error that counts
+    as one unit of its term, and the weights say how many units of one term trade for a unit of
+    another. Every field is a scalar pytree leaf, so new values do not recompile a tuner.
+    Values under a JAX transform (tracers) are not checked.
+
+    Attributes:
+        tracking: weight of the object's tracking term [-].
+        force: weight of the contact-force term [-].
+        moment: weight of the contact-moment term [-].
+        effort: weight of the feedback-torque term [-].
+        torque_rate: weight of the feedback-torque-rate term [-].
+        divergence: weight of the fraction of the horizon lost to divergence [-].
+        position_scale: one unit of object-centre position error [m].
+        orientation_scale: one unit of object orientation error [rad].
+        force_scale: one unit of contact-force error [N].
+        moment_scale: one unit of contact-moment error [N m].
+        torque_scale: one unit of feedback torque, over both arms' six joints [N m].
+        torque_rate_scale: one unit of feedback-torque rate, over both arms [N m / s].
+
+    Raises:
+        ValueError: if a weight is not a finite number in [0, 1e9] (:data:`MAX_WEIGHT`) or a
+            scale not one in [1e-9, 1e9] (:data:`SCALE_RANGE`): the bounds that keep the cost
+            finite in float32.
+    """
 
     tracking: float = 1.0
     force: float = 1.0
@@ -79,7 +99,14 @@ class CostWeights:
 
 
 def lost_fraction(trajectory) -> jax.Array:
-    """The fraction of the horizon lost to divergence (scalar; 0 for a clean run)."""
+    """The fraction of the horizon lost to divergence.
+
+    Args:
+        trajectory: a rollout (a :class:`~dajax.Trajectory`).
+
+    Returns:
+        A scalar in [0, 1] [-], 0 for a clean run.
+    """
     n = trajectory.t.shape[0]
     lost = jnp.where(trajectory.diverged, (n - jnp.maximum(trajectory.diverged_step, 0)) / n, 0.0)
     return lost.astype(trajectory.t.dtype)
@@ -127,17 +154,29 @@ def _terms_from_sums(sums, rate_sum, lost, n_rows: int, dt, weights: CostWeights
 
 
 def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict[str, jax.Array]:
-    """Each unweighted term of the cost, as a dict of scalars (see :data:`TERMS`).
+    """Each unweighted term of the cost of a rollout.
 
-    tracking: mean |p_obj - p_ref|^2 / position_scale^2 + mean (phi - phi_ref)^2 / orientation_scale^2
-    force: mean |(fx, fy) - (fx, fy)_d|^2 / force_scale^2;  moment: likewise for m.
-    effort: mean (|tau_fb_a|^2 + |tau_fb_b|^2) / torque_scale^2, the feedback torque beyond the
-    model-based feedforward (what the gains add).
-    torque_rate: mean |d tau_fb / dt|^2 / torque_rate_scale^2 over both arms (forward
-    differences between samples): what a motor's bandwidth pays for fast feedback.
-    divergence: the fraction of the horizon lost to divergence (0 for a clean run).
-    ``w_d`` is the desired wrench (3,), default zero. :class:`RunningCost` computes the same
-    terms inside the rollout's scan, without storing the trajectory.
+    Means are over the rollout's samples.
+
+    - tracking: mean |p_obj - p_ref|^2 / position_scale^2 + mean (phi - phi_ref)^2 /
+      orientation_scale^2.
+    - force: mean |(fx, fy) - (fx, fy)_d|^2 / force_scale^2; moment: likewise for m.
+    - effort: mean (|tau_fb_a|^2 + |tau_fb_b|^2) / torque_scale^2, the feedback torque beyond
+      the model-based feedforward (what the gains add).
+    - torque_rate: mean |d tau_fb / dt|^2 / torque_rate_scale^2 over both arms (forward
+      differences between samples): what a motor's bandwidth pays for fast feedback.
+    - divergence: the fraction of the horizon lost to divergence (0 for a clean run).
+
+    :class:`RunningCost` computes the same terms inside the rollout's scan, without storing
+    the trajectory.
+
+    Args:
+        trajectory: one rollout (a :class:`~dajax.Trajectory` of N + 1 >= 2 samples).
+        weights: the scales of the terms (its weights are not used); default ``CostWeights()``.
+        w_d: the desired contact wrench (fx, fy, m), shape (3,) [N, N, N m]; default zero.
+
+    Returns:
+        A dict of scalars [-], one for each name in :data:`TERMS`.
     """
     weights = CostWeights() if weights is None else weights
     tr = trajectory
@@ -159,11 +198,21 @@ _SCALES = {
 
 
 def cost_residuals(trajectory, weights: CostWeights | None = None, w_d=None) -> jax.Array:
-    """The residuals ``r`` (m,) of the cost: ``sum(r**2)`` equals :func:`cost` to rounding, for
-    any weights. Each is a sample's scaled error times ``sqrt(weight / samples)``: per row the
-    position (2), orientation, force (2), moment and feedback torques (6), per interval the
-    torque rates (6), and ``sqrt(divergence weight * lost fraction)``; m = 18 N + 13 for
-    N + 1 rows. What a least-squares tuner differentiates (``optimizer="lm"``)."""
+    """The residuals ``r`` of the cost, whose ``sum(r**2)`` equals :func:`cost` to rounding.
+
+    Each is a sample's scaled error times ``sqrt(weight / samples)``: per sample the position
+    (2), orientation, force (2), moment and feedback torques (6), per interval the torque
+    rates (6), and last ``sqrt(divergence weight * lost fraction)``. A least-squares tuner
+    differentiates these.
+
+    Args:
+        trajectory: one rollout (a :class:`~dajax.Trajectory` of N + 1 >= 2 samples).
+        weights: the weights and scales of the cost; default ``CostWeights()``.
+        w_d: the desired contact wrench (fx, fy, m), shape (3,) [N, N, N m]; default zero.
+
+    Returns:
+        The residuals, shape (18 N + 13,) [-].
+    """
     weights = CostWeights() if weights is None else weights
     tr = trajectory
     n = tr.t.shape[0]
@@ -182,22 +231,46 @@ def cost_residuals(trajectory, weights: CostWeights | None = None, w_d=None) -> 
 
 @pytree_dataclass
 class RunningCost:
-    """A reduction (see :func:`~dajax.reduce_rollout`): the terms of :func:`cost_terms`,
-    accumulated row by row in the rollout's scan, so that no trajectory is stored. Equal to
-    ``cost_terms`` of the full trajectory to rounding (sums taken in another order).
-    ``weights`` (its scales), ``w_d`` the desired wrench (3,) or None, ``dt`` [s] the
-    scenario's step. Its result: the dict of terms."""
+    """A reduction that accumulates the terms of :func:`cost_terms` inside a rollout's scan.
+
+    Pass it to :func:`~dajax.reduce_rollout`: no trajectory is stored, and its result, the
+    dict of terms, equals ``cost_terms`` of the full trajectory to rounding (the sums are
+    taken in another order).
+
+    Attributes:
+        weights: the scales of the terms (a :class:`CostWeights`; its weights are not used).
+        w_d: the desired contact wrench (fx, fy, m), shape (3,) [N, N, N m], or None for zero.
+        dt: the scenario's sample step [s].
+    """
 
     weights: CostWeights
     w_d: jax.Array | None
     dt: float
 
     def init(self, template, n_rows: int) -> dict:
+        """The accumulator before the first row.
+
+        Args:
+            template: a row of the rollout (its shapes and dtypes).
+            n_rows: the number of rows the rollout will give.
+
+        Returns:
+            A dict of zero sums and the template's feedback torques.
+        """
         zero = jnp.zeros((), template.t.dtype)
         sums = {name: zero for name in _squared_errors(template, self.w_d)}
         return {"sums": sums, "rate": zero, "lost": zero, "previous": _feedback(template)}
 
     def update(self, acc: dict, row) -> dict:
+        """The accumulator after one more row.
+
+        Args:
+            acc: the accumulator so far.
+            row: the rollout's next row.
+
+        Returns:
+            The new accumulator.
+        """
         errors = _squared_errors(row, self.w_d)
         fb = _feedback(row)
         rate = jnp.where(row.k > 0, jnp.sum((fb - acc["previous"]) ** 2), 0.0)
@@ -209,24 +282,60 @@ class RunningCost:
         }
 
     def finish(self, acc: dict, n_rows: int) -> dict:
+        """The terms from the accumulator after the last row.
+
+        Args:
+            acc: the accumulator after the last row.
+            n_rows: the number of rows accumulated.
+
+        Returns:
+            A dict of scalars [-], one for each name in :data:`TERMS`.
+        """
         lost = acc["lost"] / n_rows
         return _terms_from_sums(acc["sums"], acc["rate"], lost, n_rows, self.dt, self.weights)
 
 
 def weighted_sum(terms: dict[str, jax.Array], weights: CostWeights) -> jax.Array:
-    """``sum(weights.<name> * terms[name])`` over :data:`TERMS`: the cost from its terms."""
+    """The cost from its terms: ``sum(weights.<name> * terms[name])`` over :data:`TERMS`.
+
+    Args:
+        terms: a scalar (or array, of any one shape) for each name in :data:`TERMS` [-], as
+            :func:`cost_terms` gives.
+        weights: the weights of the terms.
+
+    Returns:
+        The weighted sum, of the terms' shape [-].
+    """
     return sum(getattr(weights, name) * terms[name] for name in TERMS)
 
 
 def cost(trajectory, weights: CostWeights | None = None, w_d=None) -> jax.Array:
-    """The weighted sum of :func:`cost_terms` (a scalar; lower is better)."""
+    """The cost of a rollout: the weighted sum of :func:`cost_terms` (lower is better).
+
+    Args:
+        trajectory: one rollout (a :class:`~dajax.Trajectory` of N + 1 >= 2 samples).
+        weights: the weights and scales of the cost; default ``CostWeights()``.
+        w_d: the desired contact wrench (fx, fy, m), shape (3,) [N, N, N m]; default zero.
+
+    Returns:
+        The cost, a scalar [-].
+    """
     weights = CostWeights() if weights is None else weights
     return weighted_sum(cost_terms(trajectory, weights, w_d), weights)
 
 
 def check_weights(weights) -> CostWeights:
-    """Default :class:`CostWeights` for None; else check that it is one (a CostWeights checks
-    its values when built)."""
+    """The weights a function was given, checked, or the default ones for None.
+
+    Args:
+        weights: a :class:`CostWeights` (which checked its values when built), or None.
+
+    Returns:
+        ``weights``, or ``CostWeights()`` for None.
+
+    Raises:
+        ValueError: if ``weights`` is neither None nor a CostWeights.
+    """
     if weights is None:
         return CostWeights()
     if not isinstance(weights, CostWeights):

@@ -35,9 +35,9 @@ from ..model.gains import Gains, check_gain_set
 
 #: The steps tried, in units of eps^(1/3): the first whose differences settle (``|D(h) - R|``
 #: within the tolerance) is used. Ten and a hundred times the rule's step serve an objective
-#: whose own rounding is far above eps (a long rollout's cost: about 1e-13 relative after
-#: thousands of steps), where the rule's step leaves differences dominated by that noise, as
-#: at a near-stationary point, where the derivatives are small.
+#: whose own rounding is far above eps (a long rollout's cost), where the rule's step leaves
+#: differences dominated by that noise, as at a near-stationary point, where the derivatives
+#: are small.
 STEP_FACTORS = (1.0, 10.0, 100.0)
 #: The relative disagreement between a mode and the Richardson estimate beyond which a
 #: gradient is called untrustworthy (float64; in float32, 100 times this: its rounding of
@@ -46,23 +46,37 @@ TOLERANCE = 1e-4
 
 
 class GradientWarning(UserWarning):
-    """A gradient that its check does not trust (see :func:`gradient_check`)."""
+    """A gradient that its check does not trust (issued by :func:`gradient_check`)."""
 
 
 class GradientCheck(NamedTuple):
-    """The three derivatives along each direction and the verdict.
+    """The three derivatives along each direction, and the verdict (from :func:`gradient_check`).
 
-    ``directions`` (k, 12): unit directions in log-gains (``Gains`` flattening order:
-    K_pb, K_db, K_pf, K_df). ``reverse``, ``forward``, ``central``, ``richardson`` (k,): the
-    directional derivatives by reverse mode, forward mode, ``D(h)`` and ``R``. ``step``: ``h``.
-    ``fd_error`` (k,): ``|D(h) - R|``. ``mismatch`` (k,): the larger relative disagreement of
-    the two modes with ``R`` (relative to ``max(|R|, |phi| eps^(1/3))``). ``cosine`` and
-    ``relative_error``: for each pair of "reverse", "forward" and "central" (``R``), the
-    cosine between their k derivatives and ``|a - b| / |b|`` (Euclidean norms over the
-    directions). ``lost`` (k, 4): the fraction of the horizon lost to divergence at each
-    differenced point ``y +- h v``, ``y +- h v / 2`` (zeros for an objective without a
-    ``"divergence"`` term). ``ok``: every mismatch within ``tolerance``, every number finite.
-    ``warning``: None when ok, else what disagrees and the likely reason."""
+    k is the number of directions; derivatives are of the objective's value per unit of
+    log-gain, in the objective's units.
+
+    Attributes:
+        directions: unit directions in log-gains, shape (k, 12) (``Gains`` flattening order:
+            K_pb, K_db, K_pf, K_df).
+        reverse: the directional derivatives by reverse mode, shape (k,).
+        forward: the directional derivatives by forward mode, shape (k,).
+        central: the central differences ``D(h)``, shape (k,).
+        richardson: the Richardson estimates ``R = (4 D(h/2) - D(h)) / 3``, shape (k,).
+        step: the step ``h`` used, in log-gain [-].
+        fd_error: ``|D(h) - R|``, shape (k,).
+        mismatch: the larger disagreement of the two modes with ``R``, relative to
+            ``max(|R|, |phi| eps^(1/3))``, shape (k,) [-].
+        tolerance: the relative mismatch allowed [-].
+        ok: whether every mismatch is within ``tolerance`` and every number finite.
+        cosine: for each pair of "reverse", "forward" and "central" (``R``), keyed
+            ``"a/b"``, the cosine between their k derivatives [-].
+        relative_error: for the same pairs, ``|a - b| / |b|`` (Euclidean norms over the
+            directions) [-].
+        lost: the fraction of the horizon lost to divergence at each differenced point
+            ``y +- h v``, ``y +- h v / 2``, shape (k, 4) [-]; zeros for an objective without a
+            ``"divergence"`` term.
+        warning: None when ``ok``, else what disagrees and the likely reason.
+    """
 
     directions: np.ndarray
     reverse: np.ndarray
@@ -80,7 +94,11 @@ class GradientCheck(NamedTuple):
     warning: str | None
 
     def table(self) -> str:
-        """The check as text: one line per direction, then the pairs' agreement."""
+        """The check as text: one line per direction, then the pairs' agreement.
+
+        Returns:
+            The lines, joined, ending with the verdict.
+        """
         lines = [
             f"{'direction':>9} {'reverse':>13} {'forward':>13} {'central R':>13} "
             f"{'mismatch':>9} {'|D(h) - R|':>11}"
@@ -177,42 +195,31 @@ def _diagnosis(finite, lost, fd_error, modes, mismatch, scale, tolerance, step) 
     )
 
 
-def gradient_check(
-    objective: Callable,
-    gains: Gains,
-    *,
-    directions: int = 3,
-    seed: int = 0,
-    tolerance: float | None = None,
-    warn: bool = True,
-) -> GradientCheck:
-    """Compare reverse mode, forward mode and central differences of ``objective`` (any
-    function of a :class:`~dajax.Gains` returning a scalar or ``(scalar, aux)``, as
-    :func:`~dajax.tune` takes) at ``gains``, along ``directions`` random unit directions in
-    log-gain space (drawn with ``seed``). ``tolerance``: the relative mismatch allowed
-    (default :data:`TOLERANCE`, times 100 in float32). A check that fails issues a
-    :class:`GradientWarning` (``warn=False``: none) saying where: near divergence, finite
-    differences that do not settle (a rough or chaotic objective), or a wrong derivative
-    rule. Bad arguments raise ``ValueError``."""
+def _checked(objective, gains, directions, seed, tolerance):
+    """The arguments of :func:`gradient_check`, checked: ``(directions, seed, tolerance,
+    y0)``, with the tolerance's default and ``y0`` the flat log-gains."""
     if not callable(objective):
         raise ValueError(f"objective must be a callable objective(gains), got {objective!r}")
     check_gain_set(gains, "gains", "check one gain set at a time")
     directions = check_number("directions", directions, low=1, strict=False, integer=True)
     seed = check_number("seed", seed, low=0, strict=False, integer=True)
     y0, _ = ravel_pytree(jax.tree.map(jnp.log, gains))
-    eps = float(jnp.finfo(y0.dtype).eps)
     if tolerance is None:
         tolerance = TOLERANCE * (100.0 if y0.dtype == jnp.float32 else 1.0)
     tolerance = check_number("tolerance", tolerance, low=0, strict=True)
+    return directions, seed, tolerance, y0
 
-    arrays, static = partition(objective)
-    v = np.random.default_rng(seed).standard_normal((directions, y0.size))
-    v = jnp.asarray(v / np.linalg.norm(v, axis=1, keepdims=True), y0.dtype)
-    (value, lost0), grad, forward = bind_static(_modes, static)(arrays, gains, v)
-    reverse = np.asarray(v @ grad, float)
-    forward = np.asarray(forward, float)
-    floor = abs(float(value)) * eps ** (1 / 3)
-    values_at = bind_static(_values, static)
+
+def _settled_differences(values_at, arrays, gains, y0, v, floor, tolerance):
+    """Central differences and Richardson estimates along the rows of ``v`` at the first step
+    of :data:`STEP_FACTORS` whose differences settle, or else at the one that came closest.
+
+    Returns:
+        ``(h, lost, central, richardson, scale, fd_error)``, as in :class:`GradientCheck`
+        (``scale``: what the mismatch is relative to).
+    """
+    eps = float(jnp.finfo(y0.dtype).eps)
+    directions = v.shape[0]
     tried = []  # (the differences at each step; the first that settles is used)
     for h in (eps ** (1 / 3) * factor for factor in STEP_FACTORS):
         offsets = jnp.asarray([h, -h, h / 2, -h / 2], y0.dtype)
@@ -226,10 +233,59 @@ def gradient_check(
         fd_error = np.abs(central - richardson)
         tried.append((h, lost, central, richardson, scale, fd_error))
         if np.all(fd_error <= tolerance * scale):  # (settled: R is good to the tolerance)
-            break
-    else:  # (none settled: the step whose differences came closest)
-        unsettled = [float(np.max(t[5] / t[4])) for t in tried]
-        h, lost, central, richardson, scale, fd_error = tried[int(np.nanargmin(unsettled))]
+            return tried[-1]
+    # (none settled: the step whose differences came closest)
+    unsettled = [float(np.max(t[5] / t[4])) for t in tried]
+    return tried[int(np.nanargmin(unsettled))]
+
+
+def gradient_check(
+    objective: Callable,
+    gains: Gains,
+    *,
+    directions: int = 3,
+    seed: int = 0,
+    tolerance: float | None = None,
+    warn: bool = True,
+) -> GradientCheck:
+    """Check a gradient: reverse mode, forward mode and central differences of an objective.
+
+    The derivatives are of ``phi(y) = objective(exp(y))`` in the log-gains ``y`` (the
+    tuners' coordinates), along random unit directions. A check that fails says where: near
+    divergence, finite differences that do not settle (a rough or chaotic objective), or a
+    wrong derivative rule.
+
+    Args:
+        objective: any function of a :class:`~dajax.Gains` that returns a scalar or
+            ``(scalar, aux)``, as :func:`~dajax.tune` takes.
+        gains: one gain set (unbatched) to check at.
+        directions: the number of random directions, >= 1.
+        seed: the seed of the directions, >= 0.
+        tolerance: the relative mismatch allowed [-]; default :data:`TOLERANCE`, times 100 in
+            float32.
+        warn: whether a check that fails issues a :class:`GradientWarning`.
+
+    Returns:
+        The :class:`GradientCheck`.
+
+    Raises:
+        ValueError: if ``objective`` is not callable, ``gains`` is not one gain set,
+            ``directions`` or ``seed`` is not an integer in range, or ``tolerance`` not a
+            number > 0.
+    """
+    directions, seed, tolerance, y0 = _checked(objective, gains, directions, seed, tolerance)
+    eps = float(jnp.finfo(y0.dtype).eps)
+    arrays, static = partition(objective)
+    v = np.random.default_rng(seed).standard_normal((directions, y0.size))
+    v = jnp.asarray(v / np.linalg.norm(v, axis=1, keepdims=True), y0.dtype)
+    (value, lost0), grad, forward = bind_static(_modes, static)(arrays, gains, v)
+    reverse = np.asarray(v @ grad, float)
+    forward = np.asarray(forward, float)
+    floor = abs(float(value)) * eps ** (1 / 3)
+    values_at = bind_static(_values, static)
+    h, lost, central, richardson, scale, fd_error = _settled_differences(
+        values_at, arrays, gains, y0, v, floor, tolerance
+    )
     mismatch = np.maximum(np.abs(reverse - richardson), np.abs(forward - richardson)) / scale
     numbers = np.concatenate([reverse, forward, central, richardson, [float(value)]])
     finite = bool(np.all(np.isfinite(numbers)))

@@ -42,9 +42,15 @@ from .costs import (
 
 
 class Evaluation(NamedTuple):
-    """One gain set's result: ``cost`` (scalar), ``terms`` (dict of scalars: the cost's terms,
-    or a custom cost's own, always with ``"divergence"``, the fraction of the horizon lost),
-    ``diverged`` (bool) and ``diverged_step`` (int, -1 if not)."""
+    """One gain set's result (from :meth:`Objective.evaluate`).
+
+    Attributes:
+        cost: the objective's value, a scalar [-].
+        terms: a dict of scalars: the cost's terms, or a custom cost's own, always with
+            ``"divergence"``, the fraction of the horizon lost to divergence [-].
+        diverged: whether the rollout diverged (a bool scalar).
+        diverged_step: the first rejected step (an int scalar), -1 if none.
+    """
 
     cost: jax.Array
     terms: dict
@@ -85,11 +91,23 @@ def _scheme_name(scheme) -> str:
 
 @pytree_dataclass(static=("scheme", "grad_checkpoint", "cost", "residuals_fn"))
 class Objective:
-    """``objective(gains) -> (cost, terms)``: the cost of one rollout of ``scheme`` on
-    ``system`` over ``scenario``, the controllers believing ``model``, with noise ``key``.
-    Build it with :func:`objective`. ``evaluate(gains)`` returns the :class:`Evaluation`;
-    ``residuals(gains)`` the vector whose sum of squares is the cost (for a least-squares
-    tuner). ``fingerprint``: a hash of everything it depends on (for checkpoints)."""
+    """The cost of one rollout as a function of the gains: ``objective(gains) -> (cost, terms)``.
+
+    Build it with :func:`objective`. It is a pytree: its arrays are leaves, and ``scheme``,
+    ``grad_checkpoint``, ``cost`` and ``residuals_fn`` are static.
+
+    Attributes:
+        system: the plant (a :class:`~dajax.DualArm`).
+        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
+        model: the system the controllers believe in, or None for the plant.
+        weights: the :class:`~dajax.CostWeights` of the standard cost.
+        key: the JAX PRNG key of the measurement noise, or None for none.
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        grad_checkpoint: None, or the steps per chunk that reverse mode recomputes (as in
+            :func:`~dajax.rollout`).
+        cost: a custom ``cost(trajectory)``, or None for the standard :func:`~dajax.cost`.
+        residuals_fn: a custom cost's ``residuals(trajectory)``, or None.
+    """
 
     system: DualArm
     scenario: Scenario
@@ -102,6 +120,14 @@ class Objective:
     residuals_fn: Callable | None = None
 
     def evaluate(self, gains: Gains) -> Evaluation:
+        """The objective's value at ``gains``, with its terms and the divergence.
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            The :class:`Evaluation`.
+        """
         problem = (self.system, gains, self.scenario, self.model, self.scheme)
         if self.cost is None:
             # (the terms as running sums in the scan: no trajectory is stored)
@@ -115,12 +141,27 @@ class Objective:
         return Evaluation(value, terms, tr.diverged, tr.diverged_step)
 
     def __call__(self, gains: Gains):
+        """The objective's value and terms at ``gains``.
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            ``(cost, terms)``: a scalar [-] and a dict of scalars.
+        """
         e = self.evaluate(gains)
         return e.cost, e.terms
 
     def certify(self, gains: Gains) -> Certificate:
-        """The stability :class:`~dajax.Certificate` of ``gains`` on this problem's system,
-        scenario and scheme, the controllers believing its model (:func:`~dajax.certify`)."""
+        """The stability certificate of ``gains`` on this problem (:func:`~dajax.certify`).
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            The :class:`~dajax.Certificate` on this problem's system, scenario and scheme,
+            the controllers believing its model.
+        """
         return certify(self.system, gains, self.scenario, self.scheme, model=self.model)
 
     @property
@@ -129,14 +170,35 @@ class Objective:
         return self.cost is None or self.residuals_fn is not None
 
     def residuals(self, gains: Gains) -> jax.Array:
-        """The residuals (m,) of the cost at ``gains``: :func:`~dajax.cost_residuals` of the
-        rollout, or the custom cost's ``residuals(trajectory)``."""
+        """The residuals of the cost at ``gains``, whose sum of squares is the cost.
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            The residuals, shape (m,): :func:`~dajax.cost_residuals` of the rollout, or the
+            custom cost's ``residuals(trajectory)``, flattened.
+
+        Raises:
+            ValueError: if a custom cost has no residuals (see :attr:`has_residuals`).
+        """
         return self.residuals_and_value(gains)[0]
 
     def residuals_and_value(self, gains: Gains):
-        """``(residuals, (cost, terms))`` from one rollout: :meth:`residuals` and the
-        objective's value, the cost from the stored trajectory (equal to ``self(gains)`` to
-        rounding). What a least-squares tuner linearises in one forward-mode pass."""
+        """The residuals and the objective's value, from one rollout.
+
+        What a least-squares tuner linearises in one forward-mode pass. The cost is computed
+        from the stored trajectory, and equals ``self(gains)`` to rounding.
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            ``(residuals, (cost, terms))``: as :meth:`residuals` and :meth:`__call__` give.
+
+        Raises:
+            ValueError: if a custom cost has no residuals (see :attr:`has_residuals`).
+        """
         if self.cost is not None and self.residuals_fn is None:
             raise ValueError(
                 "this objective's custom cost has no residuals: pass objective(..., "
@@ -155,6 +217,7 @@ class Objective:
 
     @property
     def fingerprint(self) -> str:
+        """A hash of everything the objective depends on (for checkpoints), a hex string."""
         key = None if self.key is None else jax.random.key_data(self.key)
         cost = None if self.cost is None else _scheme_name(self.cost)
         return fingerprint(
@@ -164,9 +227,25 @@ class Objective:
 
 
 def check_problem(system, scenario, scheme, model=None, weights=None, cost=None) -> CostWeights:
-    """The checks every problem shares: the scheme, the types of ``system``, ``scenario``,
-    ``model``, ``weights`` and ``cost``, the weights' values, and a reachable, non-singular
-    start. Returns the weights (the default ones for None)."""
+    """The checks every problem shares.
+
+    They are the scheme, the types of ``system``, ``scenario``, ``model``, ``weights`` and
+    ``cost``, the weights' values, and a reachable, non-singular start.
+
+    Args:
+        system: the plant.
+        scenario: the move and the simulation settings.
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        model: the controllers' model, or None.
+        weights: a :class:`~dajax.CostWeights`, or None.
+        cost: a custom ``cost(trajectory)``, or None.
+
+    Returns:
+        The weights (the default ones for None).
+
+    Raises:
+        ValueError: if any of them fails its check.
+    """
     check_law(scheme)
     if cost is not None and not callable(cost):
         raise ValueError(f"cost must be a callable cost(trajectory) or None, got {cost!r}")
@@ -192,15 +271,34 @@ def objective(
 ) -> Objective:
     """The standard objective: ``gains -> (cost, terms)`` of one rollout.
 
-    ``scheme``: a name of :data:`~dajax.SCHEMES` or a follower law (see
-    :data:`~dajax.FOLLOWER_LAWS`). ``weights``: the :class:`~dajax.CostWeights` of
-    :func:`~dajax.cost` (default ones). ``cost``: instead, any differentiable
-    ``cost(trajectory) -> scalar`` or ``-> (scalar, dict of scalars)``; a module-level
-    function is best, since a tuner compiled for it is reused while it is the same object.
-    ``residuals``: with a custom ``cost``, optionally ``residuals(trajectory) -> vector``
-    whose sum of squares is that cost, for ``tune(..., optimizer="lm")`` (the standard cost
-    has its own, :func:`~dajax.cost_residuals`). ``model``, ``key`` (measurement noise) and
-    ``grad_checkpoint`` as in :func:`~dajax.rollout`. Bad arguments raise ``ValueError``.
+    The standard cost is accumulated inside the rollout's scan (no trajectory is stored); a
+    custom cost gets the stacked trajectory.
+
+    Args:
+        system: the plant (a :class:`~dajax.DualArm`).
+        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law (see
+            :data:`~dajax.FOLLOWER_LAWS`).
+        weights: the :class:`~dajax.CostWeights` of :func:`~dajax.cost`; default
+            ``CostWeights()``.
+        cost: instead of the standard cost, any differentiable ``cost(trajectory) -> scalar``
+            or ``-> (scalar, dict of scalars)``; best a module-level function, since a tuner
+            compiled for it is reused while it is the same object.
+        residuals: with a custom ``cost``, optionally ``residuals(trajectory) -> vector``
+            whose sum of squares is that cost, for a least-squares tuner (the standard cost
+            has its own, :func:`~dajax.cost_residuals`).
+        model: the system the controllers believe in; default the plant.
+        key: a JAX PRNG key for the measurement noise, as in :func:`~dajax.rollout`.
+        grad_checkpoint: None, or the steps per chunk that reverse mode recomputes, as in
+            :func:`~dajax.rollout`.
+
+    Returns:
+        The :class:`Objective`.
+
+    Raises:
+        ValueError: for an unknown scheme, an argument of the wrong type, bad weights, a
+            ``residuals`` without a custom ``cost`` or not callable, a bad ``key`` or
+            ``grad_checkpoint``, noise without a key, or an unreachable or singular start.
     """
     if residuals is not None and (cost is None or not callable(residuals)):
         raise ValueError(

@@ -37,11 +37,20 @@ TRADED_TERMS = tuple(t for t in TERMS if t != "divergence")
 
 
 class ParetoPoint(NamedTuple):
-    """One weighting's optimum: ``trade`` (the factor on the traded weights), ``weights``
-    (the :class:`~dajax.CostWeights` it was tuned at), ``gains``, ``cost`` (at its own
-    weights), ``tracking_rms`` [m], ``force_rms`` [N], ``effort_rms`` [N m] (RMS of the six
-    feedback torques' norm), ``diverged``, ``tune_message`` and ``evaluations`` (the tuner's
-    objective evaluations; 0 for a point passed in as known)."""
+    """One weighting's optimum, on or off the front (a point of :class:`ParetoFront`).
+
+    Attributes:
+        trade: the factor on the traded weights [-].
+        weights: the :class:`~dajax.CostWeights` it was tuned at.
+        gains: the tuned gains (one gain set).
+        cost: the objective's value at its own weights [-].
+        tracking_rms: the RMS object-centre tracking error [m].
+        force_rms: the RMS contact-force error [N].
+        effort_rms: the RMS norm of both arms' six feedback torques [N m].
+        diverged: whether its rollout diverged.
+        tune_message: the tuner's message, or "known (not re-tuned)".
+        evaluations: the tuner's objective evaluations; 0 for a point passed in as known.
+    """
 
     trade: float
     weights: CostWeights
@@ -58,10 +67,14 @@ class ParetoPoint(NamedTuple):
 class ParetoFront(NamedTuple):
     """The points of :func:`pareto_front`, sorted by trade, and which of them are the front.
 
-    ``points``: list of :class:`ParetoPoint`; ``on_front`` (n,) bool: not diverged, and no
-    other such point has tracking, force and effort RMS all at most its own with one of them
-    lower (effort counts: a higher force weight can buy both tracking and force with feedback
-    effort); ``default``: the index of ``trade = 1``, the default weighting's optimum."""
+    Attributes:
+        points: the n :class:`ParetoPoint`, a list sorted by trade.
+        on_front: which points are on the front, shape (n,) bool: not diverged, and no other
+            such point has tracking, force and effort RMS all at most its own with one of them
+            lower (effort counts: a higher force weight can buy both tracking and force with
+            feedback effort).
+        default: the index of ``trade = 1``, the default weighting's optimum.
+    """
 
     points: list
     on_front: np.ndarray
@@ -69,23 +82,49 @@ class ParetoFront(NamedTuple):
 
     @property
     def gains(self) -> Gains:
-        """The points' gains as one batch (leaves (n, 3))."""
+        """The points' gains as one batch of n gain sets (leaves of shape (n, 3))."""
         return stack_gains([p.gains for p in self.points])
 
     def column(self, name: str) -> np.ndarray:
-        """One field of every point, as an array (n,): e.g. ``"tracking_rms"``."""
+        """One field of every point, as an array.
+
+        Args:
+            name: a field of :class:`ParetoPoint`, e.g. ``"tracking_rms"``.
+
+        Returns:
+            The field's values, shape (n,), in the points' order.
+        """
         return np.array([getattr(p, name) for p in self.points])
 
 
 def effort_rms(tr) -> float:
-    """RMS over the rows of the norm of both arms' six feedback torques [N m]."""
+    """The RMS over the rows of the norm of both arms' six feedback torques.
+
+    Args:
+        tr: a rollout (a :class:`~dajax.Trajectory`).
+
+    Returns:
+        The RMS [N m].
+    """
     tau = np.concatenate([np.asarray(tr.tau_fb_a), np.asarray(tr.tau_fb_b)], axis=-1)
     return float(np.sqrt(np.mean(np.sum(tau**2, axis=-1))))
 
 
 def scores(system, gains, scenario, scheme, *, model=None, key=None) -> dict:
-    """``tracking_rms`` [m], ``force_rms`` [N], ``effort_rms`` [N m] and ``diverged`` of one
-    rollout of ``gains`` (as :func:`~dajax.rollout` takes them)."""
+    """The scores of one rollout: its tracking, force and effort RMS, and divergence.
+
+    Args:
+        system: the plant.
+        gains: one gain set.
+        scenario: the move and the simulation settings.
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        model: the system the controllers believe in; default the plant.
+        key: a JAX PRNG key for the measurement noise, as in :func:`~dajax.rollout`.
+
+    Returns:
+        A dict: ``tracking_rms`` [m], ``force_rms`` [N], ``effort_rms`` [N m] and
+        ``diverged`` (bool).
+    """
     tr = rollout(system, gains, scenario, scheme, model=model, key=key)
     m = trajectory_metrics(tr, scenario.w_d)
     return {
@@ -97,8 +136,17 @@ def scores(system, gains, scenario, scheme, *, model=None, key=None) -> dict:
 
 
 def preset_scores(system, scenario, scheme, *, key=None) -> dict:
-    """:func:`scores` of each of the paper's presets (for ``system``'s contact stiffness),
-    by preset name: what a front is drawn against."""
+    """The :func:`scores` of each of the paper's presets: what a front is drawn against.
+
+    Args:
+        system: the plant; the presets are for its contact stiffness.
+        scenario: the move and the simulation settings.
+        scheme: a name of :data:`~dajax.SCHEMES`.
+        key: a JAX PRNG key for the measurement noise, as in :func:`~dajax.rollout`.
+
+    Returns:
+        A dict from each preset's name (:data:`~dajax.DAMPING_CASES`) to its scores.
+    """
     return {
         case: scores(system, paper_gains(case, scheme, system.K_pp), scenario, scheme, key=key)
         for case in DAMPING_CASES
@@ -106,13 +154,29 @@ def preset_scores(system, scenario, scheme, *, key=None) -> dict:
 
 
 def traded_weights(base: CostWeights, trade: float, terms: Sequence[str]) -> CostWeights:
-    """``base`` with the weight of each of ``terms`` multiplied by ``trade``."""
+    """Weights with some of them multiplied by a trade factor.
+
+    Args:
+        base: the weights to start from.
+        trade: the factor [-].
+        terms: the names of the weights to multiply (of :data:`~dajax.TERMS`).
+
+    Returns:
+        ``base`` with the weight of each of ``terms`` multiplied by ``trade``.
+    """
     return dataclasses.replace(base, **{k: getattr(base, k) * trade for k in terms})
 
 
 def non_dominated(objectives: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(n,) bool: the valid points of ``objectives`` (n, k), each column to be minimised,
-    that no other valid point beats (<= in every column, < in one)."""
+    """The valid points that no other valid point beats (<= in every column, < in one).
+
+    Args:
+        objectives: the points, shape (n, k), each column to be minimised.
+        valid: which points take part, shape (n,) bool.
+
+    Returns:
+        Which points are not beaten, shape (n,) bool (False for the invalid ones).
+    """
     objectives, out = np.asarray(objectives, float), np.zeros(len(valid), bool)
     for i in np.flatnonzero(valid):
         at_most = np.all(objectives <= objectives[i], axis=1)
@@ -122,8 +186,18 @@ def non_dominated(objectives: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 
 def trade_factors(trades) -> tuple[float, ...]:
-    """The factors :func:`pareto_front` tunes at: ``trades`` (each a finite number > 0, else
-    ``ValueError``) with 1 added, sorted, without repeats."""
+    """The factors :func:`pareto_front` tunes at.
+
+    Args:
+        trades: a non-empty sequence of factors, each a finite number > 0.
+
+    Returns:
+        ``trades`` with 1 added, sorted, without repeats.
+
+    Raises:
+        ValueError: if ``trades`` is empty, not one-dimensional, or holds a factor that is
+            not a finite number > 0.
+    """
     values = np.asarray(trades, dtype=float)
     if values.ndim != 1 or values.size == 0:
         raise ValueError(f"trades must be a non-empty sequence of numbers, got {trades!r}")
@@ -157,16 +231,33 @@ def pareto_front(
     on_point: Callable | None = None,
     **tune_options,
 ) -> ParetoFront:
-    """Re-tune ``scheme``'s gains at each trade factor and score each optimum.
+    """Trace the Pareto front: re-tune the gains at each trade factor and score each optimum.
 
-    ``trades``: the factors (> 0; 1 is added if absent) that multiply the weights of
-    ``terms`` (names of :data:`~dajax.TERMS`) in ``weights`` (default :class:`CostWeights`).
-    ``init_gains``: where the tuning at ``t = 1`` starts. ``model`` and ``key`` as in
-    :func:`~dajax.objective`. ``tune_options`` go to :func:`~dajax.tune` (default
-    ``steps=30``; its default optimizer, "auto", is Levenberg-Marquardt from a start that does
-    not diverge). ``known``: ``{trade: gains}`` already tuned (a resumed
-    run): those points are scored, not re-tuned. ``on_point(point)`` receives each
-    :class:`ParetoPoint` as it is done. Bad arguments raise ``ValueError``.
+    The walk starts at ``t = 1`` from ``init_gains``, then goes up and down the factors, each
+    point warm-started from its neighbour's optimum.
+
+    Args:
+        system: the plant (a :class:`~dajax.DualArm`).
+        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        init_gains: one gain set, where the tuning at ``t = 1`` starts.
+        trades: the factors (each > 0; 1 is added if absent) that multiply the weights of
+            ``terms``.
+        terms: the names of the traded weights, of :data:`~dajax.TRADED_TERMS`.
+        weights: the weights traded from; default ``CostWeights()``.
+        model: the system the controllers believe in; default the plant.
+        key: a JAX PRNG key for the measurement noise, as in :func:`~dajax.objective`.
+        known: ``{trade: gains}`` already tuned (a resumed run): those points are scored,
+            not re-tuned.
+        on_point: a function that receives each :class:`ParetoPoint` as it is done.
+        **tune_options: keyword arguments of :func:`~dajax.tune` (default ``steps=30``).
+
+    Returns:
+        The :class:`ParetoFront`.
+
+    Raises:
+        ValueError: for bad ``trades``, ``terms`` or ``weights``, and for the arguments
+            :func:`~dajax.objective` and :func:`~dajax.tune` refuse.
     """
     trades = trade_factors(trades)
     if isinstance(terms, str) or not terms or any(k not in TRADED_TERMS for k in terms):

@@ -62,13 +62,26 @@ def _spreads(spread) -> dict[str, float]:
 
 
 def sample_systems(nominal: DualArm, key: jax.Array, n: int, spread=0.2) -> DualArm:
-    """``n`` plants around ``nominal``: a batched DualArm whose leaves have a leading axis n.
+    """Sample plants around a nominal one, with masses, inertias and stiffness perturbed.
 
     Every perturbed entry is multiplied by its own independent factor ``U[1 - s, 1 + s]``,
-    ``s`` the relative spread of its group: ``"links"`` (both arms' link masses and
-    inertias), ``"payload"`` (the object's mass and inertia), ``"K_pp"`` (contact stiffness,
-    each axis). ``spread`` is one number for all groups or a dict per group (missing = 0).
-    Lengths, bases and gravity are not perturbed. Reproducible for a given ``key``.
+    ``s`` the relative spread of its group (:data:`SPREAD_GROUPS`): ``"links"`` (both arms'
+    link masses and inertias), ``"payload"`` (the object's mass and inertia) and ``"K_pp"``
+    (the contact stiffness, each axis). Lengths, bases and gravity are not perturbed.
+
+    Args:
+        nominal: the plant to sample around (a :class:`~dajax.DualArm`).
+        key: a JAX PRNG key; the same key gives the same plants.
+        n: the number of plants, >= 1.
+        spread: the relative spread in [0, 1) [-], one number for all groups or a dict by
+            group (a missing group: 0).
+
+    Returns:
+        A batched :class:`~dajax.DualArm`: each leaf with a leading axis of size n.
+
+    Raises:
+        ValueError: if ``n`` is not a positive int, ``nominal`` not a DualArm, or ``spread``
+            names an unknown group or holds a value outside [0, 1).
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive int, got {n!r}")
@@ -87,7 +100,19 @@ def sample_systems(nominal: DualArm, key: jax.Array, n: int, spread=0.2) -> Dual
 
 
 def check_risk(measure: str = "mean", alpha: float = 0.9) -> tuple[str, float]:
-    """``(measure, alpha)`` checked: measure one of :data:`RISKS`, alpha in [0, 1)."""
+    """A risk measure and its level, checked.
+
+    Args:
+        measure: one of :data:`RISKS`.
+        alpha: the CVaR's level, in [0, 1) [-].
+
+    Returns:
+        ``(measure, alpha)``, alpha as a float.
+
+    Raises:
+        ValueError: if ``measure`` is not one of :data:`RISKS` or ``alpha`` not a number in
+            [0, 1).
+    """
     if measure not in RISKS:
         raise ValueError(f"unknown risk measure {measure!r}; valid: {', '.join(RISKS)}")
     if isinstance(alpha, bool) or not isinstance(alpha, (int, float)) or not (0.0 <= alpha < 1.0):
@@ -96,8 +121,21 @@ def check_risk(measure: str = "mean", alpha: float = 0.9) -> tuple[str, float]:
 
 
 def risk_measure(costs: jax.Array, measure: str = "mean", alpha: float = 0.9) -> jax.Array:
-    """Reduce per-plant ``costs`` (n,) to one number: "mean", "cvar" (the mean of the
-    ``ceil((1 - alpha) n)`` largest costs) or "worst" (the largest)."""
+    """Reduce per-plant costs to one number: their mean, CVaR or worst case.
+
+    Args:
+        costs: the cost on each plant, shape (n,) [-].
+        measure: "mean", "cvar" (the mean of the ``ceil((1 - alpha) n)`` largest costs) or
+            "worst" (the largest).
+        alpha: the CVaR's level, in [0, 1) [-].
+
+    Returns:
+        The risk, a scalar [-].
+
+    Raises:
+        ValueError: if ``measure`` is not one of :data:`RISKS` or ``alpha`` not a number in
+            [0, 1).
+    """
     measure, alpha = check_risk(measure, alpha)
     if measure == "mean":
         return jnp.mean(costs)
@@ -108,8 +146,19 @@ def risk_measure(costs: jax.Array, measure: str = "mean", alpha: float = 0.9) ->
 
 
 def batch_count(plants: DualArm, keys=None) -> int:
-    """The number n of samples in a batched DualArm (leaves with a leading axis n), checked
-    against ``keys`` (n,) when given; raises ``ValueError`` otherwise."""
+    """The number of plants in a batched DualArm, checked against their noise keys.
+
+    Args:
+        plants: a batched :class:`~dajax.DualArm` (each leaf with a leading axis of size n).
+        keys: None, or one JAX PRNG key per plant, shape (n,).
+
+    Returns:
+        n.
+
+    Raises:
+        ValueError: if ``plants`` is not a batched DualArm with one leading size, or
+            ``keys`` does not hold one key per plant.
+    """
     if not isinstance(plants, DualArm):
         raise ValueError(f"plants must be a batched DualArm, got {type(plants).__name__}")
     sizes = {np.shape(x)[0] if np.ndim(x) else None for x in jax.tree_util.tree_leaves(plants)}
@@ -130,11 +179,16 @@ def _statics(o: Objective) -> tuple:
 
 @pytree_dataclass(static=("risk", "alpha"))
 class RobustObjective:
-    """``objective(gains) -> (risk, terms)``: the ``risk`` measure (at level ``alpha``) of the
-    costs of one :class:`~dajax.tuning.objectives.Objective` per plant (its leaves batched over the
-    plants, and the noise keys when there are some), with the terms' means over the plants.
-    Build it with :func:`robust_objective`; ``evaluate(gains)`` gives the per-plant
-    :class:`~dajax.tuning.objectives.Evaluation` (arrays of shape (n,))."""
+    """A risk measure of the cost over plants: ``objective(gains) -> (risk, terms)``.
+
+    Build it with :func:`robust_objective`. The terms are their means over the plants.
+
+    Attributes:
+        per_plant: one :class:`~dajax.Objective` per plant: its system (and its noise keys,
+            when there are some) batched over the n plants.
+        risk: the risk measure, one of :data:`RISKS`.
+        alpha: the CVaR's level, in [0, 1) [-].
+    """
 
     per_plant: Objective
     risk: str = "mean"
@@ -164,13 +218,30 @@ class RobustObjective:
         return jax.device_count() > 1
 
     def evaluate(self, gains: Gains) -> Evaluation:
+        """The per-plant results at ``gains``.
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            An :class:`~dajax.Evaluation` whose fields have a leading axis of size n.
+        """
         # (gathered: in a job every process holds every plant's, and reduces them alike)
         return everywhere(self._per_plant("evaluate", gains))
 
     def certify(self, gains: Gains) -> Certificate:
-        """The stability :class:`~dajax.Certificate` of ``gains`` on the plant where it is
-        least stable: :func:`~dajax.certify` on each plant in turn (one compiled program
-        serves them all), the one with the smallest margin returned."""
+        """The stability certificate of ``gains`` on the plant where it is least stable.
+
+        :func:`~dajax.certify` runs on each plant in turn (one compiled program serves them
+        all).
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            The :class:`~dajax.Certificate` with the smallest margin (a NaN margin counts as
+            the smallest).
+        """
         o = self.per_plant
         plants = (jax.tree.map(lambda x, i=i: x[i], o.system) for i in range(batch_count(o.system)))
         certificates = [certify(p, gains, o.scenario, o.scheme, model=o.model) for p in plants]
@@ -182,16 +253,34 @@ class RobustObjective:
         return self.risk == "mean" and self.per_plant.has_residuals
 
     def residuals(self, gains: Gains) -> jax.Array:
-        """For the mean risk, the residuals (n m,) whose sum of squares is the mean cost: each
-        plant's, divided by sqrt(n), stacked (for ``tune(..., optimizer="lm")``). The CVaR and
-        the worst case are not sums of squares: ``ValueError``."""
+        """For the mean risk, the residuals whose sum of squares is the mean cost.
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            Each plant's residuals divided by sqrt(n), stacked, shape (n m,).
+
+        Raises:
+            ValueError: if the risk is not "mean" (the CVaR and the worst case are not sums
+                of squares).
+        """
         self._check_sum_of_squares()
         return _stacked(self._per_plant("residuals", gains))
 
     def residuals_and_value(self, gains: Gains):
-        """For the mean risk, ``(residuals, (mean cost, mean terms))`` from one rollout per
-        plant: :meth:`residuals` and the objective's value (to rounding), for a least-squares
-        tuner that linearises both in one pass."""
+        """For the mean risk, the residuals and the objective's value, from one rollout per plant.
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            ``(residuals, (mean cost, mean terms))``: :meth:`residuals` and the objective's
+            value (to rounding).
+
+        Raises:
+            ValueError: if the risk is not "mean".
+        """
         self._check_sum_of_squares()
         r, (costs, terms) = self._per_plant("residuals_and_value", gains)
         costs, terms = everywhere((costs, terms))
@@ -205,12 +294,21 @@ class RobustObjective:
             )
 
     def __call__(self, gains: Gains):
+        """The risk of the plants' costs at ``gains``, and the terms' means.
+
+        Args:
+            gains: one gain set.
+
+        Returns:
+            ``(risk, terms)``: a scalar [-] and a dict of scalars.
+        """
         e = self.evaluate(gains)
         terms = {k: jnp.mean(v) for k, v in e.terms.items()}
         return risk_measure(e.cost, self.risk, self.alpha), terms
 
     @property
     def fingerprint(self) -> str:
+        """A hash of everything the objective depends on (for checkpoints), a hex string."""
         return fingerprint(self.per_plant.fingerprint, self.risk, self.alpha)
 
 
@@ -233,11 +331,29 @@ def robust_objective(
     alpha: float = 0.9,
     grad_checkpoint: int | None = None,
 ) -> RobustObjective:
-    """The objective over a batch of ``plants`` (e.g. :func:`sample_systems`): the ``risk``
-    measure ("mean", "cvar" at level ``alpha``, or "worst") of their costs, in one vmapped
-    rollout. The controllers believe ``model`` (None: each plant is its own model). Plant
-    ``i`` draws its noise with ``keys[i]`` when the scenario has measurement noise.
-    ``weights``, ``cost`` and ``grad_checkpoint`` as in :func:`~dajax.objective`."""
+    """The objective over a batch of plants: a risk measure of their costs, in one vmapped rollout.
+
+    Args:
+        plants: a batched :class:`~dajax.DualArm` of n plants (e.g. from
+            :func:`sample_systems`).
+        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        model: the system the controllers believe in; None: each plant is its own model.
+        weights: as in :func:`~dajax.objective`.
+        cost: as in :func:`~dajax.objective`.
+        keys: one JAX PRNG key per plant, shape (n,): plant ``i`` draws its measurement
+            noise with ``keys[i]``; needed when the scenario has noise.
+        risk: the risk measure, one of :data:`RISKS` ("mean", "cvar" or "worst").
+        alpha: the CVaR's level, in [0, 1) [-].
+        grad_checkpoint: as in :func:`~dajax.objective`.
+
+    Returns:
+        The :class:`RobustObjective`.
+
+    Raises:
+        ValueError: for a ``plants`` that is not a batch, ``keys`` of the wrong length, a bad
+            risk or ``alpha``, and the arguments :func:`~dajax.objective` refuses.
+    """
     batch_count(plants, keys)
     first = jax.tree.map(lambda x: x[0], plants)
     weights = check_problem(first, scenario, scheme, model, weights, cost)
@@ -249,8 +365,15 @@ def robust_objective(
 
 
 class PlantReport(NamedTuple):
-    """Costs of one gain set on a batch of plants: ``cost`` and ``diverged`` (n,) NumPy arrays,
-    and their ``mean``, 90th ``p90`` percentile and ``diverged_fraction``."""
+    """The costs of one gain set on a batch of plants (from :func:`evaluate_on_plants`).
+
+    Attributes:
+        cost: the cost on each plant, a NumPy array of shape (n,) [-].
+        diverged: whether each plant's rollout diverged, a NumPy array of shape (n,) bool.
+        mean: the mean cost [-].
+        p90: the 90th percentile of the costs [-].
+        diverged_fraction: the fraction of the plants whose rollout diverged [-].
+    """
 
     cost: np.ndarray
     diverged: np.ndarray
@@ -276,9 +399,25 @@ def evaluate_on_plants(
     cost=None,
     keys: jax.Array | None = None,
 ) -> PlantReport:
-    """The cost of ``gains`` (the controllers believing ``model``; None: each plant its own)
-    on every plant of the batch, plant ``i`` with noise key ``keys[i]`` when the scenario has
-    measurement noise, in one vmapped call."""
+    """The cost of one gain set on every plant of a batch, in one vmapped call.
+
+    Args:
+        plants: a batched :class:`~dajax.DualArm` of n plants.
+        gains: one gain set.
+        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        model: the system the controllers believe in; None: each plant is its own model.
+        weights: as in :func:`~dajax.objective`.
+        cost: as in :func:`~dajax.objective`.
+        keys: one JAX PRNG key per plant, shape (n,), when the scenario has measurement
+            noise.
+
+    Returns:
+        The :class:`PlantReport`.
+
+    Raises:
+        ValueError: for a batch of gains, and the arguments :func:`robust_objective` refuses.
+    """
     check_gain_set(gains)
     objective = robust_objective(
         plants, scenario, scheme, model=model, weights=weights, cost=cost, keys=keys
@@ -299,11 +438,24 @@ _TUNE_OPTIONS = frozenset(inspect.signature(tune).parameters) - {"objective", "i
 
 
 def robust_tune(plants: DualArm, init_gains: Gains, scenario: Scenario, scheme, **options):
-    """:func:`~dajax.tune` of :func:`robust_objective` from ``init_gains``: gains for a batch
-    of plants. ``options``: those of ``tune`` (steps, optimizer, progress, on_step, resume,
-    ...) go to it, the rest (model, weights, cost, keys, risk, alpha, grad_checkpoint) to
-    ``robust_objective``. Returns tune's TuneResult; its costs are the risk measure, its terms
-    means over the plants."""
+    """Tune gains for a batch of plants: :func:`~dajax.tune` of :func:`robust_objective`.
+
+    Args:
+        plants: a batched :class:`~dajax.DualArm` of n plants.
+        init_gains: one gain set to start from.
+        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        **options: the keyword arguments of :func:`~dajax.tune` go to it, the rest (model,
+            weights, cost, keys, risk, alpha, grad_checkpoint) to :func:`robust_objective`.
+
+    Returns:
+        :func:`~dajax.tune`'s :class:`~dajax.TuneResult`: its costs are the risk measure, its
+        terms means over the plants.
+
+    Raises:
+        ValueError: for the arguments :func:`robust_objective` or :func:`~dajax.tune`
+            refuses.
+    """
     tune_options = {k: v for k, v in options.items() if k in _TUNE_OPTIONS}
     objective_options = {k: v for k, v in options.items() if k not in _TUNE_OPTIONS}
     objective = robust_objective(plants, scenario, scheme, **objective_options)

@@ -20,17 +20,21 @@ from ..model.system import DualArm, check_scheme
 from .costs import CostWeights
 from .objectives import Objective, objective
 
-#: The default chunk: gain sets per device in one compiled call. 64 ran fastest on the 2-core
-#: machine (benchmarks/jobs.py: 202 sets/s at 64 sets a device, 96-120 at 128 and more; the
-#: 10^4-set sweep of tune/sweep_gains.py, 2 devices: 51-58 s in chunks of 64 or 128, 66 s in
-#: chunks of 256).
+#: The default chunk: gain sets per device in one compiled call (benchmarks/jobs.py measures
+#: the throughput of other chunk sizes).
 CHUNK_PER_DEVICE = 64
 
 
 class SweepResult(NamedTuple):
-    """Per gain set: total ``cost`` (B,), ``terms`` (dict of (B,) arrays: the cost terms, or a
-    custom cost's, with ``"divergence"``), ``diverged`` (B,) and ``diverged_step`` (B,).
-    NumPy arrays."""
+    """The result of each gain set of a sweep (from :func:`sweep`), as NumPy arrays.
+
+    Attributes:
+        cost: the objective's value of each gain set, shape (B,) [-].
+        terms: a dict of arrays of shape (B,): the cost's terms, or a custom cost's, always
+            with ``"divergence"``, the fraction of the horizon lost to divergence [-].
+        diverged: whether each gain set's rollout diverged, shape (B,) bool.
+        diverged_step: the first rejected step of each, shape (B,) int, -1 if none.
+    """
 
     cost: np.ndarray
     terms: dict
@@ -42,16 +46,27 @@ _RESULT_ARRAYS = ("cost", "diverged", "diverged_step")
 
 
 class SweepCheckpoint(NamedTuple):
-    """A sweep's first ``done`` results (a :class:`SweepResult` of that length) and the
-    fingerprint of the sweep they belong to; pass it back to :func:`sweep` as ``resume`` to
-    evaluate only the rest. ``save_checkpoint`` / ``load_checkpoint`` (:mod:`dajax.core.storage`)
-    write and read it as ``.npz`` + JSON."""
+    """A sweep's first results, to resume it from: pass it to :func:`sweep` as ``resume``.
+
+    :func:`~dajax.save_checkpoint` and :func:`~dajax.load_checkpoint` write and read it as
+    ``.npz`` + JSON.
+
+    Attributes:
+        done: the number of gain sets evaluated.
+        result: their :class:`SweepResult`, of length ``done``.
+        problem: the fingerprint of the sweep they belong to.
+    """
 
     done: int
     result: SweepResult
     problem: str
 
     def to_arrays(self) -> tuple[dict, dict]:
+        """The checkpoint as arrays and metadata, for :func:`~dajax.save_checkpoint`.
+
+        Returns:
+            ``(arrays, meta)``: a dict of NumPy arrays and a dict that JSON can hold.
+        """
         r = self.result
         arrays = {name: getattr(r, name) for name in _RESULT_ARRAYS}
         arrays.update({f"terms/{k}": v for k, v in r.terms.items()})
@@ -59,6 +74,18 @@ class SweepCheckpoint(NamedTuple):
 
     @classmethod
     def from_arrays(cls, arrays: dict, meta: dict) -> SweepCheckpoint:
+        """The checkpoint that :meth:`to_arrays` gave ``(arrays, meta)`` for.
+
+        Args:
+            arrays: the arrays, by name.
+            meta: the metadata.
+
+        Returns:
+            The :class:`SweepCheckpoint`.
+
+        Raises:
+            ValueError: if ``meta["done"]`` does not match the stored arrays' lengths.
+        """
         done = meta["done"]
         result = SweepResult(
             arrays["cost"],
@@ -74,9 +101,15 @@ class SweepCheckpoint(NamedTuple):
 
 
 class BestCell(NamedTuple):
-    """The lowest-cost cell of a grid of costs: ``index``, one int per axis, and ``edges``,
-    the grid edges it lies on, e.g. ``("highest omega_f",)`` (an axis of one value has none).
-    A best cell on an edge says that the optimum may lie beyond the grid."""
+    """The lowest-cost cell of a grid of costs (from :func:`best_cell`).
+
+    A best cell on an edge says that the optimum may lie beyond the grid.
+
+    Attributes:
+        index: the cell's index, one int per axis.
+        edges: the grid edges it lies on, e.g. ``("highest omega_f",)`` (an axis of one value
+            has none).
+    """
 
     index: tuple[int, ...]
     edges: tuple[str, ...]
@@ -93,9 +126,21 @@ class BestCell(NamedTuple):
 
 
 def best_cell(cost, names, diverged=None) -> BestCell:
-    """The :class:`BestCell` of ``cost`` (any shape, one name per axis in ``names``): the
-    lowest finite cost among the cells that did not diverge (``diverged``, same shape), or
-    among all finite ones if every cell diverged."""
+    """The lowest finite cost of a grid among the cells that did not diverge.
+
+    If every cell diverged, the lowest finite cost of all.
+
+    Args:
+        cost: the grid of costs, of any shape.
+        names: one name per axis of ``cost``, for :attr:`BestCell.edges`.
+        diverged: None, or whether each cell diverged, of ``cost``'s shape (bool).
+
+    Returns:
+        The :class:`BestCell`.
+
+    Raises:
+        ValueError: if ``names`` does not name every axis, or no cell has a finite cost.
+    """
     cost = np.asarray(cost, float)
     if len(names) != cost.ndim:
         raise ValueError(f"best_cell: {len(names)} axis names for a cost of shape {cost.shape}")
@@ -116,7 +161,17 @@ def best_cell(cost, names, diverged=None) -> BestCell:
 
 
 def stack_gains(gain_sets) -> Gains:
-    """Stack a sequence of :class:`Gains` into one batched Gains with leaves of shape (B, 3)."""
+    """Stack gain sets into one batch.
+
+    Args:
+        gain_sets: a non-empty sequence of B :class:`~dajax.Gains`, each one gain set.
+
+    Returns:
+        The batched :class:`~dajax.Gains`, with leaves of shape (B, 3).
+
+    Raises:
+        ValueError: if ``gain_sets`` is empty or an item is not one gain set.
+    """
     gain_sets = list(gain_sets)
     if not gain_sets:
         raise ValueError("stack_gains needs at least one Gains, got an empty sequence")
@@ -126,7 +181,17 @@ def stack_gains(gain_sets) -> Gains:
 
 
 def batch_size(gains_batch: Gains) -> int:
-    """B for batched gains (leaves (B, 3)); raises ``ValueError`` if the leaves disagree."""
+    """The number of gain sets in a batch.
+
+    Args:
+        gains_batch: batched :class:`~dajax.Gains`, with leaves of shape (B, 3).
+
+    Returns:
+        B.
+
+    Raises:
+        ValueError: if the leaves are not all of one shape (B, 3).
+    """
     shapes = {tuple(np.shape(x)) for x in jax.tree_util.tree_leaves(gains_batch)}
     if len(shapes) != 1 or len(next(iter(shapes))) != 2 or next(iter(shapes))[1] != 3:
         raise ValueError(
@@ -144,11 +209,28 @@ def damping_grid(
     scheme: str = "force_position",
     K_pp=None,
 ) -> tuple[Gains, tuple[int, ...]]:
-    """Isotropic gains on the product grid of 1-D ranges of (omega [rad/s], zeta) for each loop.
+    """Isotropic gains on the product grid of natural frequencies and damping ratios.
 
-    Returns the batched Gains (B = product of the lengths, C order over
-    ``(leader_omega, leader_zeta, follower_omega, follower_zeta)``) and the grid's shape.
-    A follower gain in a position scheme is divided by ``K_pp`` as in :meth:`Gains.from_damping`.
+    A follower gain in a position scheme is divided by ``K_pp`` as in
+    :meth:`~dajax.Gains.from_damping`.
+
+    Args:
+        leader_omega: the leader's natural frequencies, a 1-D range (or a number) [rad/s].
+        leader_zeta: the leader's damping ratios, a 1-D range (or a number) [-].
+        follower_omega: the follower's natural frequencies, a 1-D range (or a number) [rad/s].
+        follower_zeta: the follower's damping ratios, a 1-D range (or a number) [-].
+        scheme: a name of :data:`~dajax.SCHEMES`.
+        K_pp: the contact stiffness of the position schemes, shape (3,) [N/m, N/m, N m/rad];
+            default that of ``paper_system(scheme)``.
+
+    Returns:
+        ``(gains, shape)``: the batched :class:`~dajax.Gains`, with leaves of shape (B, 3), B
+        the product of the lengths, in C order over ``(leader_omega, leader_zeta,
+        follower_omega, follower_zeta)``; and the grid's shape, one length per range.
+
+    Raises:
+        ValueError: for an unknown scheme, or a range that is empty, not 1-D, not real, not
+            finite or not > 0.
     """
     check_scheme(scheme)
     names = ("leader_omega", "leader_zeta", "follower_omega", "follower_zeta")
@@ -183,6 +265,19 @@ def _check_batch(gains_batch: Gains) -> int:
     return batch_size(gains_batch)
 
 
+def _checked_resume(resume, key: str) -> SweepCheckpoint:
+    """``resume``, checked to be a :class:`SweepCheckpoint` of the sweep whose fingerprint is
+    ``key``; else a ValueError."""
+    if not isinstance(resume, SweepCheckpoint):
+        raise ValueError(f"resume must be a SweepCheckpoint or None, got {type(resume).__name__}")
+    if resume.problem != key:
+        raise ValueError(
+            "resume: the checkpoint belongs to another sweep (system, scenario, model, "
+            "weights, cost, gains or scheme differ)"
+        )
+    return resume
+
+
 def sweep(
     system: DualArm,
     gains_batch: Gains,
@@ -198,22 +293,39 @@ def sweep(
     on_chunk=None,
     resume: SweepCheckpoint | None = None,
 ) -> SweepResult:
-    """Evaluate every gain set of ``gains_batch`` (leaves (B, 3)) and return its costs.
+    """Evaluate every gain set of a batch, in chunks of one compiled, vmapped rollout each.
 
-    The cost of a set is that of :func:`~dajax.objective` with the same ``weights``, ``cost``
-    (any ``cost(trajectory)``), ``model`` and noise ``key`` (one key: every set sees the same
-    noise). The batch runs in chunks of ``chunk_size`` gain sets (default
-    :data:`CHUNK_PER_DEVICE` per device; rounded up to a multiple of the device count), each
-    one compiled call of a vmapped rollout; the last
-    chunk is padded so that nothing recompiles. With several devices each chunk is
-    split over all of them along the batch axis (:func:`~dajax.core.jobs.spread`). In a multi-process job
-    (:func:`~dajax.start_job`) every process calls ``sweep`` with the same arguments; each
-    chunk is then split over every device of the job, and every process gets the whole
-    result (and the same checkpoints: let one process write them, e.g. where
-    :func:`~dajax.is_lead`). The progress bar is process 0's. ``on_chunk(checkpoint)`` receives a
-    :class:`SweepCheckpoint` after every chunk; passing one back as ``resume`` (with the same
-    arguments) evaluates only the gain sets after it, and the result equals an uninterrupted
-    sweep's. Bad arguments raise ``ValueError``.
+    The cost of a set is that of :func:`~dajax.objective` with the same arguments. The last
+    chunk is padded so that nothing recompiles. With several devices each chunk is split over
+    all of them along the batch axis. In a multi-process job (:func:`~dajax.start_job`) every
+    process calls ``sweep`` with the same arguments; each chunk is then split over every
+    device of the job, and every process gets the whole result and the same checkpoints (let
+    one process write them, e.g. where :func:`~dajax.is_lead`).
+
+    Args:
+        system: the plant (a :class:`~dajax.DualArm`).
+        gains_batch: batched :class:`~dajax.Gains`, with leaves of shape (B, 3) (e.g. from
+            :func:`damping_grid` or :func:`stack_gains`).
+        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
+        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        weights: as in :func:`~dajax.objective`.
+        cost: as in :func:`~dajax.objective`.
+        model: the system the controllers believe in; default the plant.
+        key: a JAX PRNG key for the measurement noise: every gain set sees the same noise.
+        chunk_size: the gain sets in one compiled call, >= 1, rounded up to a multiple of the
+            device count; default :data:`CHUNK_PER_DEVICE` per device.
+        progress: whether to show a progress bar (process 0's, in a job).
+        on_chunk: a function that receives a :class:`SweepCheckpoint` after every chunk.
+        resume: a :class:`SweepCheckpoint` of this sweep (same arguments): only the gain sets
+            after it are evaluated, and the result equals an uninterrupted sweep's.
+
+    Returns:
+        The :class:`SweepResult`, in the batch's order.
+
+    Raises:
+        ValueError: for a ``gains_batch`` that is not a batch, a bad ``chunk_size``, a
+            ``resume`` that is not a checkpoint of this sweep, and the arguments
+            :func:`~dajax.objective` refuses.
     """
     n = _check_batch(gains_batch)
     chunk_size = CHUNK_PER_DEVICE * jax.device_count() if chunk_size is None else chunk_size
@@ -222,18 +334,7 @@ def sweep(
     chunk = -(-chunk // jax.device_count()) * jax.device_count()
     host = jax.tree.map(np.asarray, gains_batch)
     key = fingerprint(problem.fingerprint, host)
-    results = []  # SweepResults, in order
-    if resume is not None:
-        if not isinstance(resume, SweepCheckpoint):
-            raise ValueError(
-                f"resume must be a SweepCheckpoint or None, got {type(resume).__name__}"
-            )
-        if resume.problem != key:
-            raise ValueError(
-                "resume: the checkpoint belongs to another sweep (system, scenario, model, "
-                "weights, cost, gains or scheme differ)"
-            )
-        results.append(resume.result)
+    results = [] if resume is None else [_checked_resume(resume, key).result]  # in order
     done = 0 if resume is None else resume.done
     label = scheme if isinstance(scheme, str) else "custom law"
     with Progress(n, f"sweep {label}", enabled=progress and is_lead()) as bar:
