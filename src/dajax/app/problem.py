@@ -24,6 +24,10 @@ class Problem:
     :meth:`system` of each scheme, :attr:`key`, and for robust tuning the sampled plants of
     each scheme. A cell that cannot build one raises the ``ValueError`` naming its key when
     that object is first asked for.
+
+    Args:
+        cell: the settings (a cell file's, with the command line's over them, or the ones a
+            run folder recorded: :func:`dajax.app.recorded.recorded_cell`).
     """
 
     def __init__(self, cell: Cell):
@@ -33,7 +37,18 @@ class Problem:
 
     @classmethod
     def from_file(cls, path=None) -> Problem:
-        """The problem of the cell file at ``path`` (``None``: the paper's cell)."""
+        """The problem of a cell file.
+
+        Args:
+            path: the TOML file, or None for the paper's cell.
+
+        Returns:
+            Its problem.
+
+        Raises:
+            ValueError: the file cannot be read, or a key of it is unknown or bad
+                (:func:`~dajax.app.cell.read_cell`).
+        """
         return cls(read_cell(path) if path is not None else Cell({}, {}))
 
     def get(self, name: str, default=None):

@@ -13,8 +13,19 @@ PAPER_MOTION_TIME = 2.0
 
 
 def recorded_cell(config: dict, where: str) -> Cell:
-    """The cell a run folder's ``config.json`` recorded; for a run written before cell files,
-    the paper's cell with its recorded horizon, dt, move and run settings."""
+    """The cell a run folder's ``config.json`` recorded.
+
+    Args:
+        config: the run's config.json.
+        where: the run, as errors name it.
+
+    Returns:
+        The recorded cell; for a run written before cell files, the paper's cell with its
+        recorded horizon, dt, move and run settings.
+
+    Raises:
+        ValueError: the recorded cell has unknown keys or bad values.
+    """
     recorded = config.get("cell")
     if recorded is None:
         return _cell_before_cell_files(config, where)

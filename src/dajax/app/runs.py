@@ -23,9 +23,21 @@ from .specs import check_config
 
 
 def new_run_folder(command: str, out=None, name=None) -> Path:
-    """The folder of a new run: ``out``, ``runs/<name>`` or ``runs/<command>-<time>``
-    (``--out`` and ``--name``). It must not hold a run already (that run would be
-    overwritten), and it is made and tried for writing before any computing."""
+    """The folder of a new run, made and tried for writing before any computing.
+
+    Args:
+        command: the command (``"tune"``, ``"sweep"``, ...), which names a default folder.
+        out: the folder (``--out``), or None.
+        name: the run's name under ``runs/`` (``--name``), or None; with neither,
+            ``runs/<command>-<time>``.
+
+    Returns:
+        The folder, which exists and holds no run.
+
+    Raises:
+        ValueError: it is a file, already holds a run (that run would be overwritten), or
+            cannot be written.
+    """
     if out or name:
         folder = Path(out) if out else Path("runs") / name
     else:
@@ -59,10 +71,22 @@ def start_run(
     float32: bool = False,
     config_file=None,
 ) -> tuple[Path, dict]:
-    """Make the run folder of a new ``command`` run (:func:`new_run_folder`) and write its
-    config.json: the command's own ``settings`` and what every run records (the cell, its
-    scenario and weights, the float type, the cell file and the versions). Returns
-    (folder, config)."""
+    """Make the run folder of a new run and write its config.json.
+
+    Args:
+        command: the command that makes the run.
+        problem: what it runs; its cell, scenario and weights are recorded.
+        settings: the command's own settings (JSON-able), recorded first.
+        out, name: where the folder is (:func:`new_run_folder`).
+        float32: whether the run computes in float32.
+        config_file: the cell file it was read from, or None.
+
+    Returns:
+        (folder, config): the folder, and the config.json written into it.
+
+    Raises:
+        ValueError: the folder cannot be used (:func:`new_run_folder`).
+    """
     folder = new_run_folder(command, out, name)
     scenario = problem.scenario
     config = {
@@ -82,10 +106,24 @@ def start_run(
 
 
 def resume_run(folder, command: str, spec: dict, float32: bool = False) -> dict:
-    """The config.json of the ``command`` run in ``folder``, to resume it, with every setting
-    ``spec`` names checked (``spec[key] = (test, what it must be)``); the half-written files
-    a stopped run left are removed (each named on stderr). A run made in the other float
-    type than ``float32`` is refused."""
+    """The config.json of a run folder, to resume the run.
+
+    The half-written files a stopped run left are removed, each named on stderr.
+
+    Args:
+        folder: the run folder.
+        command: the command the run must be of.
+        spec: the settings it must hold, ``spec[key] = (test, what it must be)``
+            (:mod:`dajax.app.specs`).
+        float32: whether this process computes in float32, as the run must have.
+
+    Returns:
+        The run's config.json.
+
+    Raises:
+        ValueError: there is no readable config.json, it is another command's, a setting
+            fails ``spec``, or the run was made in the other float type.
+    """
     folder = Path(folder)
     try:
         config = json.loads((folder / "config.json").read_text())
@@ -125,7 +163,19 @@ def read_json(path: Path, what: str, keys=()):
 
 
 def load_run_checkpoint(path: Path, kind, what: str):
-    """The checkpoint at ``path`` if there is one, else None; a clear error if corrupt."""
+    """The checkpoint a stopped run left.
+
+    Args:
+        path: its ``.npz`` file (an old ``.pkl`` beside it is never loaded, only named).
+        kind: its type (:class:`~dajax.TuneCheckpoint`, :class:`~dajax.SweepCheckpoint`).
+        what: what to do about a corrupt one, for the error.
+
+    Returns:
+        The checkpoint, or None where there is none.
+
+    Raises:
+        ValueError: the file is corrupt, or not a ``kind``.
+    """
     if not path.exists():
         old = path.with_suffix(".pkl")
         if old.exists():  # written by dajax before 0.2: a format that can execute code
