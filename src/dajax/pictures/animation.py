@@ -1,13 +1,13 @@
 """Animations of rollouts: both arms, the object and its reference, the contact force.
 
-:func:`animate` draws one rollout, or several overlaid (of one system, at the same sample
+``animate`` draws one rollout, or several overlaid (of one system, at the same sample
 times: a preset against tuned gains, say), in two panels: the whole workspace, and a
 close-up that follows the object's reference pose, where millimetres of tracking error
 show. Every frame has both arms' links and joints, the object the leader holds, the object
 at its reference pose as a grey ghost, the force the follower applies to the object as an
-arrow scaled in newtons (each panel has a scale bar) and the time. :func:`save_animation`
-writes a GIF or an MP4, atomically. The geometry is :func:`dajax.joint_positions` and
-:func:`dajax.model.dynamics.contact_pose` of the trajectory's joint angles.
+arrow scaled in newtons (each panel has a scale bar) and the time. ``save_animation``
+writes a GIF or an MP4, atomically. The geometry is [`dajax.joint_positions`][dajax.joint_positions]
+and ``dajax.model.dynamics.contact_pose`` of the trajectory's joint angles.
 
 Frames are taken every ``1 / fps`` seconds of simulated time (25 per second by default) and
 play in real time: a 3 s rollout gives 76 frames.
@@ -38,21 +38,21 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["ArmsAnimation", "FrameArtists", "animate", "save_animation"]
 
-#: Frames per second of simulated time, the default of :func:`animate`.
+#: Frames per second of simulated time, the default of ``animate``.
 FPS = 25.0
-#: Resolution [dots per inch] of :func:`save_animation`; the figure is 4.45 inches high.
+#: Resolution [dots per inch] of ``save_animation``; the figure is 4.45 inches high.
 DPI = 80
-#: Half-width [m] of the close-up panel, the default of :func:`animate`.
+#: Half-width [m] of the close-up panel, the default of ``animate``.
 CLOSE_UP = 0.12
 #: How far [m] a trajectory's object centre and contact deflection may lie from what the
 #: system's kinematics give for its joint angles before it counts as another system's.
 FIT_TOLERANCE = 1e-4
-#: The formats :func:`save_animation` writes: file suffix -> matplotlib writer.
+#: The formats ``save_animation`` writes: file suffix -> matplotlib writer.
 WRITERS = {".gif": "pillow", ".mp4": "ffmpeg"}
 
 
 class FrameArtists(NamedTuple):
-    """What is drawn of one trajectory in one panel of an :class:`ArmsAnimation`.
+    """What is drawn of one trajectory in one panel of an ``ArmsAnimation``.
 
     Attributes:
         leader: the leader's chain (base, joints 2 and 3, tip), a matplotlib Line2D.
@@ -139,8 +139,7 @@ def _sample_times(trajectories, labels) -> np.ndarray:
 def _points(system: DualArm, q_a: jax.Array, q_b: jax.Array):
     """Per sample of the joint angles ``q_a``, ``q_b`` (N, 3): the leader's and the
     follower's joint positions (N, 4, 2), the leader's contact point and the object centre
-    (N, 2) [m]. One program: op by op, a process's first call took 0.38 s with a warm
-    compilation cache and 1.3 s without, against 0.08 and 0.23 s."""
+    (N, 2) [m]. One jitted program, since op by op a process's first call is slower."""
     chains = jax.vmap(joint_positions, (None, None, 0))
     return (
         chains(system.leader.lengths, system.leader.base, q_b),
@@ -218,9 +217,9 @@ def _figure(aspect: float):
 
 
 class ArmsAnimation:
-    """Frames of one or more rollouts of one system, made by :func:`animate`.
+    """Frames of one or more rollouts of one system, made by ``animate``.
 
-    :meth:`draw` draws a sample; :meth:`func_animation` is the matplotlib animation
+    ``draw`` draws a sample; ``func_animation`` is the matplotlib animation
     (``.to_jshtml()`` shows it in a notebook).
 
     Attributes:
@@ -231,7 +230,15 @@ class ArmsAnimation:
         fps: frames per second of playback (real time).
         labels: one name per trajectory.
         close_up: the half-width of the close-up panel [m].
-        artists: ``artists[p][i]``, the :class:`FrameArtists` of trajectory i in panel p.
+        artists: ``artists[p][i]``, the ``FrameArtists`` of trajectory i in panel p.
+
+    Args:
+        geometry: what is drawn of each trajectory at every sample (made by ``animate``).
+        t: the sample times, shape (N + 1,) [s].
+        labels: one name per trajectory.
+        fps: frames per second of simulated time, > 0.
+        close_up: the half-width of the close-up panel [m].
+        title: the figure's title, or None for the default.
     """
 
     def __init__(self, geometry: list[_Geometry], t, labels, fps: float, close_up, title):
@@ -389,11 +396,11 @@ def animate(
     Trajectory i is drawn in colour Ci, the first solid, the others dashed; the frames play
     in real time. Forces are drawn to scale in each panel, with a scale bar in N: in the
     workspace the largest is 12 % of its width long, in the close-up the 90th percentile of
-    the force is 17.5 % (larger ones run out of it). Write it with :func:`save_animation`.
+    the force is 17.5 % (larger ones run out of it). Write it with ``save_animation``.
 
     Args:
-        system: the system the trajectories are rollouts of (a :class:`~dajax.DualArm`).
-        trajectory: a :class:`~dajax.Trajectory`, or a non-empty sequence of them sampled at
+        system: the system the trajectories are rollouts of (a [`DualArm`][dajax.DualArm]).
+        trajectory: a [`Trajectory`][dajax.Trajectory], or a non-empty sequence of them sampled at
             the same times.
         labels: one name per trajectory, for the legend; default "rollout", or "rollout i"
             for several.
@@ -402,7 +409,7 @@ def animate(
         title: the figure's title; default "Cooperating arms: leader (b) holds the object".
 
     Returns:
-        The :class:`ArmsAnimation`.
+        The ``ArmsAnimation``.
 
     Raises:
         ValueError: naming the bad value: a system that is not a DualArm, not a trajectory,
@@ -429,7 +436,7 @@ def save_animation(animation: ArmsAnimation, path, *, dpi: float = DPI) -> Path:
     failed write leaves nothing behind.
 
     Args:
-        animation: the :class:`ArmsAnimation` (from :func:`animate`).
+        animation: the ``ArmsAnimation`` (from ``animate``).
         path: the file to write, ending in ``.gif`` or ``.mp4``.
         dpi: the resolution [dots per inch].
 

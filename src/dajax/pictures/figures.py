@@ -2,7 +2,7 @@
 rollout, (omega, zeta) sweeps with the stability boundary, tuning before and after, and one
 frame of the animation of the arms.
 
-``dajax figures --out DIR`` calls :func:`make_figures`; the notebooks call the smaller
+``dajax figures --out DIR`` calls ``make_figures``; the notebooks call the smaller
 functions here, so the README, the notebooks and the CLI draw the same data the same way.
 """
 
@@ -35,7 +35,7 @@ def damping_cases(scheme: str, scenario: Scenario | None = None) -> dict[str, Tr
     """Rollouts of the three damping presets of a scheme, on the paper's system.
 
     Args:
-        scheme: a name of :data:`~dajax.SCHEMES`.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES].
         scenario: the move and the simulation settings; default ``paper_scenario()``.
 
     Returns:
@@ -49,7 +49,7 @@ def damping_cases(scheme: str, scenario: Scenario | None = None) -> dict[str, Tr
 
 
 class FollowerSweep(NamedTuple):
-    """A sweep of the follower's (omega, zeta) at fixed leader gains (from :func:`follower_sweep`).
+    """A sweep of the follower's (omega, zeta) at fixed leader gains (from ``follower_sweep``).
 
     Attributes:
         omega: the follower's natural frequencies, shape (n,) [rad/s].
@@ -78,19 +78,19 @@ def follower_sweep(
     """Sweep the follower's isotropic (omega, zeta) on a log grid, the leader's gains fixed.
 
     Args:
-        scheme: a name of :data:`~dajax.SCHEMES`; the plant is ``paper_system(scheme)``.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES]; the plant is ``paper_system(scheme)``.
         n_omega: the number of natural frequencies.
         n_zeta: the number of damping ratios.
         scenario: the move and the simulation settings; default ``paper_scenario()``.
         leader: the leader's ``(omega [rad/s], zeta [-])``.
         box: ``((omega_min, omega_max), (zeta_min, zeta_max))`` [rad/s, -]; default
-            :data:`SWEEP_BOX` of the scheme.
+            ``SWEEP_BOX`` of the scheme.
         K_pp: None, or a contact stiffness, shape (3,) [N/m, N/m, N m/rad], that replaces the
             plant's (and scales the position schemes' gains).
         progress: whether to show a progress bar.
 
     Returns:
-        The :class:`FollowerSweep`.
+        The ``FollowerSweep``.
     """
     scenario = paper_scenario() if scenario is None else scenario
     (w_lo, w_hi), (z_lo, z_hi) = SWEEP_BOX[scheme] if box is None else box
@@ -113,14 +113,14 @@ def tune_from_preset(
     """Tune a scheme's gains with L-BFGS from a preset, on the paper's system.
 
     Args:
-        scheme: a name of :data:`~dajax.SCHEMES`.
-        case: the preset to start from, one of :data:`~dajax.DAMPING_CASES`.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES].
+        case: the preset to start from, one of [`DAMPING_CASES`][dajax.DAMPING_CASES].
         steps: the tuning steps.
         scenario: the move and the simulation settings; default ``paper_scenario()``.
         progress: whether to show a progress bar.
 
     Returns:
-        ``(result, before, after)``: the :class:`~dajax.TuneResult`, and the rollouts of the
+        ``(result, before, after)``: the [`TuneResult`][dajax.TuneResult], and the rollouts of the
         preset and of the tuned gains.
     """
     scenario = paper_scenario() if scenario is None else scenario
@@ -138,7 +138,7 @@ def mean_follower_damping(gains: Gains, scheme: str) -> tuple[float, float]:
 
     Args:
         gains: one gain set.
-        scheme: a name of :data:`~dajax.SCHEMES`.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES].
 
     Returns:
         ``(omega, zeta)``: the geometric means over the axes of the follower's implied
@@ -157,13 +157,13 @@ def animation_still(scheme: str, before: Trajectory, after: Trajectory, t: float
     """One frame of the animation of a preset's and tuned gains' rollouts, overlaid.
 
     Args:
-        scheme: a name of :data:`~dajax.SCHEMES`; the system is ``paper_system(scheme)``.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES]; the system is ``paper_system(scheme)``.
         before: the critical preset's rollout.
         after: the tuned gains' rollout, sampled at the same times.
         t: the frame's time [s].
 
     Returns:
-        The Figure of :func:`~dajax.pictures.animate`, drawn at ``t``.
+        The Figure of ``animate``, drawn at ``t``.
     """
     from .animation import animate
 
@@ -181,13 +181,13 @@ def pareto_of_preset(scheme: str, case: str = "critical", *, scenario=None, **op
     """The Pareto front of a scheme from a preset, and its figure with the presets marked.
 
     Args:
-        scheme: a name of :data:`~dajax.SCHEMES`; the system is ``paper_system(scheme)``.
-        case: the preset to start from, one of :data:`~dajax.DAMPING_CASES`.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES]; the system is ``paper_system(scheme)``.
+        case: the preset to start from, one of [`DAMPING_CASES`][dajax.DAMPING_CASES].
         scenario: the move and the simulation settings; default ``paper_scenario()``.
-        **options: keyword arguments of :func:`~dajax.pareto_front`.
+        **options: keyword arguments of [`pareto_front`][dajax.pareto_front].
 
     Returns:
-        ``(front, figure)``: the :class:`~dajax.ParetoFront` and its Figure.
+        ``(front, figure)``: the [`ParetoFront`][dajax.ParetoFront] and its Figure.
     """
     from ..tuning.pareto import pareto_front, preset_scores
     from .tuning_figures import pareto_figure
@@ -207,10 +207,10 @@ def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = Fals
     trajectory_<scheme>.png, the critical preset, paper-style; tuned_<scheme>.png and
     history_<scheme>.png, L-BFGS from the critical preset; animation_frame.png, for
     force_position, that preset and the tuned gains overlaid in the frame of
-    :func:`~dajax.pictures.animate` at :data:`STILL_TIME`; sweep_<scheme>.png, follower
+    ``animate`` at ``STILL_TIME``; sweep_<scheme>.png, follower
     (omega, zeta) cost maps with the tuned gains' mean implied damping starred, and for
     force_position the decoupled variant's divergence region as the boundary line; and
-    pareto_<scheme>.png, :func:`pareto_of_preset` from the critical preset.
+    pareto_<scheme>.png, ``pareto_of_preset`` from the critical preset.
 
     Args:
         out: the folder to write into.

@@ -12,12 +12,12 @@ from ..core.storage import atomic_write_bytes
 if TYPE_CHECKING:  # pragma: no cover
     from matplotlib.figure import Figure
 
-#: Resolution of :func:`save_figure` [dots per inch].
+#: Resolution of ``save_figure`` [dots per inch].
 DPI = 120
 
 
 def save_figure(fig: Figure, path) -> Path:
-    """Write a figure to a PNG file at :data:`DPI` dots per inch, and close it.
+    """Write a figure to a PNG file at ``DPI`` dots per inch, and close it.
 
     The parent folder is created if needed. The image goes to a temporary file in the same
     folder first and is moved into place with ``os.replace``, so ``path`` never holds a

@@ -191,7 +191,7 @@ def sweep_heatmap(
         boundary: None, or a shape (n, m) bool whose 0.5 contour is drawn as the "stability
             boundary" line.
         integrator: None, or which cells to cross, shape (n, m) bool: gains that RK4 cannot
-            integrate at the sweep's step (:func:`~dajax.pole_report`).
+            integrate at the sweep's step ([`pole_report`][dajax.pole_report]).
         title: the axes' title; default "Gain sweep: <cost_label>".
         cost_label: the colour bar's label.
 
@@ -256,7 +256,7 @@ def certificate_map(
     Args:
         omega: the follower's natural frequencies, shape (n,) [rad/s].
         zeta: the follower's damping ratios, shape (m,) [-].
-        margin: the certificate's margin (:attr:`~dajax.Certificate.margin`, the least
+        margin: the certificate's margin (``margin``, the least
             damping ratio) of each cell, shape (n, m) [-].
         diverged: None, or which cells diverged in a rollout, shape (n, m) bool: crossed.
         horizon: the rollouts' horizon, for the legend [s].

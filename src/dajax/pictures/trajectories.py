@@ -27,7 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 
 def _object_panel(ax_x, t, x_obj, x_ref, t_div, t_end: float) -> None:
-    """Panel (b) of :func:`trajectory_figure`: the object centre's x against its reference on
+    """Panel (b) of ``trajectory_figure``: the object centre's x against its reference on
     ``ax_x``, and y on a twin axis of its own scale (it moves millimetres while x moves
     decimetres)."""
     ax_y = ax_x.twinx()
@@ -45,7 +45,7 @@ def _object_panel(ax_x, t, x_obj, x_ref, t_div, t_end: float) -> None:
 
 
 def _wrench_panel(ax_w, t, w, t_div, t_end: float) -> None:
-    """Panel (c) of :func:`trajectory_figure`: the contact forces on ``ax_w``, and the moment
+    """Panel (c) of ``trajectory_figure``: the contact forces on ``ax_w``, and the moment
     on a twin axis whose zero is level with the forces' zero."""
     ax_m = ax_w.twinx()
     lines = ax_w.plot(t, w[:, 0], color="C0", lw=1.6, label="$f_x$")
@@ -73,7 +73,7 @@ def trajectory_figure(tr: Trajectory, title: str | None = None) -> Figure:
     t[diverged_step] in every panel, its frozen remainder shaded, and says so in the title.
 
     Args:
-        tr: one rollout (a :class:`~dajax.Trajectory`).
+        tr: one rollout (a [`Trajectory`][dajax.Trajectory]).
         title: the figure's title; default "Cooperating arms: one rollout".
 
     Returns:
@@ -132,7 +132,7 @@ def damping_comparison_figure(
 
     Args:
         trajectories: a dict from each column's label to its rollout (a
-            :class:`~dajax.Trajectory`).
+            [`Trajectory`][dajax.Trajectory]).
         title: the figure's title; default "Damping cases compared".
 
     Returns:
@@ -182,7 +182,7 @@ def before_after_figure(
     frozen remainder shaded.
 
     Args:
-        before: the first rollout (a :class:`~dajax.Trajectory`), drawn solid.
+        before: the first rollout (a [`Trajectory`][dajax.Trajectory]), drawn solid.
         after: the second rollout, drawn dashed.
         labels: the names of the two.
         title: the figure's title; default "<labels[0]> vs <labels[1]>".

@@ -26,7 +26,7 @@ def tuning_history_figure(history: dict[str, np.ndarray], title: str | None = No
     """The progress of a gain-tuning run: the cost, and the cost terms relative to their start.
 
     The cost is drawn on a log y axis with its lowest value marked. Every cost term present
-    (of :data:`~dajax.TERMS`; other bookkeeping such as "grad_norm" or "evaluations" is left
+    (of [`TERMS`][dajax.TERMS]; other bookkeeping such as "grad_norm" or "evaluations" is left
     out) is divided by its first finite non-zero value and drawn, log y, in a second panel,
     so that all terms start at 1. Values that are not all positive get a symmetric-log axis
     instead.
@@ -137,7 +137,7 @@ def budget_figure(
 
 
 def _pareto_handles(markers: dict[str, str]) -> list:
-    """The legend of :func:`pareto_figure`: the tuned points, on and off the front, the
+    """The legend of ``pareto_figure``: the tuned points, on and off the front, the
     default weighting's optimum, and each preset by its marker in ``markers``."""
     from matplotlib.lines import Line2D
 
@@ -175,10 +175,10 @@ def pareto_figure(
     default weighting's optimum is ringed by a star. Tracking is on a log axis.
 
     Args:
-        front: a :class:`~dajax.ParetoFront`.
+        front: a [`ParetoFront`][dajax.ParetoFront].
         presets: None, or a dict from a label to a dict with ``tracking_rms`` [m],
             ``force_rms`` [N] and ``effort_rms`` [N m] (as
-            :func:`dajax.tuning.pareto.scores` gives), marked in black; at most 4.
+            ``dajax.tuning.pareto.scores`` gives), marked in black; at most 4.
         title: the figure's title; default "tracking, force and effort of the tuned gains".
 
     Returns:

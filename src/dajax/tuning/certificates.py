@@ -1,7 +1,7 @@
 """Stability certificates: the closed loop linearised about its equilibria along the move.
 
-A rollout that did not diverge is evidence, not proof. :func:`certify` freezes the leader's
-reference at poses along the move (the start, points between, and the end, where the hold
+A rollout that did not diverge is evidence, not proof. [`certify`][dajax.certify] freezes the
+leader's reference at poses along the move (the start, points between, and the end, where the hold
 is), finds the closed loop's equilibrium at each (Newton's method on the vector field: the
 leader at rest where its controller holds it, the follower where the contact wrench is the
 one its law regulates to), and linearises there, both arms, the contact and both controllers
@@ -56,7 +56,7 @@ EQUILIBRIUM_TOLERANCE = 1e-6
 
 
 class Certificate(NamedTuple):
-    """The linearised closed loop at each frozen pose, and the verdict (from :func:`certify`).
+    """The linearised closed loop at each frozen pose, and the verdict (from ``certify``).
 
     P is the number of poses. A mode's ``s`` is its eigenvalue ``lambda`` (continuous control)
     or ``log(z) / (p dt)`` (digital control, period ``p dt``), and its damping ratio is
@@ -76,10 +76,10 @@ class Certificate(NamedTuple):
         margin: ``zeta``, in [-1, 1], [-]; > 0 when every mode decays.
         stable: whether ``margin > 0`` with an equilibrium found at every pose.
         residual: the largest ``|x'|`` left at each pose's equilibrium, shape (P,); above
-            :data:`EQUILIBRIUM_TOLERANCE` none was found, and the verdict at that pose is void.
+            ``EQUILIBRIUM_TOLERANCE`` none was found, and the verdict at that pose is void.
         coupling_margin: for the force_position scheme, ``1 - lambda_max(K_pf^-1 G)`` at the
             last pose (the hold) [-]: > 0 when the force loop's stiffness exceeds the leader's
-            coupling ``G`` along every direction (:mod:`dajax.model.stability`); None for the
+            coupling ``G`` along every direction (``dajax.model.stability``); None for the
             other schemes.
         digital: whether the sampled-data map was linearised (digital control).
         abscissa: the largest growth rate ``Re s`` of any mode at any pose [1/s]; when > 0,
@@ -116,7 +116,7 @@ class Certificate(NamedTuple):
 
 def _damping(s: jax.Array) -> jax.Array:
     """The damping ratios ``-Re s / |s|`` (..., n) of the poles ``s``; 0 for a pole that is
-    zero to :data:`NEUTRAL` of the largest."""
+    zero to ``NEUTRAL`` of the largest."""
     size = jnp.abs(s)
     zero = size <= NEUTRAL * jnp.max(size, axis=-1, keepdims=True)
     return jnp.where(zero, 0.0, -s.real / jnp.where(zero, 1.0, size))
@@ -206,19 +206,19 @@ def certify(
     saturation is linearised as it is (inside the knee, the identity).
 
     Args:
-        system: the plant (a :class:`~dajax.DualArm`).
-        gains: one gain set (a :class:`~dajax.Gains`, unbatched).
-        scenario: the move and the control (a :class:`~dajax.Scenario`); its horizon is not
+        system: the plant (a [`DualArm`][dajax.DualArm]).
+        gains: one gain set (a [`Gains`][dajax.Gains], unbatched).
+        scenario: the move and the control (a [`Scenario`][dajax.Scenario]); its horizon is not
             used.
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
-        model: what the controllers believe (a :class:`~dajax.DualArm`); default the plant.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
+        model: what the controllers believe (a [`DualArm`][dajax.DualArm]); default the plant.
         poses: the number of frozen poses, >= 2.
 
     Returns:
-        The :class:`Certificate`.
+        The [`Certificate`][dajax.Certificate].
 
     Raises:
-        ValueError: for the inputs :func:`~dajax.rollout` refuses, and for ``poses`` < 2 or
+        ValueError: for the inputs [`rollout`][dajax.rollout] refuses, and for ``poses`` < 2 or
             not an integer.
     """
     check_rollout_inputs(system, gains, scenario, scheme, model, None, jax.random.key(0))

@@ -31,7 +31,7 @@ MAX_WEIGHT = 1e9
 
 @pytree_dataclass
 class CostWeights:
-    """Weights and scales of :func:`cost`.
+    """Weights and scales of [`cost`][dajax.cost].
 
     A term is ``weight * mean(error**2) / scale**2``: a scale is the size of error that counts
     as one unit of its term, and the weights say how many units of one term trade for a unit of
@@ -53,8 +53,8 @@ class CostWeights:
         torque_rate_scale: one unit of feedback-torque rate, over both arms [N m / s].
 
     Raises:
-        ValueError: if a weight is not a finite number in [0, 1e9] (:data:`MAX_WEIGHT`) or a
-            scale not one in [1e-9, 1e9] (:data:`SCALE_RANGE`): the bounds that keep the cost
+        ValueError: if a weight is not a finite number in [0, 1e9] (``MAX_WEIGHT``) or a
+            scale not one in [1e-9, 1e9] (``SCALE_RANGE``): the bounds that keep the cost
             finite in float32.
     """
 
@@ -102,7 +102,7 @@ def lost_fraction(trajectory) -> jax.Array:
     """The fraction of the horizon lost to divergence.
 
     Args:
-        trajectory: a rollout (a :class:`~dajax.Trajectory`).
+        trajectory: a rollout (a [`Trajectory`][dajax.Trajectory]).
 
     Returns:
         A scalar in [0, 1] [-], 0 for a clean run.
@@ -133,13 +133,13 @@ def _errors(row, w_d) -> dict[str, jax.Array]:
 
 
 def _squared_errors(row, w_d) -> dict[str, jax.Array]:
-    """|e|^2 (...) of each of :func:`_errors`, before any average or scale."""
+    """|e|^2 (...) of each of ``_errors``, before any average or scale."""
     return {name: jnp.sum(e**2, axis=-1) for name, e in _errors(row, w_d).items()}
 
 
 def _terms_from_sums(sums, rate_sum, lost, n_rows: int, dt, weights: CostWeights) -> dict:
-    """The terms of :func:`cost_terms` from the sums over the ``n_rows`` rows of
-    :func:`_squared_errors`, the sum ``rate_sum`` over the ``n_rows - 1`` intervals of
+    """The terms of [`cost_terms`][dajax.cost_terms] from the sums over the ``n_rows`` rows of
+    ``_squared_errors``, the sum ``rate_sum`` over the ``n_rows - 1`` intervals of
     |d tau_fb|^2 [N^2 m^2], and the fraction ``lost`` of the horizon."""
     w, n = weights, n_rows
     return {
@@ -167,16 +167,16 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
       differences between samples): what a motor's bandwidth pays for fast feedback.
     - divergence: the fraction of the horizon lost to divergence (0 for a clean run).
 
-    :class:`RunningCost` computes the same terms inside the rollout's scan, without storing
-    the trajectory.
+    [`RunningCost`][dajax.RunningCost] computes the same terms inside the rollout's scan, without
+    storing the trajectory.
 
     Args:
-        trajectory: one rollout (a :class:`~dajax.Trajectory` of N + 1 >= 2 samples).
+        trajectory: one rollout (a [`Trajectory`][dajax.Trajectory] of N + 1 >= 2 samples).
         weights: the scales of the terms (its weights are not used); default ``CostWeights()``.
         w_d: the desired contact wrench (fx, fy, m), shape (3,) [N, N, N m]; default zero.
 
     Returns:
-        A dict of scalars [-], one for each name in :data:`TERMS`.
+        A dict of scalars [-], one for each name in [`TERMS`][dajax.TERMS].
     """
     weights = CostWeights() if weights is None else weights
     tr = trajectory
@@ -187,7 +187,7 @@ def cost_terms(trajectory, weights: CostWeights | None = None, w_d=None) -> dict
     )
 
 
-#: The scale of each error of :func:`_errors`, as a CostWeights field, and the term it is in.
+#: The scale of each error of ``_errors``, as a CostWeights field, and the term it is in.
 _SCALES = {
     "position": ("position_scale", "tracking"),
     "orientation": ("orientation_scale", "tracking"),
@@ -198,7 +198,7 @@ _SCALES = {
 
 
 def cost_residuals(trajectory, weights: CostWeights | None = None, w_d=None) -> jax.Array:
-    """The residuals ``r`` of the cost, whose ``sum(r**2)`` equals :func:`cost` to rounding.
+    """The residuals ``r`` of the cost, whose ``sum(r**2)`` equals [`cost`][dajax.cost] to rounding.
 
     Each is a sample's scaled error times ``sqrt(weight / samples)``: per sample the position
     (2), orientation, force (2), moment and feedback torques (6), per interval the torque
@@ -206,7 +206,7 @@ def cost_residuals(trajectory, weights: CostWeights | None = None, w_d=None) -> 
     differentiates these.
 
     Args:
-        trajectory: one rollout (a :class:`~dajax.Trajectory` of N + 1 >= 2 samples).
+        trajectory: one rollout (a [`Trajectory`][dajax.Trajectory] of N + 1 >= 2 samples).
         weights: the weights and scales of the cost; default ``CostWeights()``.
         w_d: the desired contact wrench (fx, fy, m), shape (3,) [N, N, N m]; default zero.
 
@@ -231,14 +231,15 @@ def cost_residuals(trajectory, weights: CostWeights | None = None, w_d=None) -> 
 
 @pytree_dataclass
 class RunningCost:
-    """A reduction that accumulates the terms of :func:`cost_terms` inside a rollout's scan.
+    """A reduction that accumulates the terms of ``cost_terms`` inside a rollout's scan.
 
-    Pass it to :func:`~dajax.reduce_rollout`: no trajectory is stored, and its result, the
-    dict of terms, equals ``cost_terms`` of the full trajectory to rounding (the sums are
+    Pass it to [`reduce_rollout`][dajax.reduce_rollout]: no trajectory is stored, and its result,
+    the dict of terms, equals ``cost_terms`` of the full trajectory to rounding (the sums are
     taken in another order).
 
     Attributes:
-        weights: the scales of the terms (a :class:`CostWeights`; its weights are not used).
+        weights: the scales of the terms (a [`CostWeights`][dajax.CostWeights]; its weights are not
+            used).
         w_d: the desired contact wrench (fx, fy, m), shape (3,) [N, N, N m], or None for zero.
         dt: the scenario's sample step [s].
     """
@@ -289,18 +290,18 @@ class RunningCost:
             n_rows: the number of rows accumulated.
 
         Returns:
-            A dict of scalars [-], one for each name in :data:`TERMS`.
+            A dict of scalars [-], one for each name in [`TERMS`][dajax.TERMS].
         """
         lost = acc["lost"] / n_rows
         return _terms_from_sums(acc["sums"], acc["rate"], lost, n_rows, self.dt, self.weights)
 
 
 def weighted_sum(terms: dict[str, jax.Array], weights: CostWeights) -> jax.Array:
-    """The cost from its terms: ``sum(weights.<name> * terms[name])`` over :data:`TERMS`.
+    """The cost from its terms: ``sum(weights.<name> * terms[name])`` over [`TERMS`][dajax.TERMS].
 
     Args:
-        terms: a scalar (or array, of any one shape) for each name in :data:`TERMS` [-], as
-            :func:`cost_terms` gives.
+        terms: a scalar (or array, of any one shape) for each name in [`TERMS`][dajax.TERMS] [-], as
+            [`cost_terms`][dajax.cost_terms] gives.
         weights: the weights of the terms.
 
     Returns:
@@ -310,10 +311,10 @@ def weighted_sum(terms: dict[str, jax.Array], weights: CostWeights) -> jax.Array
 
 
 def cost(trajectory, weights: CostWeights | None = None, w_d=None) -> jax.Array:
-    """The cost of a rollout: the weighted sum of :func:`cost_terms` (lower is better).
+    """The cost of a rollout: the weighted sum of ``cost_terms`` (lower is better).
 
     Args:
-        trajectory: one rollout (a :class:`~dajax.Trajectory` of N + 1 >= 2 samples).
+        trajectory: one rollout (a [`Trajectory`][dajax.Trajectory] of N + 1 >= 2 samples).
         weights: the weights and scales of the cost; default ``CostWeights()``.
         w_d: the desired contact wrench (fx, fy, m), shape (3,) [N, N, N m]; default zero.
 
@@ -328,7 +329,8 @@ def check_weights(weights) -> CostWeights:
     """The weights a function was given, checked, or the default ones for None.
 
     Args:
-        weights: a :class:`CostWeights` (which checked its values when built), or None.
+        weights: a [`CostWeights`][dajax.CostWeights] (which checked its values when built), or
+            None.
 
     Returns:
         ``weights``, or ``CostWeights()`` for None.

@@ -2,9 +2,10 @@
 objective, compared along random directions in log-gain space.
 
 Near divergence and in stiff force loops a gradient through a long rollout can be wrong or
-chaotic, and a tuner that follows it gives confident nonsense. :func:`gradient_check` takes
-``phi(y) = objective(exp(y))`` in the 12 log-gains ``y`` (the tuner's own coordinates) and,
-along each of a few random unit directions ``v``, compares the directional derivative three
+chaotic, and a tuner that follows it gives confident nonsense.
+[`gradient_check`][dajax.gradient_check] takes ``phi(y) = objective(exp(y))`` in the 12 log-gains
+``y`` (the tuner's own coordinates) and, along each of a few random unit directions ``v``, compares
+the directional derivative three
 ways: reverse mode (``grad phi . v``), forward mode (``jax.jvp``) and central differences
 ``D(h) = (phi(y + h v) - phi(y - h v)) / (2 h)``. The step follows the classic rule for central
 differences, ``h = eps^(1/3)`` (eps the dtype's machine epsilon: about 6e-6 in float64, 5e-3 in
@@ -13,7 +14,7 @@ float32; the log-gains are of order one), which balances truncation (O(h^2)) aga
 ``|D(h) - R|`` estimates the error of ``D(h)``, and ``R`` is the reference the two modes are
 measured against. Where the differences do not settle at that step (``|D(h) - R|`` beyond the
 tolerance: an objective whose own rounding is far above eps, as a long rollout's cost near a
-stationary point), 10 and then 100 times the step are tried (:data:`STEP_FACTORS`), and the
+stationary point), 10 and then 100 times the step are tried (``STEP_FACTORS``), and the
 step used is reported.
 """
 
@@ -46,11 +47,11 @@ TOLERANCE = 1e-4
 
 
 class GradientWarning(UserWarning):
-    """A gradient that its check does not trust (issued by :func:`gradient_check`)."""
+    """A gradient that its check does not trust (issued by ``gradient_check``)."""
 
 
 class GradientCheck(NamedTuple):
-    """The three derivatives along each direction, and the verdict (from :func:`gradient_check`).
+    """The three derivatives along each direction, and the verdict (from ``gradient_check``).
 
     k is the number of directions; derivatives are of the objective's value per unit of
     log-gain, in the objective's units.
@@ -196,7 +197,7 @@ def _diagnosis(finite, lost, fd_error, modes, mismatch, scale, tolerance, step) 
 
 
 def _checked(objective, gains, directions, seed, tolerance):
-    """The arguments of :func:`gradient_check`, checked: ``(directions, seed, tolerance,
+    """The arguments of ``gradient_check``, checked: ``(directions, seed, tolerance,
     y0)``, with the tolerance's default and ``y0`` the flat log-gains."""
     if not callable(objective):
         raise ValueError(f"objective must be a callable objective(gains), got {objective!r}")
@@ -212,11 +213,11 @@ def _checked(objective, gains, directions, seed, tolerance):
 
 def _settled_differences(values_at, arrays, gains, y0, v, floor, tolerance):
     """Central differences and Richardson estimates along the rows of ``v`` at the first step
-    of :data:`STEP_FACTORS` whose differences settle, or else at the one that came closest.
+    of ``STEP_FACTORS`` whose differences settle, or else at the one that came closest.
 
     Returns:
-        ``(h, lost, central, richardson, scale, fd_error)``, as in :class:`GradientCheck`
-        (``scale``: what the mismatch is relative to).
+        ``(h, lost, central, richardson, scale, fd_error)``, as in
+        [`GradientCheck`][dajax.GradientCheck] (``scale``: what the mismatch is relative to).
     """
     eps = float(jnp.finfo(y0.dtype).eps)
     directions = v.shape[0]
@@ -256,17 +257,17 @@ def gradient_check(
     wrong derivative rule.
 
     Args:
-        objective: any function of a :class:`~dajax.Gains` that returns a scalar or
-            ``(scalar, aux)``, as :func:`~dajax.tune` takes.
+        objective: any function of a [`Gains`][dajax.Gains] that returns a scalar or
+            ``(scalar, aux)``, as [`tune`][dajax.tune] takes.
         gains: one gain set (unbatched) to check at.
         directions: the number of random directions, >= 1.
         seed: the seed of the directions, >= 0.
-        tolerance: the relative mismatch allowed [-]; default :data:`TOLERANCE`, times 100 in
+        tolerance: the relative mismatch allowed [-]; default ``TOLERANCE``, times 100 in
             float32.
-        warn: whether a check that fails issues a :class:`GradientWarning`.
+        warn: whether a check that fails issues a [`GradientWarning`][dajax.GradientWarning].
 
     Returns:
-        The :class:`GradientCheck`.
+        The [`GradientCheck`][dajax.GradientCheck].
 
     Raises:
         ValueError: if ``objective`` is not callable, ``gains`` is not one gain set,

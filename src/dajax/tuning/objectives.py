@@ -1,11 +1,11 @@
-"""Objectives: functions of the gains that :func:`~dajax.tune` minimises and
-:func:`~dajax.sweep` evaluates.
+"""Objectives: functions of the gains that [`tune`][dajax.tune] minimises and
+[`sweep`][dajax.sweep] evaluates.
 
-:func:`objective` builds the standard one, the cost of one rollout: the weighted
-:func:`~dajax.cost` by default, or any ``cost(trajectory)`` of the user's. It is a pytree
+[`objective`][dajax.objective] builds the standard one, the cost of one rollout: the weighted
+[`cost`][dajax.cost] by default, or any ``cost(trajectory)`` of the user's. It is a pytree
 (its arrays are leaves, the scheme and the cost function static), so a tuner compiled for
 one objective is reused for another that differs only in values. The standard cost is
-accumulated inside the rollout's scan (:class:`~dajax.RunningCost`): no trajectory is
+accumulated inside the rollout's scan ([`RunningCost`][dajax.RunningCost]): no trajectory is
 stored; a custom ``cost(trajectory)`` gets the stacked trajectory.
 """
 
@@ -42,7 +42,7 @@ from .costs import (
 
 
 class Evaluation(NamedTuple):
-    """One gain set's result (from :meth:`Objective.evaluate`).
+    """One gain set's result (from ``Objective.evaluate``).
 
     Attributes:
         cost: the objective's value, a scalar [-].
@@ -93,19 +93,19 @@ def _scheme_name(scheme) -> str:
 class Objective:
     """The cost of one rollout as a function of the gains: ``objective(gains) -> (cost, terms)``.
 
-    Build it with :func:`objective`. It is a pytree: its arrays are leaves, and ``scheme``,
-    ``grad_checkpoint``, ``cost`` and ``residuals_fn`` are static.
+    Build it with [`objective`][dajax.objective]. It is a pytree: its arrays are leaves, and
+    ``scheme``, ``grad_checkpoint``, ``cost`` and ``residuals_fn`` are static.
 
     Attributes:
-        system: the plant (a :class:`~dajax.DualArm`).
-        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
+        system: the plant (a [`DualArm`][dajax.DualArm]).
+        scenario: the move and the simulation settings (a [`Scenario`][dajax.Scenario]).
         model: the system the controllers believe in, or None for the plant.
-        weights: the :class:`~dajax.CostWeights` of the standard cost.
+        weights: the [`CostWeights`][dajax.CostWeights] of the standard cost.
         key: the JAX PRNG key of the measurement noise, or None for none.
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
         grad_checkpoint: None, or the steps per chunk that reverse mode recomputes (as in
-            :func:`~dajax.rollout`).
-        cost: a custom ``cost(trajectory)``, or None for the standard :func:`~dajax.cost`.
+            [`rollout`][dajax.rollout]).
+        cost: a custom ``cost(trajectory)``, or None for the standard [`cost`][dajax.cost].
         residuals_fn: a custom cost's ``residuals(trajectory)``, or None.
     """
 
@@ -126,7 +126,7 @@ class Objective:
             gains: one gain set.
 
         Returns:
-            The :class:`Evaluation`.
+            The [`Evaluation`][dajax.Evaluation].
         """
         problem = (self.system, gains, self.scenario, self.model, self.scheme)
         if self.cost is None:
@@ -153,20 +153,20 @@ class Objective:
         return e.cost, e.terms
 
     def certify(self, gains: Gains) -> Certificate:
-        """The stability certificate of ``gains`` on this problem (:func:`~dajax.certify`).
+        """The stability certificate of ``gains`` on this problem ([`certify`][dajax.certify]).
 
         Args:
             gains: one gain set.
 
         Returns:
-            The :class:`~dajax.Certificate` on this problem's system, scenario and scheme,
+            The [`Certificate`][dajax.Certificate] on this problem's system, scenario and scheme,
             the controllers believing its model.
         """
         return certify(self.system, gains, self.scenario, self.scheme, model=self.model)
 
     @property
     def has_residuals(self) -> bool:
-        """Whether :meth:`residuals` exists: the standard cost, or a custom one with its own."""
+        """Whether ``residuals`` exists: the standard cost, or a custom one with its own."""
         return self.cost is None or self.residuals_fn is not None
 
     def residuals(self, gains: Gains) -> jax.Array:
@@ -176,11 +176,11 @@ class Objective:
             gains: one gain set.
 
         Returns:
-            The residuals, shape (m,): :func:`~dajax.cost_residuals` of the rollout, or the
-            custom cost's ``residuals(trajectory)``, flattened.
+            The residuals, shape (m,): [`cost_residuals`][dajax.cost_residuals] of the rollout, or
+            the custom cost's ``residuals(trajectory)``, flattened.
 
         Raises:
-            ValueError: if a custom cost has no residuals (see :attr:`has_residuals`).
+            ValueError: if a custom cost has no residuals (see ``has_residuals``).
         """
         return self.residuals_and_value(gains)[0]
 
@@ -194,10 +194,10 @@ class Objective:
             gains: one gain set.
 
         Returns:
-            ``(residuals, (cost, terms))``: as :meth:`residuals` and :meth:`__call__` give.
+            ``(residuals, (cost, terms))``: as ``residuals`` and ``__call__`` give.
 
         Raises:
-            ValueError: if a custom cost has no residuals (see :attr:`has_residuals`).
+            ValueError: if a custom cost has no residuals (see ``has_residuals``).
         """
         if self.cost is not None and self.residuals_fn is None:
             raise ValueError(
@@ -235,9 +235,9 @@ def check_problem(system, scenario, scheme, model=None, weights=None, cost=None)
     Args:
         system: the plant.
         scenario: the move and the simulation settings.
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
         model: the controllers' model, or None.
-        weights: a :class:`~dajax.CostWeights`, or None.
+        weights: a [`CostWeights`][dajax.CostWeights], or None.
         cost: a custom ``cost(trajectory)``, or None.
 
     Returns:
@@ -275,25 +275,25 @@ def objective(
     custom cost gets the stacked trajectory.
 
     Args:
-        system: the plant (a :class:`~dajax.DualArm`).
-        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law (see
-            :data:`~dajax.FOLLOWER_LAWS`).
-        weights: the :class:`~dajax.CostWeights` of :func:`~dajax.cost`; default
+        system: the plant (a [`DualArm`][dajax.DualArm]).
+        scenario: the move and the simulation settings (a [`Scenario`][dajax.Scenario]).
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law (see
+            [`FOLLOWER_LAWS`][dajax.FOLLOWER_LAWS]).
+        weights: the [`CostWeights`][dajax.CostWeights] of [`cost`][dajax.cost]; default
             ``CostWeights()``.
         cost: instead of the standard cost, any differentiable ``cost(trajectory) -> scalar``
             or ``-> (scalar, dict of scalars)``; best a module-level function, since a tuner
             compiled for it is reused while it is the same object.
         residuals: with a custom ``cost``, optionally ``residuals(trajectory) -> vector``
             whose sum of squares is that cost, for a least-squares tuner (the standard cost
-            has its own, :func:`~dajax.cost_residuals`).
+            has its own, [`cost_residuals`][dajax.cost_residuals]).
         model: the system the controllers believe in; default the plant.
-        key: a JAX PRNG key for the measurement noise, as in :func:`~dajax.rollout`.
+        key: a JAX PRNG key for the measurement noise, as in [`rollout`][dajax.rollout].
         grad_checkpoint: None, or the steps per chunk that reverse mode recomputes, as in
-            :func:`~dajax.rollout`.
+            [`rollout`][dajax.rollout].
 
     Returns:
-        The :class:`Objective`.
+        The [`Objective`][dajax.Objective].
 
     Raises:
         ValueError: for an unknown scheme, an argument of the wrong type, bad weights, a

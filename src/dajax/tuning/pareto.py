@@ -1,8 +1,8 @@
 """The trade between tracking and force regulation, made visible: a Pareto front traced by
 re-tuning along a sequence of weightings.
 
-:func:`pareto_front` multiplies the weights of the cost's force terms (by default ``force``
-and ``moment``) by a *trade* factor ``t`` and re-tunes the gains at each ``t``: ``t = 1``
+[`pareto_front`][dajax.pareto_front] multiplies the weights of the cost's force terms (by default
+``force`` and ``moment``) by a *trade* factor ``t`` and re-tunes the gains at each ``t``: ``t = 1``
 is the default weighting, ``t > 1`` buys force regulation with tracking, ``t < 1`` the
 reverse. The walk starts at ``t = 1`` from the user's gains, then goes up and down the
 sequence, each point warm-started from its neighbour's optimum (a small change of the
@@ -37,11 +37,11 @@ TRADED_TERMS = tuple(t for t in TERMS if t != "divergence")
 
 
 class ParetoPoint(NamedTuple):
-    """One weighting's optimum, on or off the front (a point of :class:`ParetoFront`).
+    """One weighting's optimum, on or off the front (a point of [`ParetoFront`][dajax.ParetoFront]).
 
     Attributes:
         trade: the factor on the traded weights [-].
-        weights: the :class:`~dajax.CostWeights` it was tuned at.
+        weights: the [`CostWeights`][dajax.CostWeights] it was tuned at.
         gains: the tuned gains (one gain set).
         cost: the objective's value at its own weights [-].
         tracking_rms: the RMS object-centre tracking error [m].
@@ -65,10 +65,10 @@ class ParetoPoint(NamedTuple):
 
 
 class ParetoFront(NamedTuple):
-    """The points of :func:`pareto_front`, sorted by trade, and which of them are the front.
+    """The points of ``pareto_front``, sorted by trade, and which of them are the front.
 
     Attributes:
-        points: the n :class:`ParetoPoint`, a list sorted by trade.
+        points: the n [`ParetoPoint`][dajax.ParetoPoint], a list sorted by trade.
         on_front: which points are on the front, shape (n,) bool: not diverged, and no other
             such point has tracking, force and effort RMS all at most its own with one of them
             lower (effort counts: a higher force weight can buy both tracking and force with
@@ -89,7 +89,7 @@ class ParetoFront(NamedTuple):
         """One field of every point, as an array.
 
         Args:
-            name: a field of :class:`ParetoPoint`, e.g. ``"tracking_rms"``.
+            name: a field of [`ParetoPoint`][dajax.ParetoPoint], e.g. ``"tracking_rms"``.
 
         Returns:
             The field's values, shape (n,), in the points' order.
@@ -101,7 +101,7 @@ def effort_rms(tr) -> float:
     """The RMS over the rows of the norm of both arms' six feedback torques.
 
     Args:
-        tr: a rollout (a :class:`~dajax.Trajectory`).
+        tr: a rollout (a [`Trajectory`][dajax.Trajectory]).
 
     Returns:
         The RMS [N m].
@@ -117,9 +117,9 @@ def scores(system, gains, scenario, scheme, *, model=None, key=None) -> dict:
         system: the plant.
         gains: one gain set.
         scenario: the move and the simulation settings.
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
         model: the system the controllers believe in; default the plant.
-        key: a JAX PRNG key for the measurement noise, as in :func:`~dajax.rollout`.
+        key: a JAX PRNG key for the measurement noise, as in [`rollout`][dajax.rollout].
 
     Returns:
         A dict: ``tracking_rms`` [m], ``force_rms`` [N], ``effort_rms`` [N m] and
@@ -136,16 +136,16 @@ def scores(system, gains, scenario, scheme, *, model=None, key=None) -> dict:
 
 
 def preset_scores(system, scenario, scheme, *, key=None) -> dict:
-    """The :func:`scores` of each of the paper's presets: what a front is drawn against.
+    """The ``scores`` of each of the paper's presets: what a front is drawn against.
 
     Args:
         system: the plant; the presets are for its contact stiffness.
         scenario: the move and the simulation settings.
-        scheme: a name of :data:`~dajax.SCHEMES`.
-        key: a JAX PRNG key for the measurement noise, as in :func:`~dajax.rollout`.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES].
+        key: a JAX PRNG key for the measurement noise, as in [`rollout`][dajax.rollout].
 
     Returns:
-        A dict from each preset's name (:data:`~dajax.DAMPING_CASES`) to its scores.
+        A dict from each preset's name ([`DAMPING_CASES`][dajax.DAMPING_CASES]) to its scores.
     """
     return {
         case: scores(system, paper_gains(case, scheme, system.K_pp), scenario, scheme, key=key)
@@ -159,7 +159,7 @@ def traded_weights(base: CostWeights, trade: float, terms: Sequence[str]) -> Cos
     Args:
         base: the weights to start from.
         trade: the factor [-].
-        terms: the names of the weights to multiply (of :data:`~dajax.TERMS`).
+        terms: the names of the weights to multiply (of [`TERMS`][dajax.TERMS]).
 
     Returns:
         ``base`` with the weight of each of ``terms`` multiplied by ``trade``.
@@ -186,7 +186,7 @@ def non_dominated(objectives: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 
 def trade_factors(trades) -> tuple[float, ...]:
-    """The factors :func:`pareto_front` tunes at.
+    """The factors [`pareto_front`][dajax.pareto_front] tunes at.
 
     Args:
         trades: a non-empty sequence of factors, each a finite number > 0.
@@ -237,27 +237,27 @@ def pareto_front(
     point warm-started from its neighbour's optimum.
 
     Args:
-        system: the plant (a :class:`~dajax.DualArm`).
-        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        system: the plant (a [`DualArm`][dajax.DualArm]).
+        scenario: the move and the simulation settings (a [`Scenario`][dajax.Scenario]).
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
         init_gains: one gain set, where the tuning at ``t = 1`` starts.
         trades: the factors (each > 0; 1 is added if absent) that multiply the weights of
             ``terms``.
-        terms: the names of the traded weights, of :data:`~dajax.TRADED_TERMS`.
+        terms: the names of the traded weights, of [`TRADED_TERMS`][dajax.TRADED_TERMS].
         weights: the weights traded from; default ``CostWeights()``.
         model: the system the controllers believe in; default the plant.
-        key: a JAX PRNG key for the measurement noise, as in :func:`~dajax.objective`.
+        key: a JAX PRNG key for the measurement noise, as in [`objective`][dajax.objective].
         known: ``{trade: gains}`` already tuned (a resumed run): those points are scored,
             not re-tuned.
-        on_point: a function that receives each :class:`ParetoPoint` as it is done.
-        **tune_options: keyword arguments of :func:`~dajax.tune` (default ``steps=30``).
+        on_point: a function that receives each [`ParetoPoint`][dajax.ParetoPoint] as it is done.
+        **tune_options: keyword arguments of [`tune`][dajax.tune] (default ``steps=30``).
 
     Returns:
-        The :class:`ParetoFront`.
+        The [`ParetoFront`][dajax.ParetoFront].
 
     Raises:
         ValueError: for bad ``trades``, ``terms`` or ``weights``, and for the arguments
-            :func:`~dajax.objective` and :func:`~dajax.tune` refuse.
+            [`objective`][dajax.objective] and [`tune`][dajax.tune] refuse.
     """
     trades = trade_factors(trades)
     if isinstance(terms, str) or not terms or any(k not in TRADED_TERMS for k in terms):

@@ -1,9 +1,9 @@
 """Gains that survive model mismatch: sampled plants, risk measures over them, and their report.
 
 The controllers always use one ``model`` (what the engineer believes); the plant is drawn
-around it. :func:`sample_systems` perturbs the masses and inertias of the links and of the
-payload and the contact stiffness multiplicatively, and leaves the geometry (lengths, bases)
-and gravity alone: those are measured well on a real cell, masses and stiffness are not.
+around it. [`sample_systems`][dajax.sample_systems] perturbs the masses and inertias of the links
+and of the payload and the contact stiffness multiplicatively, and leaves the geometry (lengths,
+bases) and gravity alone: those are measured well on a real cell, masses and stiffness are not.
 """
 
 from __future__ import annotations
@@ -28,7 +28,8 @@ from .costs import CostWeights
 from .objectives import Evaluation, Objective, check_problem
 from .tuner import tune
 
-#: The parameter groups :func:`sample_systems` perturbs, each with its own relative spread.
+#: The parameter groups [`sample_systems`][dajax.sample_systems] perturbs, each with its own
+#: relative spread.
 SPREAD_GROUPS = ("links", "payload", "K_pp")
 #: Risk measures of the cost over plants: the mean, the CVaR (mean of the worst ``1 - alpha``
 #: fraction) and the worst case.
@@ -65,19 +66,19 @@ def sample_systems(nominal: DualArm, key: jax.Array, n: int, spread=0.2) -> Dual
     """Sample plants around a nominal one, with masses, inertias and stiffness perturbed.
 
     Every perturbed entry is multiplied by its own independent factor ``U[1 - s, 1 + s]``,
-    ``s`` the relative spread of its group (:data:`SPREAD_GROUPS`): ``"links"`` (both arms'
-    link masses and inertias), ``"payload"`` (the object's mass and inertia) and ``"K_pp"``
-    (the contact stiffness, each axis). Lengths, bases and gravity are not perturbed.
+    ``s`` the relative spread of its group ([`SPREAD_GROUPS`][dajax.SPREAD_GROUPS]): ``"links"``
+    (both arms' link masses and inertias), ``"payload"`` (the object's mass and inertia) and
+    ``"K_pp"`` (the contact stiffness, each axis). Lengths, bases and gravity are not perturbed.
 
     Args:
-        nominal: the plant to sample around (a :class:`~dajax.DualArm`).
+        nominal: the plant to sample around (a [`DualArm`][dajax.DualArm]).
         key: a JAX PRNG key; the same key gives the same plants.
         n: the number of plants, >= 1.
         spread: the relative spread in [0, 1) [-], one number for all groups or a dict by
             group (a missing group: 0).
 
     Returns:
-        A batched :class:`~dajax.DualArm`: each leaf with a leading axis of size n.
+        A batched [`DualArm`][dajax.DualArm]: each leaf with a leading axis of size n.
 
     Raises:
         ValueError: if ``n`` is not a positive int, ``nominal`` not a DualArm, or ``spread``
@@ -103,14 +104,14 @@ def check_risk(measure: str = "mean", alpha: float = 0.9) -> tuple[str, float]:
     """A risk measure and its level, checked.
 
     Args:
-        measure: one of :data:`RISKS`.
+        measure: one of [`RISKS`][dajax.RISKS].
         alpha: the CVaR's level, in [0, 1) [-].
 
     Returns:
         ``(measure, alpha)``, alpha as a float.
 
     Raises:
-        ValueError: if ``measure`` is not one of :data:`RISKS` or ``alpha`` not a number in
+        ValueError: if ``measure`` is not one of [`RISKS`][dajax.RISKS] or ``alpha`` not a number in
             [0, 1).
     """
     if measure not in RISKS:
@@ -133,7 +134,7 @@ def risk_measure(costs: jax.Array, measure: str = "mean", alpha: float = 0.9) ->
         The risk, a scalar [-].
 
     Raises:
-        ValueError: if ``measure`` is not one of :data:`RISKS` or ``alpha`` not a number in
+        ValueError: if ``measure`` is not one of [`RISKS`][dajax.RISKS] or ``alpha`` not a number in
             [0, 1).
     """
     measure, alpha = check_risk(measure, alpha)
@@ -149,7 +150,7 @@ def batch_count(plants: DualArm, keys=None) -> int:
     """The number of plants in a batched DualArm, checked against their noise keys.
 
     Args:
-        plants: a batched :class:`~dajax.DualArm` (each leaf with a leading axis of size n).
+        plants: a batched [`DualArm`][dajax.DualArm] (each leaf with a leading axis of size n).
         keys: None, or one JAX PRNG key per plant, shape (n,).
 
     Returns:
@@ -181,12 +182,13 @@ def _statics(o: Objective) -> tuple:
 class RobustObjective:
     """A risk measure of the cost over plants: ``objective(gains) -> (risk, terms)``.
 
-    Build it with :func:`robust_objective`. The terms are their means over the plants.
+    Build it with [`robust_objective`][dajax.robust_objective]. The terms are their means over the
+    plants.
 
     Attributes:
-        per_plant: one :class:`~dajax.Objective` per plant: its system (and its noise keys,
+        per_plant: one [`Objective`][dajax.Objective] per plant: its system (and its noise keys,
             when there are some) batched over the n plants.
-        risk: the risk measure, one of :data:`RISKS`.
+        risk: the risk measure, one of [`RISKS`][dajax.RISKS].
         alpha: the CVaR's level, in [0, 1) [-].
     """
 
@@ -196,7 +198,7 @@ class RobustObjective:
 
     def _per_plant(self, method: str, gains: Gains):
         """``method`` of the per-plant objective, vmapped over the plants (and keys), which a
-        multi-process job splits over its devices (:func:`~dajax.core.jobs.spread`); the
+        multi-process job splits over its devices (``spread``); the
         scenario, model and weights are shared. With several devices the gains go in as one
         copy per plant, split alike, so that a reverse pass sums their cotangent over the
         plants once, after its loop, and not with a collective at every step of it; with
@@ -213,7 +215,7 @@ class RobustObjective:
 
     @property
     def splits_over_devices(self) -> bool:
-        """Whether it splits its plants over several devices (then :func:`~dajax.tune` starts
+        """Whether it splits its plants over several devices (then [`tune`][dajax.tune] starts
         from gains placed on every device, where its step returns them)."""
         return jax.device_count() > 1
 
@@ -224,7 +226,7 @@ class RobustObjective:
             gains: one gain set.
 
         Returns:
-            An :class:`~dajax.Evaluation` whose fields have a leading axis of size n.
+            An [`Evaluation`][dajax.Evaluation] whose fields have a leading axis of size n.
         """
         # (gathered: in a job every process holds every plant's, and reduces them alike)
         return everywhere(self._per_plant("evaluate", gains))
@@ -232,14 +234,14 @@ class RobustObjective:
     def certify(self, gains: Gains) -> Certificate:
         """The stability certificate of ``gains`` on the plant where it is least stable.
 
-        :func:`~dajax.certify` runs on each plant in turn (one compiled program serves them
+        [`certify`][dajax.certify] runs on each plant in turn (one compiled program serves them
         all).
 
         Args:
             gains: one gain set.
 
         Returns:
-            The :class:`~dajax.Certificate` with the smallest margin (a NaN margin counts as
+            The [`Certificate`][dajax.Certificate] with the smallest margin (a NaN margin counts as
             the smallest).
         """
         o = self.per_plant
@@ -249,7 +251,7 @@ class RobustObjective:
 
     @property
     def has_residuals(self) -> bool:
-        """Whether :meth:`residuals` exists: the mean risk of objectives that have them."""
+        """Whether ``residuals`` exists: the mean risk of objectives that have them."""
         return self.risk == "mean" and self.per_plant.has_residuals
 
     def residuals(self, gains: Gains) -> jax.Array:
@@ -275,7 +277,7 @@ class RobustObjective:
             gains: one gain set.
 
         Returns:
-            ``(residuals, (mean cost, mean terms))``: :meth:`residuals` and the objective's
+            ``(residuals, (mean cost, mean terms))``: ``residuals`` and the objective's
             value (to rounding).
 
         Raises:
@@ -334,25 +336,25 @@ def robust_objective(
     """The objective over a batch of plants: a risk measure of their costs, in one vmapped rollout.
 
     Args:
-        plants: a batched :class:`~dajax.DualArm` of n plants (e.g. from
-            :func:`sample_systems`).
-        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        plants: a batched [`DualArm`][dajax.DualArm] of n plants (e.g. from
+            [`sample_systems`][dajax.sample_systems]).
+        scenario: the move and the simulation settings (a [`Scenario`][dajax.Scenario]).
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
         model: the system the controllers believe in; None: each plant is its own model.
-        weights: as in :func:`~dajax.objective`.
-        cost: as in :func:`~dajax.objective`.
+        weights: as in [`objective`][dajax.objective].
+        cost: as in [`objective`][dajax.objective].
         keys: one JAX PRNG key per plant, shape (n,): plant ``i`` draws its measurement
             noise with ``keys[i]``; needed when the scenario has noise.
-        risk: the risk measure, one of :data:`RISKS` ("mean", "cvar" or "worst").
+        risk: the risk measure, one of [`RISKS`][dajax.RISKS] ("mean", "cvar" or "worst").
         alpha: the CVaR's level, in [0, 1) [-].
-        grad_checkpoint: as in :func:`~dajax.objective`.
+        grad_checkpoint: as in [`objective`][dajax.objective].
 
     Returns:
-        The :class:`RobustObjective`.
+        The [`RobustObjective`][dajax.RobustObjective].
 
     Raises:
         ValueError: for a ``plants`` that is not a batch, ``keys`` of the wrong length, a bad
-            risk or ``alpha``, and the arguments :func:`~dajax.objective` refuses.
+            risk or ``alpha``, and the arguments [`objective`][dajax.objective] refuses.
     """
     batch_count(plants, keys)
     first = jax.tree.map(lambda x: x[0], plants)
@@ -365,7 +367,7 @@ def robust_objective(
 
 
 class PlantReport(NamedTuple):
-    """The costs of one gain set on a batch of plants (from :func:`evaluate_on_plants`).
+    """The costs of one gain set on a batch of plants (from ``evaluate_on_plants``).
 
     Attributes:
         cost: the cost on each plant, a NumPy array of shape (n,) [-].
@@ -402,21 +404,22 @@ def evaluate_on_plants(
     """The cost of one gain set on every plant of a batch, in one vmapped call.
 
     Args:
-        plants: a batched :class:`~dajax.DualArm` of n plants.
+        plants: a batched [`DualArm`][dajax.DualArm] of n plants.
         gains: one gain set.
-        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
+        scenario: the move and the simulation settings (a [`Scenario`][dajax.Scenario]).
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
         model: the system the controllers believe in; None: each plant is its own model.
-        weights: as in :func:`~dajax.objective`.
-        cost: as in :func:`~dajax.objective`.
+        weights: as in [`objective`][dajax.objective].
+        cost: as in [`objective`][dajax.objective].
         keys: one JAX PRNG key per plant, shape (n,), when the scenario has measurement
             noise.
 
     Returns:
-        The :class:`PlantReport`.
+        The [`PlantReport`][dajax.PlantReport].
 
     Raises:
-        ValueError: for a batch of gains, and the arguments :func:`robust_objective` refuses.
+        ValueError: for a batch of gains, and the arguments
+            [`robust_objective`][dajax.robust_objective] refuses.
     """
     check_gain_set(gains)
     objective = robust_objective(
@@ -433,28 +436,29 @@ def evaluate_on_plants(
     )
 
 
-#: The keyword arguments of :func:`robust_tune` that go to :func:`~dajax.tune`.
+#: The keyword arguments of [`robust_tune`][dajax.robust_tune] that go to [`tune`][dajax.tune].
 _TUNE_OPTIONS = frozenset(inspect.signature(tune).parameters) - {"objective", "init_gains"}
 
 
 def robust_tune(plants: DualArm, init_gains: Gains, scenario: Scenario, scheme, **options):
-    """Tune gains for a batch of plants: :func:`~dajax.tune` of :func:`robust_objective`.
+    """Tune gains for a batch of plants: ``tune`` of ``robust_objective``.
 
     Args:
-        plants: a batched :class:`~dajax.DualArm` of n plants.
+        plants: a batched [`DualArm`][dajax.DualArm] of n plants.
         init_gains: one gain set to start from.
-        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
-        **options: the keyword arguments of :func:`~dajax.tune` go to it, the rest (model,
-            weights, cost, keys, risk, alpha, grad_checkpoint) to :func:`robust_objective`.
+        scenario: the move and the simulation settings (a [`Scenario`][dajax.Scenario]).
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
+        **options: the keyword arguments of [`tune`][dajax.tune] go to it, the rest (model,
+            weights, cost, keys, risk, alpha, grad_checkpoint) to
+            [`robust_objective`][dajax.robust_objective].
 
     Returns:
-        :func:`~dajax.tune`'s :class:`~dajax.TuneResult`: its costs are the risk measure, its
+        [`tune`][dajax.tune]'s [`TuneResult`][dajax.TuneResult]: its costs are the risk measure, its
         terms means over the plants.
 
     Raises:
-        ValueError: for the arguments :func:`robust_objective` or :func:`~dajax.tune`
-            refuses.
+        ValueError: for the arguments [`robust_objective`][dajax.robust_objective] or
+            [`tune`][dajax.tune] refuses.
     """
     tune_options = {k: v for k, v in options.items() if k in _TUNE_OPTIONS}
     objective_options = {k: v for k, v in options.items() if k not in _TUNE_OPTIONS}

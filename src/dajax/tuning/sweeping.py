@@ -1,6 +1,6 @@
 """Batched evaluation of many gain sets: ``vmap`` over the batch, chunks to bound memory,
 and the batch split over every device when there are several: this process's, or every
-process's in a multi-process job (:func:`dajax.core.jobs.spread`)."""
+process's in a multi-process job (``dajax.core.jobs.spread``)."""
 
 from __future__ import annotations
 
@@ -26,7 +26,7 @@ CHUNK_PER_DEVICE = 64
 
 
 class SweepResult(NamedTuple):
-    """The result of each gain set of a sweep (from :func:`sweep`), as NumPy arrays.
+    """The result of each gain set of a sweep (from [`sweep`][dajax.sweep]), as NumPy arrays.
 
     Attributes:
         cost: the objective's value of each gain set, shape (B,) [-].
@@ -46,14 +46,14 @@ _RESULT_ARRAYS = ("cost", "diverged", "diverged_step")
 
 
 class SweepCheckpoint(NamedTuple):
-    """A sweep's first results, to resume it from: pass it to :func:`sweep` as ``resume``.
+    """A sweep's first results, to resume it from: pass it to [`sweep`][dajax.sweep] as ``resume``.
 
-    :func:`~dajax.save_checkpoint` and :func:`~dajax.load_checkpoint` write and read it as
-    ``.npz`` + JSON.
+    [`save_checkpoint`][dajax.save_checkpoint] and [`load_checkpoint`][dajax.load_checkpoint] write
+    and read it as ``.npz`` + JSON.
 
     Attributes:
         done: the number of gain sets evaluated.
-        result: their :class:`SweepResult`, of length ``done``.
+        result: their [`SweepResult`][dajax.SweepResult], of length ``done``.
         problem: the fingerprint of the sweep they belong to.
     """
 
@@ -62,7 +62,7 @@ class SweepCheckpoint(NamedTuple):
     problem: str
 
     def to_arrays(self) -> tuple[dict, dict]:
-        """The checkpoint as arrays and metadata, for :func:`~dajax.save_checkpoint`.
+        """The checkpoint as arrays and metadata, for [`save_checkpoint`][dajax.save_checkpoint].
 
         Returns:
             ``(arrays, meta)``: a dict of NumPy arrays and a dict that JSON can hold.
@@ -74,14 +74,14 @@ class SweepCheckpoint(NamedTuple):
 
     @classmethod
     def from_arrays(cls, arrays: dict, meta: dict) -> SweepCheckpoint:
-        """The checkpoint that :meth:`to_arrays` gave ``(arrays, meta)`` for.
+        """The checkpoint that ``to_arrays`` gave ``(arrays, meta)`` for.
 
         Args:
             arrays: the arrays, by name.
             meta: the metadata.
 
         Returns:
-            The :class:`SweepCheckpoint`.
+            The [`SweepCheckpoint`][dajax.SweepCheckpoint].
 
         Raises:
             ValueError: if ``meta["done"]`` does not match the stored arrays' lengths.
@@ -101,7 +101,7 @@ class SweepCheckpoint(NamedTuple):
 
 
 class BestCell(NamedTuple):
-    """The lowest-cost cell of a grid of costs (from :func:`best_cell`).
+    """The lowest-cost cell of a grid of costs (from [`best_cell`][dajax.best_cell]).
 
     A best cell on an edge says that the optimum may lie beyond the grid.
 
@@ -132,11 +132,11 @@ def best_cell(cost, names, diverged=None) -> BestCell:
 
     Args:
         cost: the grid of costs, of any shape.
-        names: one name per axis of ``cost``, for :attr:`BestCell.edges`.
+        names: one name per axis of ``cost``, for ``BestCell.edges``.
         diverged: None, or whether each cell diverged, of ``cost``'s shape (bool).
 
     Returns:
-        The :class:`BestCell`.
+        The [`BestCell`][dajax.BestCell].
 
     Raises:
         ValueError: if ``names`` does not name every axis, or no cell has a finite cost.
@@ -164,10 +164,10 @@ def stack_gains(gain_sets) -> Gains:
     """Stack gain sets into one batch.
 
     Args:
-        gain_sets: a non-empty sequence of B :class:`~dajax.Gains`, each one gain set.
+        gain_sets: a non-empty sequence of B [`Gains`][dajax.Gains], each one gain set.
 
     Returns:
-        The batched :class:`~dajax.Gains`, with leaves of shape (B, 3).
+        The batched [`Gains`][dajax.Gains], with leaves of shape (B, 3).
 
     Raises:
         ValueError: if ``gain_sets`` is empty or an item is not one gain set.
@@ -184,7 +184,7 @@ def batch_size(gains_batch: Gains) -> int:
     """The number of gain sets in a batch.
 
     Args:
-        gains_batch: batched :class:`~dajax.Gains`, with leaves of shape (B, 3).
+        gains_batch: batched [`Gains`][dajax.Gains], with leaves of shape (B, 3).
 
     Returns:
         B.
@@ -212,19 +212,19 @@ def damping_grid(
     """Isotropic gains on the product grid of natural frequencies and damping ratios.
 
     A follower gain in a position scheme is divided by ``K_pp`` as in
-    :meth:`~dajax.Gains.from_damping`.
+    ``from_damping``.
 
     Args:
         leader_omega: the leader's natural frequencies, a 1-D range (or a number) [rad/s].
         leader_zeta: the leader's damping ratios, a 1-D range (or a number) [-].
         follower_omega: the follower's natural frequencies, a 1-D range (or a number) [rad/s].
         follower_zeta: the follower's damping ratios, a 1-D range (or a number) [-].
-        scheme: a name of :data:`~dajax.SCHEMES`.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES].
         K_pp: the contact stiffness of the position schemes, shape (3,) [N/m, N/m, N m/rad];
             default that of ``paper_system(scheme)``.
 
     Returns:
-        ``(gains, shape)``: the batched :class:`~dajax.Gains`, with leaves of shape (B, 3), B
+        ``(gains, shape)``: the batched [`Gains`][dajax.Gains], with leaves of shape (B, 3), B
         the product of the lengths, in C order over ``(leader_omega, leader_zeta,
         follower_omega, follower_zeta)``; and the grid's shape, one length per range.
 
@@ -266,7 +266,7 @@ def _check_batch(gains_batch: Gains) -> int:
 
 
 def _checked_resume(resume, key: str) -> SweepCheckpoint:
-    """``resume``, checked to be a :class:`SweepCheckpoint` of the sweep whose fingerprint is
+    """``resume``, checked to be a ``SweepCheckpoint`` of the sweep whose fingerprint is
     ``key``; else a ValueError."""
     if not isinstance(resume, SweepCheckpoint):
         raise ValueError(f"resume must be a SweepCheckpoint or None, got {type(resume).__name__}")
@@ -295,37 +295,38 @@ def sweep(
 ) -> SweepResult:
     """Evaluate every gain set of a batch, in chunks of one compiled, vmapped rollout each.
 
-    The cost of a set is that of :func:`~dajax.objective` with the same arguments. The last
+    The cost of a set is that of [`objective`][dajax.objective] with the same arguments. The last
     chunk is padded so that nothing recompiles. With several devices each chunk is split over
-    all of them along the batch axis. In a multi-process job (:func:`~dajax.start_job`) every
+    all of them along the batch axis. In a multi-process job ([`start_job`][dajax.start_job]) every
     process calls ``sweep`` with the same arguments; each chunk is then split over every
     device of the job, and every process gets the whole result and the same checkpoints (let
-    one process write them, e.g. where :func:`~dajax.is_lead`).
+    one process write them, e.g. where [`is_lead`][dajax.is_lead]).
 
     Args:
-        system: the plant (a :class:`~dajax.DualArm`).
-        gains_batch: batched :class:`~dajax.Gains`, with leaves of shape (B, 3) (e.g. from
-            :func:`damping_grid` or :func:`stack_gains`).
-        scenario: the move and the simulation settings (a :class:`~dajax.Scenario`).
-        scheme: a name of :data:`~dajax.SCHEMES`, or a follower law.
-        weights: as in :func:`~dajax.objective`.
-        cost: as in :func:`~dajax.objective`.
+        system: the plant (a [`DualArm`][dajax.DualArm]).
+        gains_batch: batched [`Gains`][dajax.Gains], with leaves of shape (B, 3) (e.g. from
+            [`damping_grid`][dajax.damping_grid] or [`stack_gains`][dajax.stack_gains]).
+        scenario: the move and the simulation settings (a [`Scenario`][dajax.Scenario]).
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES], or a follower law.
+        weights: as in [`objective`][dajax.objective].
+        cost: as in [`objective`][dajax.objective].
         model: the system the controllers believe in; default the plant.
         key: a JAX PRNG key for the measurement noise: every gain set sees the same noise.
         chunk_size: the gain sets in one compiled call, >= 1, rounded up to a multiple of the
-            device count; default :data:`CHUNK_PER_DEVICE` per device.
+            device count; default ``CHUNK_PER_DEVICE`` per device.
         progress: whether to show a progress bar (process 0's, in a job).
-        on_chunk: a function that receives a :class:`SweepCheckpoint` after every chunk.
-        resume: a :class:`SweepCheckpoint` of this sweep (same arguments): only the gain sets
-            after it are evaluated, and the result equals an uninterrupted sweep's.
+        on_chunk: a function that receives a [`SweepCheckpoint`][dajax.SweepCheckpoint] after every
+            chunk.
+        resume: a [`SweepCheckpoint`][dajax.SweepCheckpoint] of this sweep (same arguments): only
+            the gain sets after it are evaluated, and the result equals an uninterrupted sweep's.
 
     Returns:
-        The :class:`SweepResult`, in the batch's order.
+        The [`SweepResult`][dajax.SweepResult], in the batch's order.
 
     Raises:
         ValueError: for a ``gains_batch`` that is not a batch, a bad ``chunk_size``, a
             ``resume`` that is not a checkpoint of this sweep, and the arguments
-            :func:`~dajax.objective` refuses.
+            [`objective`][dajax.objective] refuses.
     """
     n = _check_batch(gains_batch)
     chunk_size = CHUNK_PER_DEVICE * jax.device_count() if chunk_size is None else chunk_size
