@@ -4,9 +4,14 @@ from __future__ import annotations
 
 
 class Progress:
-    """``with Progress(total, "sweep") as bar: bar.update(n, note)``: a tqdm bar of ``total``
-    steps labelled ``label``, on ``stream`` (default stderr), with the latest ``note`` after
-    the counts; nothing at all when not ``enabled``."""
+    """A tqdm progress bar: ``with Progress(total, "sweep") as bar: bar.update(n, note)``.
+
+    Args:
+        total: the number of steps.
+        label: the bar's label.
+        enabled: False shows nothing at all.
+        stream: where it writes (default: stderr).
+    """
 
     def __init__(self, total: int, label: str, enabled: bool = True, stream=None):
         self.bar = None
@@ -18,6 +23,12 @@ class Progress:
             self.bar = tqdm(total=max(int(total), 1), desc=label, file=stream)
 
     def update(self, n: int = 1, note: str = "") -> None:
+        """Advance the bar.
+
+        Args:
+            n: the steps done.
+            note: shown after the counts, when not empty.
+        """
         if self.bar is None:
             return
         if note:

@@ -17,7 +17,15 @@ import numpy as np
 
 
 def pytree_dataclass(cls=None, *, static: tuple[str, ...] = ()):
-    """Decorate ``cls`` as a frozen dataclass and register it as a pytree."""
+    """Decorate ``cls`` as a frozen dataclass and register it as a pytree.
+
+    Args:
+        cls: the class (omitted when called with ``static=`` only).
+        static: the fields that live in the tree definition instead of its leaves.
+
+    Returns:
+        The class, or the decorator when ``cls`` is None.
+    """
 
     def wrap(cls):
         cls = dataclasses.dataclass(frozen=True)(cls)
@@ -43,7 +51,13 @@ def pytree_dataclass(cls=None, *, static: tuple[str, ...] = ()):
 
 
 def set_field(obj, name: str, value) -> None:
-    """Assign a field of a frozen dataclass from inside its ``__post_init__``."""
+    """Assign a field of a frozen dataclass from inside its ``__post_init__``.
+
+    Args:
+        obj: the instance.
+        name: the field.
+        value: its value.
+    """
     object.__setattr__(obj, name, value)
 
 
@@ -52,16 +66,30 @@ def _is_array(leaf) -> bool:
 
 
 class Static(NamedTuple):
-    """The hashable part of a pytree: its structure and its non-array leaves."""
+    """The hashable part of a pytree: its structure and its non-array leaves.
+
+    Attributes:
+        treedef: the tree definition.
+        others: the non-array leaves, None where an array leaf is.
+    """
 
     treedef: object
     others: tuple
 
 
 def partition(tree) -> tuple[list, Static]:
-    """Split ``tree`` into its array leaves (to be traced by jit) and the rest (static, a
-    hashable :class:`Static`): a pytree of arrays and functions then recompiles only when its
-    structure or its non-array parts change; a plain function is static as a whole."""
+    """Split ``tree`` into its array leaves, to be traced by jit, and the static rest.
+
+    A pytree of arrays and functions then recompiles only when its structure or its
+    non-array parts change; a plain function is static as a whole.
+
+    Args:
+        tree: a pytree.
+
+    Returns:
+        ``(arrays, static)``: the leaves, None where a leaf is not an array, and the
+        :class:`Static`.
+    """
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     arrays = [leaf if _is_array(leaf) else None for leaf in leaves]
     others = tuple(None if _is_array(leaf) else leaf for leaf in leaves)
@@ -69,18 +97,35 @@ def partition(tree) -> tuple[list, Static]:
 
 
 def combine(arrays, static: Static):
-    """The inverse of :func:`partition`."""
+    """The inverse of :func:`partition`.
+
+    Args:
+        arrays: the array leaves.
+        static: the static rest.
+
+    Returns:
+        The pytree.
+    """
     leaves = [a if o is None else o for a, o in zip(arrays, static.others)]
     return jax.tree_util.tree_unflatten(static.treedef, leaves)
 
 
 def bind_static(jitted, static: Static, **options):
-    """``jitted`` (a ``jax.jit`` whose keyword ``static`` and ``options`` are static) with
-    them bound: one compiled program per kind of pytree, reused across calls. When
-    ``static`` cannot be hashed (an objective with an unhashable part, e.g. an instance of a
-    plain dataclass with ``__call__``), the undecorated function is jitted afresh with them
-    bound instead: compiled again for each call of this, so a mutated object is never
-    served a stale program."""
+    """A jitted function with its static arguments bound: one program per kind of pytree.
+
+    When ``static`` cannot be hashed (an objective with an unhashable part, e.g. an
+    instance of a plain dataclass with ``__call__``), the undecorated function is jitted
+    afresh with them bound instead: compiled again for each call of this, so a mutated
+    object is never served a stale program.
+
+    Args:
+        jitted: a ``jax.jit`` whose keyword ``static`` and ``options`` are static.
+        static: the :class:`Static` to bind.
+        **options: further static keywords to bind.
+
+    Returns:
+        The bound function.
+    """
     if not _hashable(static):
         return jax.jit(partial(jitted.__wrapped__, static=static, **options))
     return partial(jitted, static=static, **options)

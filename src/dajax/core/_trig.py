@@ -1,10 +1,9 @@
 """Sine and cosine in float64 from multiply-adds, so that XLA's CPU backend vectorises them.
 
 XLA's CPU backend calls the C library's scalar ``sin`` and ``cos`` for float64, one element at
-a time, at 4-5 ns per element even in long arrays, against 0.1-0.4 ns for a multiply-add
-(``python benchmarks/batching.py``); in a batched rollout they were about 40 % of the field's
-arithmetic. :func:`sincos` computes both from one range reduction and two short polynomials,
-which XLA fuses and vectorises with the rest of the field.
+a time, far slower than a multiply-add (``python benchmarks/batching.py``). :func:`sincos`
+computes both from one range reduction and two short polynomials, which XLA fuses and
+vectorises with the rest of the field.
 
 Method: ``x = k pi/2 + r`` with ``k`` the nearest integer to ``2x/pi`` and ``r`` in
 ``[-pi/4, pi/4]``, ``pi/2`` split into three parts of 33 bits and a tail (Cody and Waite),
@@ -15,7 +14,7 @@ signs them. Against NumPy's ``sin`` and ``cos`` the results agree to 2 units in 
 place (tests/test_trig.py). Beyond ``|x| = LIMIT`` (1.6e6 rad, 250,000 turns) the reduction
 would lose digits, so both results are NaN there, as for NaN and infinity: only a diverging
 rollout reaches such angles, and the simulator rejects a step to a state that is not finite
-(simulation.py). The derivative is written by hand, ``(cos x dx, -sin x dx)``.
+(``dajax.simulation.rollouts``). The derivative is written by hand, ``(cos x dx, -sin x dx)``.
 
 Other dtypes (float32 and below) keep ``jnp.sin`` and ``jnp.cos``: the split of ``pi/2`` and
 the polynomials here are float64's.
@@ -88,7 +87,14 @@ def _sincos64(x: jax.Array) -> tuple[jax.Array, jax.Array]:
 
 @jax.custom_jvp
 def sincos(x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """``(sin x, cos x)`` elementwise, any shape [rad]; see the module's docstring."""
+    """The sine and cosine of ``x``, elementwise; see the module's docstring.
+
+    Args:
+        x: angles, any shape, rad.
+
+    Returns:
+        ``(sin x, cos x)``, each shaped as ``x``; NaN where ``|x| > LIMIT``.
+    """
     x = jnp.asarray(x)
     if x.dtype == jnp.float64:
         return _sincos64(x)
@@ -103,10 +109,24 @@ def _sincos_jvp(primals, tangents):
 
 
 def sin(x: jax.Array) -> jax.Array:
-    """``sin x`` elementwise [rad]: :func:`sincos`'s first half."""
+    """The sine of ``x``, elementwise: :func:`sincos`'s first half.
+
+    Args:
+        x: angles, any shape, rad.
+
+    Returns:
+        ``sin x``, shaped as ``x``.
+    """
     return sincos(x)[0]
 
 
 def cos(x: jax.Array) -> jax.Array:
-    """``cos x`` elementwise [rad]: :func:`sincos`'s second half."""
+    """The cosine of ``x``, elementwise: :func:`sincos`'s second half.
+
+    Args:
+        x: angles, any shape, rad.
+
+    Returns:
+        ``cos x``, shaped as ``x``.
+    """
     return sincos(x)[1]

@@ -30,9 +30,23 @@ JOB_ENVIRONMENT = {
 
 
 def job_settings(coordinator_address=None, num_processes=None, process_id=None) -> dict:
-    """The settings :func:`start_job` would use: each argument, else its environment
-    variable (:data:`JOB_ENVIRONMENT`), else None (left to JAX's detection). Raises
-    ``ValueError`` naming a value that is not an address or a count."""
+    """The settings :func:`start_job` would use.
+
+    Each argument, else its environment variable (:data:`JOB_ENVIRONMENT`), else None (left
+    to JAX's detection).
+
+    Args:
+        coordinator_address: process 0's ``HOST:PORT``.
+        num_processes: the number of processes, >= 1.
+        process_id: this process's index, from 0 to ``num_processes - 1``.
+
+    Returns:
+        A dict with those three keys.
+
+    Raises:
+        ValueError: naming the argument or variable whose value is not an address, a
+            count or an index below the count.
+    """
     given = dict(
         coordinator_address=coordinator_address, num_processes=num_processes, process_id=process_id
     )
@@ -64,9 +78,19 @@ def job_settings(coordinator_address=None, num_processes=None, process_id=None) 
 
 
 def local_job_environment(num_processes: int, process_id: int, port: int) -> dict[str, str]:
-    """The environment variables that make process ``process_id`` of ``num_processes`` on
-    this machine join a job over 127.0.0.1 at ``port`` when it calls :func:`start_job` (the
-    coordinator bound to 127.0.0.1 too, CPU devices only): for tests and benchmarks."""
+    """The environment variables that make a process join a job on this machine.
+
+    For tests and benchmarks: the process joins over 127.0.0.1 (the coordinator bound there
+    too), with CPU devices only, when it calls :func:`start_job`.
+
+    Args:
+        num_processes: the number of processes in the job.
+        process_id: this process's index.
+        port: the coordinator's port.
+
+    Returns:
+        Variable name -> value.
+    """
     address = f"127.0.0.1:{port}"
     return {
         JOB_ENVIRONMENT["coordinator_address"]: address,
@@ -85,16 +109,27 @@ def start_job(
     detect: bool = False,
     heartbeat_timeout: int | None = None,
 ) -> bool:
-    """Join a multi-process job (:func:`jax.distributed.initialize`), before anything else
-    uses JAX; returns whether this process is in a job of several.
+    """Join a multi-process job (``jax.distributed.initialize``), before anything else uses JAX.
 
     Each argument left None is read from its environment variable (:data:`JOB_ENVIRONMENT`).
-    When none is set anywhere, nothing happens unless ``detect``: then JAX detects the job
-    from its cluster's environment (Slurm, Open MPI, ...). ``coordinator_address``: process
-    0's ``HOST:PORT``, reachable from every process. ``heartbeat_timeout`` [s]: how long the
-    job waits for a silent process before every process stops (JAX's default: 100 s); a
-    process whose peer died mid-collective may stop sooner, when Gloo sees the closed
-    connection."""
+    When none is set anywhere, nothing happens unless ``detect``.
+
+    Args:
+        coordinator_address: process 0's ``HOST:PORT``, reachable from every process.
+        num_processes: the number of processes, >= 1.
+        process_id: this process's index, from 0 to ``num_processes - 1``.
+        detect: with nothing set, let JAX detect the job from its cluster's environment
+            (Slurm, Open MPI, ...).
+        heartbeat_timeout: how long the job waits for a silent process before every process
+            stops, s (default: JAX's).
+
+    Returns:
+        Whether this process is in a job of several.
+
+    Raises:
+        ValueError: naming the argument or variable whose value is not an address, a count
+            or an index below the count.
+    """
     settings = job_settings(coordinator_address, num_processes, process_id)
     if all(v is None for v in settings.values()) and not detect:
         return False
@@ -105,13 +140,20 @@ def start_job(
 
 
 def in_job() -> bool:
-    """Whether this process is one of several in a job."""
+    """Whether this process is one of several in a job.
+
+    Returns:
+        True in a job of more than one process.
+    """
     return jax.process_count() > 1
 
 
 def is_lead() -> bool:
-    """Whether this process is the job's process 0 (the one that writes run folders), or the
-    only process."""
+    """Whether this process is the job's process 0, the one that writes run folders.
+
+    Returns:
+        True for process 0, and outside a job.
+    """
     return jax.process_index() == 0
 
 
@@ -132,26 +174,51 @@ def _constrained(tree, spec: PartitionSpec):
 
 
 def spread(tree):
-    """Inside a traced function: ``tree``'s leaves (each with a leading batch axis) split
-    along that axis over every device of the job (of this process, outside a job), so that
-    each device computes its part (unevenly when the batch does not divide: XLA pads). The
-    identity with one device."""
+    """Inside a traced function: split ``tree``'s leaves along their batch axis over the devices.
+
+    Over every device of the job (of this process, outside a job), so that each computes
+    its part (unevenly when the batch does not divide: XLA pads). The identity with one
+    device.
+
+    Args:
+        tree: a pytree whose leaves have a leading batch axis.
+
+    Returns:
+        ``tree`` under a sharding constraint.
+    """
     return _constrained(tree, PartitionSpec("batch"))
 
 
 def everywhere(tree):
-    """Inside a traced function: ``tree``'s leaves gathered whole onto every device of the
-    job (what the host of each process reads back). The identity with one device."""
+    """Inside a traced function: gather ``tree``'s leaves whole onto every device of the job.
+
+    What the host of each process reads back. The identity with one device.
+
+    Args:
+        tree: a pytree.
+
+    Returns:
+        ``tree`` under a replicating sharding constraint.
+    """
     return _constrained(tree, PartitionSpec())
 
 
 def replicated(tree, beside=()):
-    """Outside a traced function: ``tree``'s arrays placed whole on every device of the job.
+    """Outside a traced function: place ``tree``'s arrays whole on every device of the job.
+
     For a loop whose program splits its work over every device (:func:`spread`) and feeds
-    its outputs, which XLA leaves there, back in: started from these, its first call has the
-    later calls' input shardings, and it compiles once. The identity with one device, and
-    when an array of ``tree`` or ``beside`` is committed to other devices (a program cannot
-    mix them). In a job every process must call it, together, with the same values."""
+    its outputs back in: started from these, its first call has the later calls' input
+    shardings, and it compiles once. In a job every process must call it, together, with
+    the same values.
+
+    Args:
+        tree: a pytree of arrays.
+        beside: other arrays the program takes; if one of them or of ``tree`` is committed
+            to other devices, ``tree`` is returned as it is (a program cannot mix them).
+
+    Returns:
+        ``tree`` replicated, or ``tree`` itself with one device.
+    """
     if jax.device_count() == 1:
         return tree
     every = set(jax.devices())
@@ -162,9 +229,17 @@ def replicated(tree, beside=()):
 
 
 def all_agree(text: str) -> bool:
-    """Whether every process of the job passed the same ``text`` (True outside a job). Every
-    process gets the same answer, so that all of them can stop together. Every process must
-    call it, in the same order."""
+    """Whether every process of the job passed the same ``text``.
+
+    Every process gets the same answer, so that all of them can stop together. Every process
+    must call it, in the same order.
+
+    Args:
+        text: this process's text.
+
+    Returns:
+        True when all agree, and outside a job.
+    """
     if not in_job():
         return True
     import hashlib
@@ -177,8 +252,16 @@ def all_agree(text: str) -> bool:
 
 
 def broadcast_text(text: str | None) -> str:
-    """Process 0's ``text`` on every process of the job (the others pass anything, e.g.
-    None); ``text`` itself outside a job. Every process must call it, in the same order."""
+    """Process 0's ``text``, on every process of the job.
+
+    Every process must call it, in the same order.
+
+    Args:
+        text: process 0's text; the others pass anything, e.g. None.
+
+    Returns:
+        Process 0's text; ``text`` itself outside a job.
+    """
     if not in_job():
         return text
     from jax.experimental import multihost_utils

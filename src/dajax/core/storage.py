@@ -25,13 +25,30 @@ import numpy as np
 
 
 def atomic_write_text(path, text: str) -> Path:
-    """Write ``text`` to ``path`` through a temporary file and ``os.replace``."""
+    """Write ``text`` to ``path`` through a temporary file and ``os.replace``.
+
+    Args:
+        path: the file to write; its folder is made if missing.
+        text: the contents, written as UTF-8.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
     return atomic_write_bytes(path, text.encode())
 
 
 def atomic_write_bytes(path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` through a temporary file and ``os.replace``: a reader sees
-    the old file or the new one, never a part."""
+    """Write ``data`` to ``path`` through a temporary file and ``os.replace``.
+
+    A reader sees the old file or the new one, never a part.
+
+    Args:
+        path: the file to write; its folder is made if missing.
+        data: the contents.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return Path(path)
@@ -50,16 +67,26 @@ _IN_FLIGHT: set[Path] = set()
 
 
 def remove_partial_files() -> None:
-    """Delete every temporary file an atomic write has not finished: for a process about to
-    stop without unwinding (``os._exit``), which would leave them behind."""
+    """Delete every temporary file that this process's atomic writes have not finished.
+
+    For a process about to stop without unwinding (``os._exit``), which would leave them
+    behind.
+    """
     for tmp in list(_IN_FLIGHT):
         tmp.unlink(missing_ok=True)
 
 
 def remove_stale_partial_files(folder) -> list[Path]:
-    """Delete the temporary files that atomic writes into ``folder`` left unfinished when
-    their process was killed (SIGKILL leaves no chance to clean up); returns them. For a run
-    folder that is being resumed, which no other process writes to."""
+    """Delete the temporary files that killed processes' atomic writes left in ``folder``.
+
+    For a run folder that is being resumed, which no other process writes to.
+
+    Args:
+        folder: the folder.
+
+    Returns:
+        The paths deleted.
+    """
     stale = [p for p in Path(folder).glob(".*") if _PARTIAL.fullmatch(p.name)]
     for p in stale:
         p.unlink(missing_ok=True)
@@ -73,9 +100,19 @@ _PARTIAL = re.compile(r"\..+\.[0-9a-f]{12}\.tmp(\.\w+)?")
 
 @contextlib.contextmanager
 def atomic_path(path, suffix: str = ".tmp"):
-    """A temporary path beside ``path`` (its name ends with ``suffix``) for a writer that
-    wants a file name. When the block ends, the file is synced and moved onto ``path`` with
-    ``os.replace``; if the block raises, it is removed and ``path`` is left as it was."""
+    """A context manager: a temporary path beside ``path``, moved onto it when the block ends.
+
+    For a writer that wants a file name. When the block ends, the file is synced and moved
+    onto ``path`` with ``os.replace``; if the block raises, it is removed and ``path`` is
+    left as it was.
+
+    Args:
+        path: the file to write in the end; its folder is made if missing.
+        suffix: how the temporary file's name ends.
+
+    Yields:
+        The temporary ``Path``, an empty file.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = None
@@ -106,7 +143,15 @@ def atomic_path(path, suffix: str = ".tmp"):
 
 
 def to_jsonable(obj):
-    """Dataclasses, arrays and scalars as plain JSON values."""
+    """Dataclasses, dicts, sequences, arrays and scalars as plain JSON values.
+
+    Args:
+        obj: the value.
+
+    Returns:
+        The value with dataclasses as dicts, tuples as lists and arrays as (nested) lists
+        or scalars.
+    """
     if dataclasses.is_dataclass(obj):
         return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
     if isinstance(obj, dict):
@@ -120,13 +165,31 @@ def to_jsonable(obj):
 
 
 def write_json(path, data) -> Path:
+    """Write ``data`` (see :func:`to_jsonable`) to ``path`` as indented JSON, atomically.
+
+    Args:
+        path: the file to write.
+        data: the value.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
     return atomic_write_text(path, json.dumps(to_jsonable(data), indent=2) + "\n")
 
 
 def write_rows_csv(path, rows: list[dict], names: list[str] | None = None) -> Path:
-    """A CSV file (atomically) of ``rows``, dicts with the same keys (the header, in order;
-    ``names`` when there are no rows): floats as ``repr`` (they read back exactly), anything
-    else as ``str``."""
+    """Write ``rows`` to ``path`` as a CSV file, atomically.
+
+    Floats are written as ``repr`` (they read back exactly), anything else as ``str``.
+
+    Args:
+        path: the file to write.
+        rows: dicts with the same keys, which make the header, in order.
+        names: the header when there are no rows.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
     names = list(rows[0]) if rows else list(names or [])
     buf = io.StringIO()
     writer = csv.writer(buf)
@@ -137,7 +200,15 @@ def write_rows_csv(path, rows: list[dict], names: list[str] | None = None) -> Pa
 
 
 def write_history_csv(path, history: dict) -> Path:
-    """One row per step, one column per history entry."""
+    """Write a history to ``path`` as a CSV file: one row per step, one column per entry.
+
+    Args:
+        path: the file to write.
+        history: entry name -> a sequence of floats, one per step, all of one length.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
     names = list(history)
     n = len(history[names[0]]) if names else 0
     rows = [{"step": i, **{k: float(history[k][i]) for k in names}} for i in range(n)]
@@ -145,6 +216,11 @@ def write_history_csv(path, history: dict) -> Path:
 
 
 def versions() -> dict[str, str]:
+    """The versions of dajax, JAX, optax and NumPy in this process.
+
+    Returns:
+        Package name -> version string.
+    """
     import optax
 
     from .._version import __version__
@@ -158,8 +234,17 @@ def versions() -> dict[str, str]:
 
 
 def fingerprint(*trees) -> str:
-    """A hash of pytrees' structure (static fields included) and leaf values: equal for the
-    same problem, whatever the process, so that a checkpoint can check what it belongs to."""
+    """A hash of pytrees' structure (static fields included) and leaf values.
+
+    Equal for the same problem whatever the process, so that a checkpoint can check what it
+    belongs to.
+
+    Args:
+        *trees: the pytrees.
+
+    Returns:
+        The SHA-256 hex digest.
+    """
     import hashlib
 
     leaves, treedef = jax.tree_util.tree_flatten(trees)
@@ -172,9 +257,18 @@ def fingerprint(*trees) -> str:
 
 
 def gains_record(gains, scheme: str, system, scenario) -> dict:
-    """What a run folder's gains file holds: ``gains.to_dict()`` plus the ``scheme`` they are
-    for and the :func:`fingerprint` of ``system`` and ``scenario`` (``Gains.from_dict`` reads
-    it back)."""
+    """What a run folder's gains file holds; ``Gains.from_dict`` reads it back.
+
+    Args:
+        gains: one gain set.
+        scheme: the scheme they are for.
+        system: the system, fingerprinted.
+        scenario: the scenario, fingerprinted.
+
+    Returns:
+        ``gains.to_dict()`` with ``scheme`` and the :func:`fingerprint` of ``system`` and
+        ``scenario`` added.
+    """
     return {**gains.to_dict(), "scheme": scheme, "fingerprint": fingerprint(system, scenario)}
 
 
@@ -183,7 +277,19 @@ _META = "__meta__.json"
 
 
 def write_arrays(path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
-    """Write named arrays and a JSON-able ``meta`` dict to ``path`` (an ``.npz``), atomically."""
+    """Write named arrays and a JSON-able ``meta`` dict to ``path`` (an ``.npz``), atomically.
+
+    Args:
+        path: the file to write.
+        arrays: name -> array.
+        meta: a dict :func:`to_jsonable` makes JSON.
+
+    Returns:
+        ``path`` as a ``Path``.
+
+    Raises:
+        ValueError: if an array takes the name reserved for ``meta``.
+    """
     buffer = io.BytesIO()
     arrays = {name: np.asarray(value) for name, value in arrays.items()}
     if _META in arrays:
@@ -194,9 +300,19 @@ def write_arrays(path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
 
 
 def read_arrays(path) -> tuple[dict[str, np.ndarray], dict]:
-    """The arrays and meta dict that :func:`write_arrays` wrote; object arrays are refused
-    (NumPy's default), so reading executes no code. Raises
-    ``ValueError`` naming ``path`` if it is missing, truncated or not such a file."""
+    """Read the arrays and the meta dict that :func:`write_arrays` wrote.
+
+    Object arrays are refused (NumPy's default), so reading executes no code.
+
+    Args:
+        path: the ``.npz`` file.
+
+    Returns:
+        ``(arrays, meta)``: name -> array, and the meta dict.
+
+    Raises:
+        ValueError: naming ``path``, if it is missing, truncated or not such a file.
+    """
     path = Path(path)
     try:
         with open(path, "rb") as f:
@@ -225,20 +341,42 @@ def read_arrays(path) -> tuple[dict[str, np.ndarray], dict]:
 
 
 class StoredTree(NamedTuple):
-    """A pytree as a checkpoint stores it: its structure in words (``str`` of the treedef)
-    and its leaves. :meth:`restore` rebuilds it on the structure of a live tree."""
+    """A pytree as a checkpoint stores it; :meth:`restore` rebuilds it on a live tree.
+
+    Attributes:
+        treedef: the tree's structure in words (``str`` of the treedef).
+        leaves: its leaves, NumPy arrays.
+    """
 
     treedef: str
     leaves: tuple
 
     @classmethod
     def of(cls, tree) -> StoredTree:
+        """The StoredTree of ``tree``.
+
+        Args:
+            tree: a pytree.
+
+        Returns:
+            Its structure and its leaves as NumPy arrays.
+        """
         leaves, treedef = jax.tree_util.tree_flatten(tree)
         return cls(str(treedef), tuple(np.asarray(leaf) for leaf in leaves))
 
     def restore(self, like, what: str):
-        """The stored tree on the structure of ``like``; ``ValueError`` (starting with
-        ``what``) unless structure, shapes and dtypes all match."""
+        """The stored tree, rebuilt on the structure of ``like``.
+
+        Args:
+            like: a live tree of the same structure, shapes and dtypes.
+            what: what the tree is, to start an error message with.
+
+        Returns:
+            The stored tree, leaves as NumPy arrays.
+
+        Raises:
+            ValueError: unless structure, shapes and dtypes all match.
+        """
         leaves, treedef = jax.tree_util.tree_flatten(like)
         if str(treedef) != self.treedef or len(leaves) != len(self.leaves):
             raise ValueError(f"{what}: the stored structure differs from this run's")
@@ -253,16 +391,35 @@ class StoredTree(NamedTuple):
 
 
 def save_checkpoint(path, checkpoint) -> Path:
-    """Write a checkpoint (a :class:`~dajax.TuneCheckpoint` or :class:`~dajax.SweepCheckpoint`:
-    anything with ``to_arrays() -> (arrays, meta)``) atomically to ``path`` (``.npz``)."""
+    """Write a checkpoint to ``path`` (an ``.npz``), atomically.
+
+    Args:
+        path: the file to write.
+        checkpoint: a ``dajax.TuneCheckpoint`` or ``dajax.SweepCheckpoint``: anything with
+            ``to_arrays() -> (arrays, meta)``.
+
+    Returns:
+        ``path`` as a ``Path``.
+    """
     arrays, meta = checkpoint.to_arrays()
     return write_arrays(path, arrays, {"kind": type(checkpoint).__name__, **meta})
 
 
 def load_checkpoint(path, kind):
-    """Read a checkpoint of class ``kind`` (with ``from_arrays(arrays, meta)``) written by
-    :func:`save_checkpoint`. Executes no code. Raises ``ValueError`` if it is missing,
-    truncated, tampered with or of another kind; the file and its folder are left as they are."""
+    """Read a checkpoint that :func:`save_checkpoint` wrote; executes no code.
+
+    Args:
+        path: the ``.npz`` file.
+        kind: the checkpoint's class, e.g. ``dajax.TuneCheckpoint``: anything with
+            ``from_arrays(arrays, meta)``.
+
+    Returns:
+        The checkpoint, an instance of ``kind``.
+
+    Raises:
+        ValueError: if the file is missing, truncated, tampered with or of another kind; the
+            file and its folder are left as they are.
+    """
     arrays, meta = read_arrays(path)
     found = meta.get("kind")
     if found != kind.__name__:

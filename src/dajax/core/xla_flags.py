@@ -12,10 +12,8 @@ so on one gain set, or a few, that cost and not the arithmetic sets the speed. X
 threshold (its ``SmallWhileLoopHoistingPass``; 1 KiB by default, which no rollout meets).
 This flag raises it to 1 MB, which takes in one rollout, its gradient, a ``jacfwd`` over the
 12 gains and a sweep chunk of up to 64 gain sets, and leaves larger batches as they were.
-Measured in ``benchmarks/run.py`` and ``benchmarks/derivatives.py`` (README,
-"Performance"): one 3 s rollout, its gradient and LM's Jacobian run about 2.5-5x faster;
-batched sweeps are unchanged; results agree to rounding (tests/test_xla_flags.py). It is a
-plain ``XLA_FLAGS`` entry: a library user sets it the same way, or calls
+Results agree to rounding (tests/test_xla_flags.py); the speed-ups are on the benchmarks
+page. It is a plain ``XLA_FLAGS`` entry: a library user sets it the same way, or calls
 :func:`add_xla_flags` before JAX starts.
 """
 
@@ -28,13 +26,25 @@ ONE_FUNCTION_LOOPS = "--xla_backend_extra_options=xla_cpu_small_while_loop_byte_
 
 
 def host_devices(n: int) -> str:
-    """The flag that splits the CPU into ``n`` XLA host devices (one per core lets a sharded
-    sweep use every core)."""
+    """The XLA flag that splits the CPU into ``n`` host devices.
+
+    One device per core lets a sharded sweep use every core.
+
+    Args:
+        n: the number of host devices.
+
+    Returns:
+        The flag, ``--xla_force_host_platform_device_count=n``.
+    """
     return f"--xla_force_host_platform_device_count={int(n)}"
 
 
 def backend_started() -> bool:
-    """Whether JAX's backend has started in this process (XLA_FLAGS are read then, once)."""
+    """Whether JAX's backend has started in this process (XLA_FLAGS are read then, once).
+
+    Returns:
+        True once started, and when it cannot tell.
+    """
     try:
         from jax._src import xla_bridge
     except ImportError:  # (a private module: if it moves, assume the worst)
@@ -43,9 +53,18 @@ def backend_started() -> bool:
 
 
 def add_xla_flags(*flags: str, environ=None) -> list[str]:
-    """Append each of ``flags`` (``--name=value``) to ``XLA_FLAGS`` unless a flag of that name
-    is there already (a user's own setting wins). Returns the flags added. Does nothing, and
-    returns ``[]``, once JAX's backend has started: XLA would ignore them then."""
+    """Append flags to ``XLA_FLAGS``, each unless a flag of its name is set already.
+
+    A user's own setting wins. Does nothing once JAX's backend has started, when XLA would
+    ignore them.
+
+    Args:
+        *flags: flags of the form ``--name=value``, e.g. ``dajax.ONE_FUNCTION_LOOPS``.
+        environ: the environment to change (default: ``os.environ``).
+
+    Returns:
+        The flags added (``[]`` once the backend has started).
+    """
     environ = os.environ if environ is None else environ
     if backend_started():
         return []
