@@ -19,7 +19,13 @@ from .system import DualArm
 
 
 class Reference(NamedTuple):
-    """Leader joint reference at one instant: angle, rate, acceleration, each (3,)."""
+    """The leader's joint reference at one instant.
+
+    Attributes:
+        q: joint angles, shape (3,), rad.
+        qd: joint rates, shape (3,), rad/s.
+        qdd: joint accelerations, shape (3,), rad/s^2.
+    """
 
     q: jax.Array
     qd: jax.Array
@@ -27,9 +33,17 @@ class Reference(NamedTuple):
 
 
 class Measurement(NamedTuple):
-    """What the controllers read: joint states (3,) each, and the force sensor's
-    wrench ``w`` and its rate ``w_rate`` (3,) each (used only by the force schemes); with
-    measurement noise on, each reading includes its noise."""
+    """What the controllers read; with measurement noise on, each reading includes its noise.
+
+    Attributes:
+        q_a: the follower's joint angles, shape (3,), rad.
+        qd_a: the follower's joint rates, shape (3,), rad/s.
+        q_b: the leader's joint angles, shape (3,), rad.
+        qd_b: the leader's joint rates, shape (3,), rad/s.
+        w: the force sensor's wrench on the payload, shape (3,), (N, N, N m); read only by
+            the force schemes.
+        w_rate: its rate, shape (3,), (N/s, N/s, N m/s); read only by the force schemes.
+    """
 
     q_a: jax.Array
     qd_a: jax.Array
@@ -40,7 +54,17 @@ class Measurement(NamedTuple):
 
 
 def leader_reference(q0: jax.Array, qf: jax.Array, motion_time, t) -> Reference:
-    """Cubic joint-space move from ``q0`` to ``qf`` over ``motion_time`` [s], then a hold."""
+    """The leader's reference: a cubic joint-space move from ``q0`` to ``qf``, then a hold.
+
+    Args:
+        q0: start joint angles, shape (3,), rad.
+        qf: end joint angles, shape (3,), rad.
+        motion_time: duration of the move, scalar, s.
+        t: time, scalar, s.
+
+    Returns:
+        The :class:`Reference` at ``t``.
+    """
     s = t / motion_time
     moving = s < 1.0
     s = jnp.where(moving, s, 1.0)
@@ -53,20 +77,47 @@ def leader_reference(q0: jax.Array, qf: jax.Array, motion_time, t) -> Reference:
 
 
 def leader_command(gains: Gains, ref: Reference, q_b, qd_b) -> jax.Array:
-    """Commanded leader acceleration ``v = q''_r - K_db e' - K_pb e`` (eq. 10), (3,)."""
+    """The leader's commanded acceleration ``v = q''_r - K_db e' - K_pb e`` (eq. 10).
+
+    Args:
+        gains: the gains (``K_pb``, ``K_db`` are used).
+        ref: the leader's reference at this instant.
+        q_b: the leader's measured joint angles, shape (3,), rad.
+        qd_b: the leader's measured joint rates, shape (3,), rad/s.
+
+    Returns:
+        ``v``, shape (3,), rad/s^2.
+    """
     return ref.qdd - gains.K_db * (qd_b - ref.qd) - gains.K_pb * (q_b - ref.q)
 
 
 def leader_torque(terms: StateTerms, v: jax.Array, ref: Reference):
-    """Computed torque ``tau_b = H*_hat v + b*_hat`` [N m], (3,), and its feedback part
-    ``H*_hat (v - q''_r)``: what the PD adds to the reference's feedforward. ``terms``: the
-    model's :class:`~dajax.model.dynamics.StateTerms` at the measurement."""
+    """The leader's computed torque ``tau_b = H*_hat v + b*_hat``, and its feedback part.
+
+    Args:
+        terms: the model's ``StateTerms`` at the measurement.
+        v: the commanded acceleration, shape (3,), rad/s^2.
+        ref: the leader's reference at this instant.
+
+    Returns:
+        ``(tau_b, tau_fb_b)``, shape (3,) each, N m: the torque and ``H*_hat (v - q''_r)``,
+        what the PD adds to the reference's feedforward.
+    """
     return mv(terms.H_b, v) + terms.b_b, mv(terms.H_b, v - ref.qdd)
 
 
 def measured_terms(model: DualArm, m: Measurement, terms: StateTerms | None = None) -> StateTerms:
-    """The model's :class:`~dajax.model.dynamics.StateTerms` at the measured joint states: ``terms``
-    when given (what the simulator already computed there), computed otherwise."""
+    """The model's ``StateTerms`` at the measured joint states.
+
+    Args:
+        model: the system the controller believes in.
+        m: the measurement.
+        terms: what the simulator already computed there, returned as it is; None
+            computes them.
+
+    Returns:
+        The ``StateTerms``.
+    """
     return state_terms(model, m.q_a, m.qd_a, m.q_b, m.qd_b) if terms is None else terms
 
 
@@ -88,14 +139,42 @@ def _force_torque(model, gains, w_d, v, m, terms, with_command: bool):
 
 
 def force_position(model, gains, w_d, v, m, terms=None):
-    """Force/position (eq. 18): the force PD on the sensor's wrench, the leader's motion
-    predicted from the wrench alone (the paper's coupling)."""
+    """The force/position law (eq. 18): a force PD on the sensor's wrench.
+
+    The leader's motion is predicted from the wrench alone (the paper's coupling).
+
+    Args:
+        model: the system the controller believes in.
+        gains: the gains (``K_pf``, ``K_df`` are used).
+        w_d: the desired contact wrench, shape (3,), (N, N, N m).
+        v: the leader's commanded acceleration, shape (3,), rad/s^2.
+        m: the measurement.
+        terms: the model's ``StateTerms`` at the measurement, when already computed.
+
+    Returns:
+        ``(tau_a, tau_fb_a)``, shape (3,) each, N m: the follower's torque and its feedback
+        part (what the gains add).
+    """
     return _force_torque(model, gains, w_d, v, m, terms, with_command=False)
 
 
 def force_position_decoupled(model, gains, w_d, v, m, terms=None):
-    """Force/position with the leader's commanded acceleration ``v`` in the prediction, which
-    removes the coupling."""
+    """The force/position law with the leader's command in the prediction, which decouples it.
+
+    The predicted contact acceleration includes the leader's commanded acceleration ``v``.
+
+    Args:
+        model: the system the controller believes in.
+        gains: the gains (``K_pf``, ``K_df`` are used).
+        w_d: the desired contact wrench, shape (3,), (N, N, N m).
+        v: the leader's commanded acceleration, shape (3,), rad/s^2.
+        m: the measurement.
+        terms: the model's ``StateTerms`` at the measurement, when already computed.
+
+    Returns:
+        ``(tau_a, tau_fb_a)``, shape (3,) each, N m: the follower's torque and its feedback
+        part (what the gains add).
+    """
     return _force_torque(model, gains, w_d, v, m, terms, with_command=True)
 
 
@@ -106,15 +185,42 @@ def _position_command(model: DualArm, gains: Gains, w_d, m: Measurement, t: Stat
 
 
 def position_position(model, gains, w_d, v, m, terms=None):
-    """Position/position: ``tau_a = H_a J_a^-1 P* + b_a`` (the paper's eq. 21)."""
+    """The position/position law: ``tau_a = H_a J_a^-1 P* + b_a`` (the paper's eq. 21).
+
+    Args:
+        model: the system the controller believes in.
+        gains: the gains (``K_pf``, ``K_df`` are used).
+        w_d: the desired contact wrench, shape (3,), (N, N, N m).
+        v: the leader's commanded acceleration, shape (3,), rad/s^2.
+        m: the measurement.
+        terms: the model's ``StateTerms`` at the measurement, when already computed.
+
+    Returns:
+        ``(tau_a, tau_fb_a)``, shape (3,) each, N m: the follower's torque and its feedback
+        part (what the gains add).
+    """
     t = measured_terms(model, m, terms)
     fb = mv(t.H_a, solve3(t.J_a, _position_command(model, gains, w_d, m, t)))
     return fb + t.b_a, fb
 
 
 def position_position_feedforward(model, gains, w_d, v, m, terms=None):
-    """Position/position with the force schemes' model feedforward, the wrench estimated as
-    ``K_pp_hat dx``."""
+    """The position/position law with the force schemes' model feedforward.
+
+    The wrench is estimated as ``K_pp_hat dx`` from the measured joint angles.
+
+    Args:
+        model: the system the controller believes in.
+        gains: the gains (``K_pf``, ``K_df`` are used).
+        w_d: the desired contact wrench, shape (3,), (N, N, N m).
+        v: the leader's commanded acceleration, shape (3,), rad/s^2.
+        m: the measurement.
+        terms: the model's ``StateTerms`` at the measurement, when already computed.
+
+    Returns:
+        ``(tau_a, tau_fb_a)``, shape (3,) each, N m: the follower's torque and its feedback
+        part (what the gains add).
+    """
     t = measured_terms(model, m, terms)
     P = _position_command(model, gains, w_d, m, t)
     w_hat = model.K_pp * t.dx
@@ -139,8 +245,18 @@ FOLLOWER_LAWS = {
 
 
 def follower_law(scheme):
-    """The law of ``scheme``: a name of :data:`FOLLOWER_LAWS` or a callable with their
-    signature (returned as it is). Raises ``ValueError`` for anything else."""
+    """The follower law of a scheme.
+
+    Args:
+        scheme: a name of :data:`FOLLOWER_LAWS`, or a callable with their signature
+            ``law(model, gains, w_d, v, measurement) -> (tau_a, tau_fb_a)``.
+
+    Returns:
+        The law: the table's entry, or ``scheme`` itself when it is callable.
+
+    Raises:
+        ValueError: if ``scheme`` is neither a known name nor callable.
+    """
     if callable(scheme):
         return scheme
     if isinstance(scheme, str) and scheme in FOLLOWER_LAWS:
@@ -153,8 +269,18 @@ def follower_law(scheme):
 
 
 def check_law(scheme):
-    """:func:`follower_law`, for a law that a compiled rollout is keyed on: a callable law
-    must also be hashable (``ValueError`` naming its class otherwise)."""
+    """The follower law of a scheme that a compiled rollout is keyed on, so hashable.
+
+    Args:
+        scheme: as for :func:`follower_law`.
+
+    Returns:
+        The law.
+
+    Raises:
+        ValueError: as :func:`follower_law`, and naming the class of a law that is not
+            hashable.
+    """
     law = follower_law(scheme)
     try:
         hash(scheme)
@@ -168,6 +294,14 @@ def check_law(scheme):
 
 
 def takes_terms(law) -> bool:
-    """Whether ``law`` is one of :data:`FOLLOWER_LAWS`, which accept ``terms=``; a user's law
-    keeps the five-argument signature and is called with it."""
+    """Whether ``law`` is one of :data:`FOLLOWER_LAWS`, which accept ``terms=``.
+
+    A user's law keeps the five-argument signature and is called with it.
+
+    Args:
+        law: a follower law.
+
+    Returns:
+        True for a built-in law.
+    """
     return any(law is builtin for builtin in FOLLOWER_LAWS.values())

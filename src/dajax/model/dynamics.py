@@ -23,9 +23,7 @@ from .system import Arm, DualArm
 def _angle_differences(theta: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``cos`` and ``sin`` of ``theta_i - theta_j``, shape (n, n) each, from the n(n-1)/2
     distinct pairs only (the cosines are symmetric with a unit diagonal, the sines
-    antisymmetric with a zero one). Even with :func:`sincos` vectorised, this measured
-    faster than the sines of the full matrix: its forward-mode Jacobian took half the time
-    (docs/performance.md)."""
+    antisymmetric with a zero one), fewer than the full matrix's (docs/performance.md)."""
     n = theta.shape[0]
     i, j = np.triu_indices(n, 1)
     # (entry (i, j) takes position pick[i, j] of [1, cos] and [0, sin], times sign[i, j])
@@ -80,19 +78,37 @@ def _joint_space(A, masses, inertias, q, qd, gravity):
 
 
 def follower_dynamics(system: DualArm, q_a: jax.Array, qd_a: jax.Array):
-    """Follower (arm a): ``H`` (3, 3) [kg m^2] and ``bias`` (3,) [N m]."""
+    """The follower's (arm a's) mass matrix and bias: ``H q'' + bias = tau + (contact term)``.
+
+    Args:
+        system: the system.
+        q_a: the follower's joint angles, shape (3,), rad.
+        qd_a: the follower's joint rates, shape (3,), rad/s.
+
+    Returns:
+        ``(H, bias)``: the mass matrix, shape (3, 3), kg m^2, and ``C(q, q') q' + g(q)``,
+        shape (3,), N m.
+    """
     arm = system.follower
     return _joint_space(_levers(arm.lengths), arm.masses, arm.inertias, q_a, qd_a, system.gravity)
 
 
 def leader_dynamics(system: DualArm, q_b: jax.Array, qd_b: jax.Array):
-    """Leader with the welded payload (paper eq. 9): ``H_star`` (3, 3) and ``bias`` (3,).
+    """The mass matrix and bias of the leader with the welded payload (paper eq. 9).
 
-    The payload is rigid with link 3 (``theta_4 = theta_3``): a fourth body, its centre at
+    The payload is rigid with link 3: a fourth body, its centre at
     ``l_1 u(theta_1) + l_2 u(theta_2) + (l_3 + L_o / 2) u(theta_3)``, whose rotational inertia
-    turns with link 3's. So the chain has three angles and four bodies; this is the 4-link
-    chain with its last joint locked at 0, with no 4th angle to compute (docs/model.md 3.2;
-    tests/test_dynamics.py checks it against that 4-link chain).
+    turns with link 3's. This is the 4-link chain with its last joint locked at 0
+    (docs/model.md 3.2).
+
+    Args:
+        system: the system.
+        q_b: the leader's joint angles, shape (3,), rad.
+        qd_b: the leader's joint rates, shape (3,), rad/s.
+
+    Returns:
+        ``(H_star, bias)``: the mass matrix, shape (3, 3), kg m^2, and
+        ``C(q, q') q' + g(q)``, shape (3,), N m.
     """
     arm, obj = system.leader, system.payload
     payload_row = _leader_with(arm, obj.length / 2)  # (l_1, l_2, l_3 + L_o / 2)
@@ -108,52 +124,118 @@ def _leader_with(arm: Arm, extra: jax.Array) -> jax.Array:
 
 
 def contact_pose(system: DualArm, q_b: jax.Array) -> jax.Array:
-    """Pose of the payload's far end, ``x_c = (p_b + L_o u(theta_b3), theta_b3 + pi)``."""
+    """The pose of the payload's far end, ``x_c = (p_b + L_o u(theta_b3), theta_b3 + pi)``.
+
+    Args:
+        system: the system.
+        q_b: the leader's joint angles, shape (3,), rad.
+
+    Returns:
+        ``(px, py, phi)``, shape (3,), (m, m, rad).
+    """
     lengths = _leader_with(system.leader, system.payload.length)
     return end_pose(lengths, system.leader.base, q_b) + jnp.array([0.0, 0.0, jnp.pi], q_b.dtype)
 
 
 def contact_jacobian(system: DualArm, q_b: jax.Array) -> jax.Array:
-    """``J_c = d x_c / d q_b``, shape (3, 3)."""
+    """The contact Jacobian ``J_c = d x_c / d q_b`` of the payload's far end.
+
+    Args:
+        system: the system.
+        q_b: the leader's joint angles, shape (3,), rad.
+
+    Returns:
+        ``J_c``, shape (3, 3): rows (px, py, phi), columns the joints; m/rad, m/rad, 1.
+    """
     return pose_jacobian(_leader_with(system.leader, system.payload.length), q_b)
 
 
 def contact_jdot_qdot(system: DualArm, q_b: jax.Array, qd_b: jax.Array) -> jax.Array:
-    """``J_c' q_b'``, shape (3,)."""
+    """The velocity-product term ``J_c' q_b'`` of the payload's far end.
+
+    Args:
+        system: the system.
+        q_b: the leader's joint angles, shape (3,), rad.
+        qd_b: the leader's joint rates, shape (3,), rad/s.
+
+    Returns:
+        ``J_c' q_b'``, shape (3,), (m/s^2, m/s^2, rad/s^2).
+    """
     return pose_jdot_qdot(_leader_with(system.leader, system.payload.length), q_b, qd_b)
 
 
 def object_pose(system: DualArm, q_b: jax.Array) -> jax.Array:
-    """Pose of the payload's centre, ``(p_b + (L_o/2) u(theta_b3), theta_b3)``."""
+    """The pose of the payload's centre, ``(p_b + (L_o/2) u(theta_b3), theta_b3)``.
+
+    Args:
+        system: the system.
+        q_b: the leader's joint angles, shape (3,), rad.
+
+    Returns:
+        ``(px, py, phi)``, shape (3,), (m, m, rad).
+    """
     lengths = _leader_with(system.leader, system.payload.length / 2)
     return end_pose(lengths, system.leader.base, q_b)
 
 
 def wrap_angle(a: jax.Array) -> jax.Array:
-    """Wrap an angle into (-pi, pi]."""
+    """Wrap an angle into (-pi, pi].
+
+    Args:
+        a: angles, any shape, rad.
+
+    Returns:
+        The wrapped angles, shaped as ``a``, rad.
+    """
     sin_a, cos_a = sincos(a)
     return jnp.arctan2(sin_a, cos_a)
 
 
 def contact_offset(system: DualArm, q_a: jax.Array, q_b: jax.Array) -> jax.Array:
-    """``x_a - x_c`` with the angle wrapped, shape (3,)."""
+    """The contact offset ``x_a - x_c``: the follower's end pose less the payload's far end.
+
+    Args:
+        system: the system.
+        q_a: the follower's joint angles, shape (3,), rad.
+        q_b: the leader's joint angles, shape (3,), rad.
+
+    Returns:
+        The offset, shape (3,), (m, m, rad), the angle wrapped into (-pi, pi].
+    """
     d = end_pose(system.follower.lengths, system.follower.base, q_a) - contact_pose(system, q_b)
     return d.at[2].set(wrap_angle(d[2]))
 
 
 def contact_wrench(system: DualArm, q_a: jax.Array, q_b: jax.Array) -> jax.Array:
-    """Wrench that the follower applies to the payload, ``w = K_pp (x_a - x_c)`` (fx, fy, m)."""
+    """The wrench the follower applies to the payload, ``w = K_pp (x_a - x_c)``.
+
+    Args:
+        system: the system.
+        q_a: the follower's joint angles, shape (3,), rad.
+        q_b: the leader's joint angles, shape (3,), rad.
+
+    Returns:
+        ``(fx, fy, m)``, shape (3,), (N, N, N m).
+    """
     return system.K_pp * contact_offset(system, q_a, q_b)
 
 
 class StateTerms(NamedTuple):
-    """What the plant and the controllers read of a model at one state ``(q_a, qd_a, q_b,
-    qd_b)``: the follower's ``H_a`` (3, 3) [kg m^2] and ``b_a`` (3,) [N m]
-    (:func:`follower_dynamics`), its pose Jacobian ``J_a`` (3, 3) and ``Jd_a = J_a' q_a'``
-    (3,); the leader's with the payload, ``H_b`` and ``b_b`` (:func:`leader_dynamics`); the
-    contact Jacobian ``J_c`` (3, 3) and ``Jd_c = J_c' q_b'`` (3,); and the contact offset
-    ``dx = x_a - x_c`` (3,) [m, m, rad] (:func:`contact_offset`), whose ``K_pp dx`` is the
-    wrench."""
+    """What the plant and the controllers read of a model at one state.
+
+    Attributes:
+        H_a: the follower's mass matrix (:func:`follower_dynamics`), shape (3, 3), kg m^2.
+        b_a: the follower's bias, shape (3,), N m.
+        J_a: the follower's pose Jacobian, shape (3, 3).
+        Jd_a: ``J_a' q_a'``, shape (3,), (m/s^2, m/s^2, rad/s^2).
+        H_b: the leader's mass matrix with the payload (:func:`leader_dynamics`), shape
+            (3, 3), kg m^2.
+        b_b: the leader's bias, shape (3,), N m.
+        J_c: the contact Jacobian (:func:`contact_jacobian`), shape (3, 3).
+        Jd_c: ``J_c' q_b'``, shape (3,), (m/s^2, m/s^2, rad/s^2).
+        dx: the contact offset ``x_a - x_c`` (:func:`contact_offset`), shape (3,),
+            (m, m, rad); ``K_pp dx`` is the wrench.
+    """
 
     H_a: jax.Array
     b_a: jax.Array
@@ -167,10 +249,21 @@ class StateTerms(NamedTuple):
 
 
 def state_terms(system: DualArm, q_a, qd_a, q_b, qd_b) -> StateTerms:
-    """:class:`StateTerms` of ``system`` at one state, (3,) each. Computing them once per
-    field evaluation, for the plant and the controllers alike, gives reverse mode one
-    chain to transpose where separate calls gave it one per caller (XLA merges the
-    duplicates of a forward pass, but not their transposes)."""
+    """The :class:`StateTerms` of ``system`` at one state.
+
+    Computed once per field evaluation for the plant and the controllers alike, they give
+    reverse mode one chain to transpose instead of one per caller.
+
+    Args:
+        system: the system.
+        q_a: the follower's joint angles, shape (3,), rad.
+        qd_a: the follower's joint rates, shape (3,), rad/s.
+        q_b: the leader's joint angles, shape (3,), rad.
+        qd_b: the leader's joint rates, shape (3,), rad/s.
+
+    Returns:
+        The StateTerms.
+    """
     H_a, b_a = follower_dynamics(system, q_a, qd_a)
     H_b, b_b = leader_dynamics(system, q_b, qd_b)
     lengths = system.follower.lengths
@@ -188,7 +281,18 @@ def state_terms(system: DualArm, q_a, qd_a, q_b, qd_b) -> StateTerms:
 
 
 def total_energy(system: DualArm, q_a, qd_a, q_b, qd_b) -> jax.Array:
-    """Kinetic + gravitational + spring energy [J] of both arms and the payload (scalar)."""
+    """The total energy of both arms and the payload: kinetic, gravitational and spring.
+
+    Args:
+        system: the system.
+        q_a: the follower's joint angles, shape (3,), rad.
+        qd_a: the follower's joint rates, shape (3,), rad/s.
+        q_b: the leader's joint angles, shape (3,), rad.
+        qd_b: the leader's joint rates, shape (3,), rad/s.
+
+    Returns:
+        The energy, scalar, J.
+    """
     H_a, _ = follower_dynamics(system, q_a, qd_a)
     H_b, _ = leader_dynamics(system, q_b, qd_b)
     kinetic = 0.5 * (qd_a @ H_a @ qd_a + qd_b @ H_b @ qd_b)
@@ -209,10 +313,18 @@ def _mass_heights(arm: Arm, q: jax.Array) -> jax.Array:
 
 
 def coriolis_matrix(dynamics, system: DualArm, q: jax.Array, qd: jax.Array) -> jax.Array:
-    """``C(q, q')`` from the Christoffel symbols of ``H`` (by autodiff), shape (3, 3).
+    """The Coriolis matrix ``C(q, q')`` from the Christoffel symbols of ``H``, by autodiff.
 
-    ``dynamics`` is :func:`leader_dynamics` or :func:`follower_dynamics`. With this ``C``,
-    ``H' - 2 C`` is skew-symmetric. Meant for checks, not for the hot path.
+    With this ``C``, ``H' - 2 C`` is skew-symmetric. Meant for checks, not for the hot path.
+
+    Args:
+        dynamics: :func:`leader_dynamics` or :func:`follower_dynamics`.
+        system: the system.
+        q: the arm's joint angles, shape (3,), rad.
+        qd: the arm's joint rates, shape (3,), rad/s.
+
+    Returns:
+        ``C``, shape (3, 3), kg m^2/s.
     """
     dH = jax.jacfwd(lambda x: dynamics(system, x, qd)[0])(q)  # dH[i, j, k] = dH_ij / dq_k
     christoffel = 0.5 * (dH + jnp.einsum("ikj->ijk", dH) - jnp.einsum("jki->ijk", dH))

@@ -25,11 +25,21 @@ GAINS_RECORD = ("scheme", "fingerprint")
 
 @pytree_dataclass
 class Gains:
-    """Diagonals of the four gain matrices, each shape (3,), all > 0.
+    """Diagonals of the four gain matrices of the two controllers.
 
-    K_pb [1/s^2], K_db [1/s]: the leader's computed-torque PD (eq. 10).
-    K_pf [1/s^2], K_df [1/s]: the follower's force PD (eq. 18) in the force schemes;
-    in the position schemes they are the paper's K_fp [m/N s^2] and K_fd [m/N s] (eq. 20).
+    In the position schemes ``K_pf`` and ``K_df`` are the paper's ``K_fp`` and ``K_fd``
+    (eq. 20); in the force schemes they are the force PD's (eq. 18).
+
+    Attributes:
+        K_pb: the leader's proportional gains (eq. 10), shape (3,), 1/s^2, each > 0.
+        K_db: the leader's derivative gains (eq. 10), shape (3,), 1/s, each > 0.
+        K_pf: the follower's proportional gains, shape (3,), each > 0: 1/s^2 in the force
+            schemes, m/(N s^2) in the position schemes.
+        K_df: the follower's derivative gains, shape (3,), each > 0: 1/s in the force
+            schemes, m/(N s) in the position schemes.
+
+    Raises:
+        ValueError: if a field is not of shape (3,), not finite, or not > 0.
     """
 
     K_pb: jax.Array
@@ -43,14 +53,28 @@ class Gains:
 
     @classmethod
     def from_damping(cls, leader, follower, *, scheme: str | None = None, K_pp=None) -> Gains:
-        """Gains from ``(omega [rad/s], zeta)`` pairs for each loop (scalars or shape (3,)).
+        """Gains from a natural frequency and a damping ratio for each loop.
 
-        Each loop ``s^2 + k_d s + k_p`` gets ``k_p = omega^2`` and ``k_d = 2 zeta omega``.
-        In the position schemes the follower loop is ``K_fp K_pp`` and ``K_fd K_pp``, so
-        ``K_pp`` (shape (3,)) is needed; it defaults to :func:`paper_system` for ``scheme``.
-        ``scheme`` is required (the same pair means gains a factor ``K_pp`` apart in the two
-        kinds of scheme). Raises ``ValueError`` without it, and naming the loop ("leader",
-        "follower") for a bad pair.
+        Each loop ``s^2 + k_d s + k_p`` gets ``k_p = omega^2`` and ``k_d = 2 zeta omega``. In
+        the position schemes the follower's loop is ``K_fp K_pp`` and ``K_fd K_pp``, so its
+        gains are divided by ``K_pp``.
+
+        Args:
+            leader: the leader's ``(omega, zeta)``, each a scalar or shape (3,); omega in
+                rad/s, zeta dimensionless, each > 0.
+            follower: the follower's ``(omega, zeta)``, as ``leader``.
+            scheme: a name of ``dajax.SCHEMES``; required, since the same pair gives gains
+                a factor ``K_pp`` apart in the force and the position schemes.
+            K_pp: the contact stiffness the position schemes divide by, shape (3,),
+                (N/m, N/m, N m/rad); default: that of ``paper_system(scheme)``.
+
+        Returns:
+            The Gains, each field of shape (3,).
+
+        Raises:
+            ValueError: without ``scheme``, for an unknown one, or naming the loop
+                ("leader", "follower") whose pair is not two positive values of shape ()
+                or (3,).
         """
         if scheme is None:
             raise ValueError(
@@ -76,9 +100,20 @@ class Gains:
 
     @classmethod
     def batch(cls, K_pb, K_db, K_pf, K_df) -> Gains:
-        """B gain sets in one Gains whose leaves have shape (B, 3) (for sweeps).
+        """B gain sets in one Gains whose leaves have shape (B, 3), for sweeps.
 
-        Raises ``ValueError`` naming the first gain set with a non-finite or non-positive entry.
+        Args:
+            K_pb: the leader's proportional gains, shape (B, 3), 1/s^2.
+            K_db: the leader's derivative gains, shape (B, 3), 1/s.
+            K_pf: the follower's proportional gains, shape (B, 3).
+            K_df: the follower's derivative gains, shape (B, 3).
+
+        Returns:
+            One Gains whose fields have shape (B, 3).
+
+        Raises:
+            ValueError: if a field is not of shape (B, 3) with B >= 1, if the fields' B
+                differ, or naming the first gain set with an entry not finite and > 0.
         """
         fields = dict(K_pb=K_pb, K_db=K_db, K_pf=K_pf, K_df=K_df)
         for name, value in fields.items():
@@ -112,13 +147,29 @@ class Gains:
         return gains
 
     def to_dict(self) -> dict[str, list[float]]:
-        """Plain lists, for JSON."""
+        """The four fields as plain lists, for JSON.
+
+        Returns:
+            ``{"K_pb": [...], "K_db": [...], "K_pf": [...], "K_df": [...]}``, three floats each.
+        """
         return {k: [float(v) for v in getattr(self, k)] for k in ("K_pb", "K_db", "K_pf", "K_df")}
 
     @classmethod
     def from_dict(cls, data: dict) -> Gains:
-        """Inverse of :meth:`to_dict`; raises ``ValueError`` on missing or extra keys. The
-        record a gains file of a run folder adds (:data:`GAINS_RECORD`) is ignored."""
+        """The inverse of :meth:`to_dict`.
+
+        The record a run folder's gains file adds (:data:`GAINS_RECORD`) is ignored.
+
+        Args:
+            data: a dict with exactly the keys ``K_pb``, ``K_db``, ``K_pf``, ``K_df`` (each
+                three numbers), and optionally those of :data:`GAINS_RECORD`.
+
+        Returns:
+            The Gains.
+
+        Raises:
+            ValueError: on missing or extra keys, or gains out of range.
+        """
         keys = {"K_pb", "K_db", "K_pf", "K_df"}
         if not isinstance(data, dict) or set(data) - set(GAINS_RECORD) != keys:
             got = sorted(data, key=str) if isinstance(data, dict) else type(data).__name__
@@ -127,8 +178,19 @@ class Gains:
 
 
 def check_gain_set(gains, name: str = "gains", hint: str = "") -> Gains:
-    """Return ``gains`` if it is one :class:`Gains` set (every leaf of shape (3,)), else raise
-    ``ValueError`` naming ``name`` (``hint``: what to do with a batch instead)."""
+    """Check that ``gains`` is one gain set (every leaf of shape (3,)).
+
+    Args:
+        gains: the value to check.
+        name: what it is called in the error message.
+        hint: what to do with a batch instead, added to the message.
+
+    Returns:
+        ``gains`` itself.
+
+    Raises:
+        ValueError: naming ``name``, if ``gains`` is not a Gains or is a batch.
+    """
     if not isinstance(gains, Gains):
         raise ValueError(f"{name} must be a Gains, got {type(gains).__name__}")
     shapes = sorted({tuple(np.shape(g)) for g in jax.tree_util.tree_leaves(gains)})
@@ -149,10 +211,28 @@ def damping_fields(
     scheme: str = "force_position",
     K_pp=None,
 ) -> dict[str, jax.Array]:
-    """The four gain diagonals from (omega, zeta) of each loop, broadcast to a trailing axis
-    of 3: ``k_p = omega^2``, ``k_d = 2 zeta omega``, and the follower's gains divided by
-    ``K_pp`` in the position schemes (default: :func:`paper_system`'s for ``scheme``).
-    Inputs of shape () or (3,) give (3,); shape (B, 1) gives (B, 3). No value checks."""
+    """The four gain diagonals from the natural frequency and damping ratio of each loop.
+
+    ``k_p = omega^2`` and ``k_d = 2 zeta omega``, broadcast to a trailing axis of 3; the
+    follower's gains are divided by ``K_pp`` in the position schemes. The values are not
+    checked (traceable, for sweeps).
+
+    Args:
+        leader_omega: the leader's natural frequency, rad/s, shape (), (3,) or (B, 1).
+        leader_zeta: the leader's damping ratio, dimensionless, shaped as ``leader_omega``.
+        follower_omega: the follower's natural frequency, rad/s, shaped as ``leader_omega``.
+        follower_zeta: the follower's damping ratio, shaped as ``leader_omega``.
+        scheme: a name of ``dajax.SCHEMES``.
+        K_pp: the contact stiffness of the position schemes, shape (3,), (N/m, N/m,
+            N m/rad); default: that of ``paper_system(scheme)``.
+
+    Returns:
+        A dict of the fields of :class:`Gains` (``K_pb``, ``K_db``, ``K_pf``, ``K_df``), each
+        of shape (3,) for inputs of shape () or (3,), (B, 3) for (B, 1).
+
+    Raises:
+        ValueError: for an unknown ``scheme``, or a ``K_pp`` not of shape (3,) and > 0.
+    """
     check_scheme(scheme)
     K = jnp.ones(3)
     if scheme not in FORCE_SCHEMES:
@@ -169,10 +249,24 @@ def damping_fields(
 
 
 def implied_damping(gains: Gains, scheme: str = "force_position", K_pp=None) -> dict:
-    """Per axis, the (omega [rad/s], zeta [-]) of each loop that ``gains`` imply: the inverse
-    of :func:`damping_fields` (``omega = sqrt(k_p)``, ``zeta = k_d / (2 omega)``, the follower's
-    gains times ``K_pp`` in the position schemes). Keys ``leader_omega``, ``leader_zeta``,
-    ``follower_omega``, ``follower_zeta``; NumPy arrays shaped like the gains' leaves."""
+    """The natural frequency and damping ratio of each loop, per axis, that ``gains`` imply.
+
+    The inverse of :func:`damping_fields`: ``omega = sqrt(k_p)``, ``zeta = k_d / (2 omega)``,
+    the follower's gains multiplied by ``K_pp`` in the position schemes.
+
+    Args:
+        gains: one gain set (fields of shape (3,)) or a batch (shape (B, 3)).
+        scheme: a name of ``dajax.SCHEMES``.
+        K_pp: the contact stiffness of the position schemes, shape (3,), (N/m, N/m,
+            N m/rad); default: that of ``paper_system(scheme)``.
+
+    Returns:
+        A dict with keys ``leader_omega``, ``follower_omega`` (rad/s) and ``leader_zeta``,
+        ``follower_zeta`` (dimensionless): NumPy arrays shaped like the gains' fields.
+
+    Raises:
+        ValueError: for an unknown ``scheme``.
+    """
     check_scheme(scheme)
     K = np.ones(3)
     if scheme not in FORCE_SCHEMES:
@@ -188,10 +282,24 @@ def implied_damping(gains: Gains, scheme: str = "force_position", K_pp=None) -> 
 
 
 def paper_gains(case: str, scheme: str = "force_position", K_pp=None) -> Gains:
-    """The assumed preset for ``case`` in {"overdamped", "critical", "underdamped"}: its
-    (omega, zeta) pairs, for a cell of contact stiffness ``K_pp`` (N/m, N/m, N m/rad; default
-    the paper's, :func:`paper_system`), which sets the follower's gains in the position
-    schemes."""
+    """The assumed gain preset of a damping case.
+
+    The leader's loop is :data:`LEADER_PRESET`; the follower's has the damping ratio of
+    ``case`` (:data:`DAMPING_CASES`) and the natural frequency :data:`FORCE_OMEGA` or
+    :data:`POSITION_OMEGA`.
+
+    Args:
+        case: ``"overdamped"``, ``"critical"`` or ``"underdamped"``.
+        scheme: a name of ``dajax.SCHEMES``.
+        K_pp: the contact stiffness that sets the follower's gains in the position schemes,
+            shape (3,), (N/m, N/m, N m/rad); default: that of ``paper_system(scheme)``.
+
+    Returns:
+        The Gains, each field of shape (3,).
+
+    Raises:
+        ValueError: for an unknown ``case`` or ``scheme``.
+    """
     if case not in DAMPING_CASES:
         raise ValueError(
             f"unknown damping case {case!r}; valid cases are {', '.join(DAMPING_CASES)}"

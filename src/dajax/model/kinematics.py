@@ -17,7 +17,16 @@ REACH_TOLERANCE = 1e-12
 
 
 def end_pose(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Array:
-    """Pose of the chain's end point, (px [m], py [m], phi [rad]), shape (3,)."""
+    """The pose of a chain's end point.
+
+    Args:
+        lengths: link lengths, shape (n,), m.
+        base: position of joint 1, shape (2,), m.
+        q: relative joint angles, shape (n,), rad.
+
+    Returns:
+        ``(px, py, phi)``, shape (3,), (m, m, rad).
+    """
     theta = jnp.cumsum(q)
     sin, cos = sincos(theta)
     p = base + jnp.stack([vdot(lengths, cos), vdot(lengths, sin)])
@@ -25,16 +34,35 @@ def end_pose(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Array:
 
 
 def joint_positions(lengths: jax.Array, base: jax.Array, q: jax.Array) -> jax.Array:
-    """Positions [m] of the chain's base, of each joint after it and of its end point, in
-    order along the chain, shape (n + 1, 2): for a 3R arm the base (joint 1), joints 2
-    and 3, and the tip. The last row is the position part of :func:`end_pose`."""
+    """The positions of a chain's base, of each joint after it and of its end point.
+
+    For a 3R arm: the base (joint 1), joints 2 and 3, and the tip. The last row is the
+    position part of ``end_pose``.
+
+    Args:
+        lengths: link lengths, shape (n,), m.
+        base: position of joint 1, shape (2,), m.
+        q: relative joint angles, shape (n,), rad.
+
+    Returns:
+        The positions in order along the chain, shape (n + 1, 2), m.
+    """
     sin, cos = sincos(jnp.cumsum(q))
     links = lengths[:, None] * jnp.stack([cos, sin], axis=1)
     return base + jnp.concatenate([jnp.zeros_like(links[:1]), jnp.cumsum(links, axis=0)])
 
 
 def pose_jacobian(lengths: jax.Array, q: jax.Array) -> jax.Array:
-    """d(end pose)/dq, shape (3, n); column k sums the links from k outwards."""
+    """The Jacobian of a chain's end pose with respect to its joint angles.
+
+    Args:
+        lengths: link lengths, shape (n,), m.
+        q: relative joint angles, shape (n,), rad.
+
+    Returns:
+        ``d(px, py, phi)/dq``, shape (3, n), (m/rad, m/rad, 1); column k sums the links from
+        k outwards.
+    """
     sin, cos = sincos(jnp.cumsum(q))
     tail_x = jnp.cumsum((lengths * cos)[::-1])[::-1]
     tail_y = jnp.cumsum((lengths * sin)[::-1])[::-1]
@@ -42,7 +70,16 @@ def pose_jacobian(lengths: jax.Array, q: jax.Array) -> jax.Array:
 
 
 def pose_jdot_qdot(lengths: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array:
-    """The velocity-product term ``J'(q, qd) qd`` of the end pose, shape (3,)."""
+    """The velocity-product term ``J'(q, qd) qd`` of a chain's end pose.
+
+    Args:
+        lengths: link lengths, shape (n,), m.
+        q: relative joint angles, shape (n,), rad.
+        qd: joint rates, shape (n,), rad/s.
+
+    Returns:
+        ``J' qd``, shape (3,), (m/s^2, m/s^2, rad/s^2).
+    """
     sin, cos = sincos(jnp.cumsum(q))
     centripetal = lengths * jnp.cumsum(qd) ** 2
     return jnp.stack(
@@ -55,17 +92,31 @@ def pose_jdot_qdot(lengths: jax.Array, q: jax.Array, qd: jax.Array) -> jax.Array
 
 
 def elbow_up_sign(wrist: jax.Array) -> jax.Array:
-    """The sign of q2 (+1 or -1) that puts the elbow above the line from the base to
-    ``wrist`` (given relative to the base): -1 when reaching right, +1 when reaching left."""
+    """The sign of q2 that puts the elbow above the line from the base to the wrist.
+
+    Args:
+        wrist: the wrist's position relative to the base, shape (2,), m.
+
+    Returns:
+        -1.0 when reaching right (``wrist[0] >= 0``), +1.0 when reaching left; scalar.
+    """
     return jnp.where(wrist[0] >= 0, -1.0, 1.0)
 
 
 def inverse_kinematics(lengths: jax.Array, base: jax.Array, pose: jax.Array):
-    """Elbow-up joint angles of a 3R arm for an end pose (px, py, phi).
+    """The elbow-up joint angles of a 3R arm for an end pose.
 
-    Returns ``(q, reach)`` where ``q`` has shape (3,) and ``reach = |cos q2|`` (a pose
-    with ``reach > 1 + REACH_TOLERANCE`` is out of reach; then ``q`` is not a solution).
     Pure and traceable; :func:`solve_pose` is the checked, eager version.
+
+    Args:
+        lengths: link lengths, shape (3,), m.
+        base: position of joint 1, shape (2,), m.
+        pose: the end pose ``(px, py, phi)``, shape (3,), (m, m, rad).
+
+    Returns:
+        ``(q, reach)``: joint angles, shape (3,), rad, and ``reach = |cos q2|``, scalar; a
+        pose with ``reach > 1 + REACH_TOLERANCE`` is out of reach, and ``q`` is then no
+        solution.
     """
     l1, l2, l3 = lengths[0], lengths[1], lengths[2]
     phi = pose[2]
@@ -80,7 +131,20 @@ def inverse_kinematics(lengths: jax.Array, base: jax.Array, pose: jax.Array):
 
 
 def solve_pose(lengths, base, pose, what: str = "pose") -> jax.Array:
-    """:func:`inverse_kinematics` on concrete values; raises ``ValueError`` if out of reach."""
+    """The elbow-up joint angles of a 3R arm for an end pose, checked to be in reach.
+
+    Args:
+        lengths: link lengths, shape (3,), m.
+        base: position of joint 1, shape (2,), m.
+        pose: the end pose ``(px, py, phi)``, shape (3,), (m, m, rad); concrete.
+        what: what the pose is called in the error message.
+
+    Returns:
+        The joint angles, shape (3,), rad.
+
+    Raises:
+        ValueError: if the pose is out of reach.
+    """
     q, reach = inverse_kinematics(lengths, base, pose)
     if float(reach) > 1.0 + REACH_TOLERANCE:
         raise ValueError(

@@ -82,6 +82,13 @@ def dual_arm_mjcf(system, dt: float = 1e-3) -> str:
     ``b1, b2, b3``, i.e. :data:`FOLLOWER_QPOS` = ``0:3`` and :data:`LEADER_QPOS` = ``3:6``.
     The payload is a jointless body welded to the leader's link 3. RK4, no contacts, no
     joint damping, armature, friction or limits; geoms are visual and massless.
+
+    Args:
+        system: the ``DualArm``.
+        dt: the timestep MuJoCo integrates with, s.
+
+    Returns:
+        The MJCF XML text.
     """
     g = float(np.asarray(system.gravity, dtype=float))
     return f"""<mujoco model="dajax_dual_arm">

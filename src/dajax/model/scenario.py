@@ -22,25 +22,39 @@ STEP_TOLERANCE = 1e-6
 
 @pytree_dataclass(static=("dt", "horizon", "max_joint_speed", "max_wrench", "control_period_steps"))
 class Scenario:
-    """A point-to-point move of the object's centre (paper section 4).
+    """A point-to-point move of the object's centre, and the simulation settings.
 
-    dt [s], horizon [s]: integration step and simulated time (static: they set shapes); the
-    horizon must be a whole number of steps (to :data:`STEP_TOLERANCE` of a step), else
-    ``ValueError``.
-    motion_time [s]: duration of the leader's cubic joint-space reference.
-    x_start, x_end: object-centre poses (px [m], py [m], phi [rad]), shape (3,).
-    w0: initial contact wrench (fx [N], fy [N], m [N m]) set by the follower's start pose.
-    w_d: desired contact wrench, shape (3,); the paper regulates to zero.
-    max_joint_speed [rad/s], max_wrench [N or N m]: bounds past which a rollout is
-    declared diverged (see :mod:`dajax.simulation.rollouts`).
+    The paper's section 4. The measurement noise is zero-mean Gaussian; each ``sigma_*`` is
+    a standard deviation, shape (3,) (a scalar is broadcast), default 0, and noise needs a
+    key: ``rollout(..., key=...)``. Static fields set shapes or branches: a new value
+    compiles anew.
 
-    Measurement noise (zero-mean Gaussian standard deviations, shape (3,), a scalar is
-    broadcast; default 0): sigma_q [rad] and sigma_qd [rad/s] on each joint angle and rate of
-    both arms, sigma_w (N, N, N m) and sigma_w_rate (N/s, N/s, N m/s) on the force sensor's
-    wrench and rate. Noise needs a key: ``rollout(..., key=...)``.
-    control_period_steps (static int >= 0): 0 evaluates the control continuously, inside the
-    vector field; p > 0 samples it every p steps (period p dt) and holds it (zero-order hold).
-    A horizon that is not a whole number of periods ends with a shorter last period.
+    Attributes:
+        dt: integration step, s, > 0 (static).
+        horizon: simulated time, s, a whole number of steps (static).
+        motion_time: duration of the leader's cubic joint-space reference, scalar, s, > 0,
+            at most ``horizon``.
+        x_start: the object centre's start pose (px, py, phi), shape (3,), (m, m, rad).
+        x_end: the object centre's end pose, as ``x_start``.
+        w0: the initial contact wrench set by the follower's start pose, shape (3,),
+            (N, N, N m).
+        w_d: the desired contact wrench, shape (3,), (N, N, N m); the paper's is zero.
+        max_joint_speed: a joint speed past which a rollout is declared diverged, rad/s
+            (static).
+        max_wrench: a wrench component past which a rollout is declared diverged, N or N m
+            (static).
+        sigma_q: noise on each joint angle of both arms, shape (3,), rad, >= 0.
+        sigma_qd: noise on each joint rate of both arms, shape (3,), rad/s, >= 0.
+        sigma_w: noise on the force sensor's wrench, shape (3,), (N, N, N m), >= 0.
+        sigma_w_rate: noise on the wrench rate, shape (3,), (N/s, N/s, N m/s), >= 0.
+        control_period_steps: 0 evaluates the control continuously, inside the vector
+            field; ``p > 0`` samples it every ``p`` steps and holds it (zero-order hold), the
+            last period cut short by the horizon (static int).
+
+    Raises:
+        ValueError: for a field out of its range or of another shape or type, a horizon
+            shorter than one step, not a whole number of steps (to :data:`STEP_TOLERANCE`
+            of a step) or shorter than ``motion_time``.
     """
 
     dt: float = 1e-3
@@ -105,14 +119,29 @@ class Scenario:
 
     @property
     def n_steps(self) -> int:
-        """Number of integration steps; a trajectory has ``n_steps + 1`` samples."""
+        """The number of integration steps; a trajectory has ``n_steps + 1`` samples."""
         return int(round(self.horizon / self.dt))
 
     def times(self) -> np.ndarray:
-        """Sample times ``k * dt`` for ``k = 0 .. n_steps``, shape (n_steps + 1,)."""
+        """The sample times of a trajectory.
+
+        Returns:
+            ``k * dt`` for ``k = 0 .. n_steps``, shape (n_steps + 1,), s.
+        """
         return np.arange(self.n_steps + 1) * self.dt
 
 
 def paper_scenario(**overrides) -> Scenario:
-    """The paper's case with the assumed timing: a 2 s move, 3 s horizon, dt = 1 ms."""
+    """The paper's scenario, with the assumed timing: a 2 s move, a 3 s horizon, dt = 1 ms.
+
+    Args:
+        **overrides: :class:`Scenario` fields to set instead of the defaults.
+
+    Returns:
+        The Scenario.
+
+    Raises:
+        ValueError: for an override out of its range (see :class:`Scenario`).
+        TypeError: for a name that is not a field of :class:`Scenario`.
+    """
     return Scenario(**overrides)

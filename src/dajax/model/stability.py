@@ -18,20 +18,47 @@ from .system import DualArm
 
 @jax.jit  # (op by op, a first call compiled about 85 small programs)
 def force_coupling_matrix(system: DualArm, q_b: jax.Array) -> jax.Array:
-    """``G = K_pp J_c H_b*^-1 J_c^T`` [1/s^2], (3, 3), at leader joints ``q_b`` (3,) [rad]."""
+    """The force loop's coupling matrix ``G = K_pp J_c H_b*^-1 J_c^T`` at a leader pose.
+
+    Args:
+        system: the system.
+        q_b: the leader's joint angles, shape (3,), rad.
+
+    Returns:
+        ``G``, shape (3, 3), 1/s^2.
+    """
     J_c = contact_jacobian(system, q_b)
     H_b, _ = leader_dynamics(system, q_b, jnp.zeros_like(q_b))
     return system.K_pp[:, None] * (J_c @ jnp.linalg.solve(H_b, J_c.T))
 
 
 def force_coupling_eigenvalues(system: DualArm, q_b) -> np.ndarray:
-    """Eigenvalues of :func:`force_coupling_matrix`, ascending, [1/s^2]. ``G`` is similar to a
-    symmetric positive-definite matrix, so they are real and positive."""
+    """The eigenvalues of :func:`force_coupling_matrix`, ascending.
+
+    ``G`` is similar to a symmetric positive-definite matrix, so they are real and positive.
+
+    Args:
+        system: the system.
+        q_b: the leader's joint angles, shape (3,), rad.
+
+    Returns:
+        The eigenvalues, shape (3,), 1/s^2 (a NumPy array).
+    """
     G = np.asarray(force_coupling_matrix(system, jnp.asarray(q_b)), float)
     return np.sort(np.linalg.eigvals(G).real)
 
 
 def force_position_threshold(system: DualArm, q_b) -> float:
-    """The lowest isotropic force-loop natural frequency ``omega_f = sqrt(lambda_max(G))``
-    [rad/s] for which the frozen-pose ``force_position`` loop can be stable at ``q_b``."""
+    """The lowest force-loop natural frequency at which ``force_position`` can be stable.
+
+    For an isotropic force loop, frozen at the leader pose ``q_b``:
+    ``omega_f = sqrt(lambda_max(G))`` with ``G`` the :func:`force_coupling_matrix`.
+
+    Args:
+        system: the system.
+        q_b: the leader's joint angles, shape (3,), rad.
+
+    Returns:
+        ``omega_f``, rad/s (a Python float).
+    """
     return float(np.sqrt(force_coupling_eigenvalues(system, q_b)[-1]))

@@ -21,7 +21,17 @@ FORCE_SCHEMES = SCHEMES[:2]
 
 
 def check_scheme(scheme) -> str:
-    """Return ``scheme`` if it is one of :data:`SCHEMES`, else raise ``ValueError``."""
+    """Check that ``scheme`` names one of the built-in schemes.
+
+    Args:
+        scheme: a name of :data:`SCHEMES`.
+
+    Returns:
+        ``scheme`` itself.
+
+    Raises:
+        ValueError: if ``scheme`` is not in :data:`SCHEMES`.
+    """
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; valid schemes are {', '.join(SCHEMES)}")
     return scheme
@@ -31,8 +41,14 @@ def check_scheme(scheme) -> str:
 class Arm:
     """A planar 3-link arm with a point mass and a rotational inertia at each link's middle.
 
-    lengths [m], masses [kg], inertias [kg m^2] about each link's centre: shape (3,).
-    base [m]: position of joint 1 in the world frame, shape (2,).
+    Attributes:
+        lengths: link lengths, shape (3,), m, each > 0.
+        masses: link masses, shape (3,), kg, each > 0.
+        inertias: link inertias about each link's centre, shape (3,), kg m^2, each > 0.
+        base: position of joint 1 in the world frame, shape (2,), m.
+
+    Raises:
+        ValueError: if a field has another shape, is not finite, or (but ``base``) is not > 0.
     """
 
     lengths: jax.Array
@@ -50,8 +66,13 @@ class Arm:
 class Payload:
     """The carried object, welded to the leader's last link along its axis.
 
-    length [m] (from the leader's end point to the contact point), mass [kg],
-    inertia [kg m^2] about its centre: scalars.
+    Attributes:
+        length: from the leader's end point to the contact point, scalar, m, > 0.
+        mass: scalar, kg, > 0.
+        inertia: about the object's centre, scalar, kg m^2, > 0.
+
+    Raises:
+        ValueError: if a field is not a finite scalar > 0.
     """
 
     length: jax.Array
@@ -64,8 +85,18 @@ class Payload:
 
 
 def per_joint_array(name: str, value) -> jax.Array:
-    """``value`` as a float array of shape (3,), a scalar repeated for each joint; raises
-    ``ValueError`` naming ``name`` for anything else."""
+    """A per-joint value as a float array of shape (3,), a scalar repeated for each joint.
+
+    Args:
+        name: what the value is called in the error message.
+        value: a scalar or an array of shape (3,).
+
+    Returns:
+        The value as a float array, shape (3,).
+
+    Raises:
+        ValueError: naming ``name``, for a value of another shape or not a number.
+    """
     if isinstance(value, jax.Array):
         value = jnp.broadcast_to(value, (3,)) if value.ndim == 0 else value
     elif np.ndim(value) == 0:
@@ -74,7 +105,19 @@ def per_joint_array(name: str, value) -> jax.Array:
 
 
 def torque_limit_array(name: str, value) -> jax.Array:
-    """Per-joint torque limits [N m], shape (3,): each > 0, inf meaning unlimited."""
+    """Per-joint torque limits, each > 0, inf meaning unlimited.
+
+    Args:
+        name: what the value is called in the error message.
+        value: a scalar or an array of shape (3,), N m.
+
+    Returns:
+        The limits as a float array, shape (3,), N m.
+
+    Raises:
+        ValueError: naming ``name``, for a limit that is not > 0 (NaN included) or of
+            another shape.
+    """
     arr = per_joint_array(name, value)
     if is_concrete(arr) and not np.all(np.asarray(arr) > 0):  # NaN fails too
         raise ValueError(f"{name} must be > 0 (inf for no limit), got {np.asarray(arr)!r}")
@@ -85,13 +128,23 @@ def torque_limit_array(name: str, value) -> jax.Array:
 class DualArm:
     """Leader (arm b, grasps the payload) and follower (arm a, touches it through a spring).
 
-    K_pp: diagonal contact stiffness (N/m, N/m, N m/rad), shape (3,).
-    gravity: magnitude [m/s^2] along -y, scalar (0 is allowed).
-    tau_max_a, tau_max_b: the follower's and the leader's per-joint torque limits [N m],
-    shape (3,) (a scalar is broadcast), each > 0; inf (the default) is unlimited. The motors
-    deliver a commanded ``tau`` exactly up to 0.9 ``tau_max`` in magnitude and saturate
-    smoothly (C², below ``tau_max``) beyond (``dajax.saturate``). Only the plant's limits
-    act; a controller model's are ignored (the controllers do not know them).
+    The motors deliver a commanded torque exactly up to 0.9 ``tau_max`` in magnitude and
+    saturate smoothly below ``tau_max`` beyond (``dajax.saturate``). Only the plant's
+    limits act; those of a controller's model are ignored.
+
+    Attributes:
+        leader: arm b, which holds the payload.
+        follower: arm a, which touches the payload through the contact spring.
+        payload: the carried object.
+        K_pp: diagonal contact stiffness, shape (3,), (N/m, N/m, N m/rad), each > 0.
+        gravity: magnitude along -y, scalar, m/s^2, >= 0.
+        tau_max_a: the follower's per-joint torque limits, shape (3,) (a scalar is
+            broadcast), N m, each > 0; inf (the default) is unlimited.
+        tau_max_b: the leader's per-joint torque limits, as ``tau_max_a``.
+
+    Raises:
+        ValueError: if ``leader`` or ``follower`` is not an ``Arm``, ``payload`` not a
+            ``Payload``, or a number is out of its range or of another shape.
     """
 
     leader: Arm
@@ -130,7 +183,21 @@ SOFT_K_PP = (100.0, 100.0, 10.0)
 
 
 def paper_system(scheme: str = "force_position") -> DualArm:
-    """Table 1 with the assumed layout and the contact stiffness suited to ``scheme``."""
+    """The paper's system: Table 1, the assumed layout, and the stiffness suited to ``scheme``.
+
+    Both arms have the same links; the follower's base mirrors the leader's about the
+    object's start centre. The force schemes get a stiff sensor, the position schemes a soft
+    contact.
+
+    Args:
+        scheme: a name of ``dajax.SCHEMES``.
+
+    Returns:
+        The :class:`DualArm`, without torque limits.
+
+    Raises:
+        ValueError: if ``scheme`` is not in ``dajax.SCHEMES``.
+    """
     check_scheme(scheme)
     return DualArm(
         leader=Arm(**PAPER_LINKS, base=(0.0, 0.0)),
