@@ -32,22 +32,34 @@ from .stepping import closed_loop_field, held_torque_field
 
 
 def rk4_growth(z: jax.Array) -> jax.Array:
-    """``|R(z)|``: how much classic RK4 multiplies the mode ``e^{lambda t}`` per step, at
-    ``z = lambda dt`` (complex, any shape)."""
+    """How much classic RK4 multiplies a mode ``e^{lambda t}`` per step: ``|R(lambda dt)|``.
+
+    Args:
+        z: ``lambda dt``, complex, any shape, dimensionless.
+
+    Returns:
+        ``|1 + z + z^2/2 + z^3/6 + z^4/24|``, shaped as ``z``.
+    """
     return jnp.abs(1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24)
 
 
 class PoleReport(NamedTuple):
     """The linearised closed loop at the start, and the two verdicts on a divergence.
 
-    ``poles`` (12,) complex [1/s]: eigenvalues of the closed loop's Jacobian;
-    ``fastest`` [1/s]: the largest modulus of what RK4 integrates (the closed loop's poles;
-    under digital control, the plant's with the torques held); ``growth``: the largest ``|R(lambda dt)|`` over
-    the decaying poles of what RK4 integrates (the closed loop; under digital control, the
-    plant with the torques held); ``unstable``: a pole has ``Re lambda > 0`` (the gains fail,
-    whatever the step; under digital control this is the continuous loop's verdict, which
-    sampling can only make worse); ``integrator_limited``: not ``unstable``, yet ``growth > 1 + GROWTH_TOLERANCE`` (the
-    step fails: a shorter ``dt`` would not diverge here)."""
+    What RK4 integrates is the closed loop, or under digital control the plant with the
+    torques held.
+
+    Attributes:
+        poles: the eigenvalues of the closed loop's Jacobian, shape (12,), complex, 1/s.
+        fastest: the largest pole modulus of what RK4 integrates, scalar, 1/s.
+        growth: the largest ``|R(lambda dt)|`` over the decaying poles of what RK4
+            integrates, scalar, dimensionless.
+        unstable: a pole has ``Re lambda > 0``, bool scalar: the gains fail, whatever the
+            step (under digital control, the continuous loop's verdict, which sampling can
+            only make worse).
+        integrator_limited: not ``unstable``, yet ``growth > 1 + GROWTH_TOLERANCE``, bool
+            scalar: the step fails, and a shorter ``dt`` would not diverge here.
+    """
 
     poles: jax.Array
     fastest: jax.Array
@@ -71,9 +83,25 @@ def pole_report(
     *,
     model: DualArm | None = None,
 ) -> PoleReport:
-    """:class:`PoleReport` of ``gains`` (one set; ``jax.vmap`` it for a batch) at the start
-    of ``scenario``, without measurement noise. Raises ``ValueError`` for the inputs
-    :func:`dajax.rollout` refuses."""
+    """The poles of the closed loop linearised at the start of ``scenario``, and their verdicts.
+
+    Without measurement noise, the reference held at its start. One gain set; ``jax.vmap``
+    it for a batch.
+
+    Args:
+        system: the plant.
+        gains: one gain set.
+        scenario: the scenario; its ``dt`` and ``control_period_steps`` set what RK4
+            integrates.
+        scheme: a name of ``dajax.SCHEMES`` or a follower law.
+        model: the system the controllers believe in (default: the plant).
+
+    Returns:
+        The :class:`PoleReport`.
+
+    Raises:
+        ValueError: for the inputs ``dajax.rollout`` refuses.
+    """
     # (a key, so that a noisy scenario passes: the linearised loop is the noise-free one)
     check_rollout_inputs(system, gains, scenario, scheme, model, None, jax.random.key(0))
     return _pole_report(system, gains, scenario, system if model is None else model, scheme)
@@ -103,7 +131,15 @@ def _pole_report(system, gains, scenario, model, scheme) -> PoleReport:
 
 
 def divergence_verdict(report: PoleReport, dt: float) -> str:
-    """One sentence on a diverged rollout's cause, from the :class:`PoleReport` of its gains."""
+    """One sentence on a diverged rollout's cause, from the :class:`PoleReport` of its gains.
+
+    Args:
+        report: the PoleReport.
+        dt: the rollout's step, s.
+
+    Returns:
+        The sentence.
+    """
     if bool(report.unstable):
         worst = float(jnp.max(report.poles.real))
         return (

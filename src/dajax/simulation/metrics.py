@@ -34,7 +34,16 @@ UNITS = {
 
 
 def settling_time(t: np.ndarray, error: np.ndarray, band: float = SETTLE_BAND) -> float:
-    """First time after which ``|error|`` stays below ``band`` [same units]; ``inf`` if never."""
+    """The first time after which ``|error|`` stays below ``band``.
+
+    Args:
+        t: sample times, shape (n,), s.
+        error: the error at each sample, shape (n,).
+        band: the band, in the error's units.
+
+    Returns:
+        The time, s: 0.0 if always inside, ``inf`` if still outside at the end.
+    """
     outside = np.nonzero(np.abs(error) >= band)[0]
     if outside.size == 0:
         return 0.0
@@ -44,8 +53,14 @@ def settling_time(t: np.ndarray, error: np.ndarray, band: float = SETTLE_BAND) -
 
 
 def move_end(tr) -> float:
-    """The time [s] the leader's reference stops: the first row from which ``q_ref`` stays
-    at its final value (the reference holds its end point exactly after the move)."""
+    """The time the leader's reference stops: the first row from which ``q_ref`` stays put.
+
+    Args:
+        tr: a ``Trajectory`` of one rollout.
+
+    Returns:
+        The time, s.
+    """
     q_ref = np.asarray(tr.q_ref)
     moving = np.nonzero(np.any(q_ref != q_ref[-1], axis=1))[0]
     return float(np.asarray(tr.t)[moving[-1] + 1]) if moving.size else float(tr.t[0])
@@ -56,26 +71,27 @@ def _rms(x: np.ndarray) -> float:
 
 
 def trajectory_metrics(tr, w_d=(0.0, 0.0, 0.0), *, transient: float = TRANSIENT) -> dict:
-    """Tracking, force and effort summaries of one rollout (units in :data:`UNITS`).
+    """Tracking, force and effort summaries of one rollout, as Python numbers.
 
-    Tracking, of the payload centre's position against its reference: ``tracking_rms``,
-    ``tracking_peak`` [m]; ``tracking_settling`` [s], the time the error enters the 1 mm band
-    (:data:`TRACKING_BAND`) for good; ``overshoot`` [m], how far the payload passes its end
-    point along the move's direction (0 if it never does; nan for a move of zero length);
-    ``orientation_peak`` [rad].
+    Args:
+        tr: the ``Trajectory`` of one rollout (no batch axis).
+        w_d: the desired contact wrench, shape (3,), (N, N, N m).
+        transient: how long after the start ``force_peak_late`` begins, s.
 
-    Force, ``|(fx, fy) - desired|`` [N]: ``force_rms`` over the whole run, ``force_rms_move``
-    while the reference moves and ``force_rms_hold`` after (:func:`move_end`; nan for an empty
-    part); ``force_peak`` (the initial preload step, the same for every gain set) and
-    ``force_peak_late``, after the first ``transient`` s (:data:`TRANSIENT`; nan for a
-    shorter run); ``force_settling`` [s], the time it enters the 0.1 N band for good;
-    ``moment_rms`` [N m].
-
-    Effort: ``torque_peak_a`` / ``torque_peak_b`` [N m] and ``torque_rate_peak_a`` /
-    ``torque_rate_peak_b`` [N m/s], the largest change of an applied torque between rows
-    over the row spacing: a step in the torque (at the start, at the end of the move, at
-    digital control's samples) reads as its jump over ``dt``, so compare it at one ``dt``
-    and control period. Then ``diverged`` and ``diverged_step``.
+    Returns:
+        A dict (units in :data:`UNITS`). Tracking, of the payload centre's position against
+        its reference: ``tracking_rms``, ``tracking_peak`` [m]; ``tracking_settling`` [s],
+        when the error enters :data:`TRACKING_BAND` for good; ``overshoot`` [m], how far
+        the payload passes its end point along the move (0 if never, nan for a move of zero
+        length); ``orientation_peak`` [rad]. Force, ``|(fx, fy) - w_d|`` [N]:
+        ``force_rms`` over the run, ``force_rms_move`` while the reference moves and
+        ``force_rms_hold`` after (:func:`move_end`; nan for an empty part); ``force_peak``
+        and ``force_peak_late``, after ``transient`` (nan for a shorter run);
+        ``force_settling`` [s], when it enters the 0.1 N band for good; ``moment_rms``
+        [N m]. Effort: ``torque_peak_a``, ``torque_peak_b`` [N m], and
+        ``torque_rate_peak_a``, ``torque_rate_peak_b`` [N m/s], the largest change of an
+        applied torque between rows over the row spacing (a step in the torque reads as its
+        jump over ``dt``). Then ``diverged`` and ``diverged_step``.
     """
     t = np.asarray(tr.t)
     x_obj, x_ref = np.asarray(tr.x_obj), np.asarray(tr.x_obj_ref)

@@ -46,13 +46,21 @@ SATURATION_KNEE = 0.9
 
 
 def saturate(tau: jax.Array, tau_max: jax.Array) -> jax.Array:
-    """Actuator saturation [N m], elementwise (3,). With the knee ``k = 0.9 tau_max``
-    (:data:`SATURATION_KNEE`): the identity for ``|tau| <= k``; beyond it
-    ``sign(tau) (k + w u / sqrt(1 + u^2))`` with ``w = tau_max - k`` and ``u = (|tau| - k) / w``,
-    which meets the identity at the knee in value, slope (1) and curvature (0), so the law is
-    twice continuously differentiable, and stays below ``tau_max``, approaching it as
-    ``tau_max - w / (2 u^2)``. The identity where ``tau_max`` is inf; inf then never enters
-    the arithmetic, so values and gradients stay finite."""
+    """The torque an actuator delivers for a commanded ``tau``, elementwise: a smooth saturation.
+
+    With the knee ``k = SATURATION_KNEE * tau_max``: the identity for ``|tau| <= k``; beyond
+    it ``sign(tau) (k + w u / sqrt(1 + u^2))`` with ``w = tau_max - k`` and
+    ``u = (|tau| - k) / w``. That meets the identity at the knee in value, slope and
+    curvature (twice continuously differentiable) and stays below ``tau_max``. Where
+    ``tau_max`` is inf it is the identity, and values and gradients stay finite.
+
+    Args:
+        tau: commanded torques, shape (3,), N m.
+        tau_max: the limits, shape (3,), N m, each > 0 or inf.
+
+    Returns:
+        The delivered torques, shape (3,), N m.
+    """
     unlimited = jnp.isinf(tau_max)
     safe = jnp.where(unlimited, 1.0, tau_max)
     knee = SATURATION_KNEE * safe
@@ -72,12 +80,20 @@ def _draw(key: jax.Array, k, dtype) -> jax.Array:
 
 
 def noise_draws(key: jax.Array, n_steps: int, dtype=None) -> jax.Array:
-    """The standard-normal draws (n_steps + 1, 18) that a rollout given ``key`` reads.
+    """The standard-normal draws that a rollout given ``key`` reads for its measurement noise.
 
-    Row k is ``normal(fold_in(key, k))``, so it depends on ``(key, k)`` alone; columns are the
-    blocks (q_a, qd_a, q_b, qd_b, w, w_rate), each (3,). Pass the result to
-    ``dajax.reference.rollout(..., noise=...)`` for the same noisy run. ``dtype``: the
-    rollout's float type (default: JAX's default float)."""
+    Row k is ``normal(fold_in(key, k))``, so it depends on ``(key, k)`` alone. The rollout
+    scales each block by its ``Scenario.sigma_*``.
+
+    Args:
+        key: a JAX PRNG key.
+        n_steps: the rollout's number of steps.
+        dtype: the rollout's float type (default: JAX's default float).
+
+    Returns:
+        The draws, shape (n_steps + 1, 18), dimensionless: columns are the blocks
+        (q_a, qd_a, q_b, qd_b, w, w_rate) of a ``Measurement``, 3 each.
+    """
     dtype = jnp.result_type(float) if dtype is None else dtype
     return jax.vmap(lambda k: _draw(key, k, dtype))(jnp.arange(n_steps + 1))
 

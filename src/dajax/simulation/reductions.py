@@ -39,17 +39,39 @@ _SAMPLE_FIELDS = (
 
 
 class Sample(NamedTuple("_Sample", [(name, jax.Array) for name in _SAMPLE_FIELDS])):
-    """Row ``k`` of a rollout (no batch axis): the fields of a :class:`~dajax.Trajectory` row,
-    with ``k`` (int) and ``lost`` (bool), True from the first rejected sample on (the state
-    and its outputs are then frozen at the last accepted row; see :func:`~dajax.rollout`)."""
+    """Row ``k`` of a rollout, without a batch axis: the fields of a ``Trajectory`` row.
+
+    Attributes:
+        k: the row index, int scalar.
+        t: the sample time ``k dt``, scalar, s.
+        q_a: the follower's joint angles, shape (3,), rad.
+        qd_a: the follower's joint rates, shape (3,), rad/s.
+        q_b: the leader's joint angles, shape (3,), rad.
+        qd_b: the leader's joint rates, shape (3,), rad/s.
+        q_ref: the leader's joint reference, shape (3,), rad.
+        wrench: the wrench the follower applies to the payload, shape (3,), (N, N, N m).
+        tau_a: the follower's applied torques, shape (3,), N m.
+        tau_b: the leader's applied torques, shape (3,), N m.
+        tau_fb_a: the feedback part of the follower's commanded torques, shape (3,), N m.
+        tau_fb_b: the feedback part of the leader's commanded torques, shape (3,), N m.
+        x_obj: the payload centre's pose (px, py, phi), shape (3,), (m, m, rad).
+        x_obj_ref: its reference, shape (3,), (m, m, rad).
+        lost: True from the first rejected sample on, when the state and its outputs are
+            frozen at the last accepted row, bool scalar.
+    """
 
     __slots__ = ()
 
 
 class Reduced(NamedTuple):
-    """The result of :func:`reduce_rollout`: ``value`` (the reduction's result), ``x_final``
-    (12,) the final state ``(q_a, qd_a, q_b, qd_b)``, ``diverged`` (bool) and ``diverged_step``
-    (int, -1 if not), as in a Trajectory."""
+    """The result of :func:`reduce_rollout`.
+
+    Attributes:
+        value: what the reduction's ``finish`` returned.
+        x_final: the final state ``(q_a, qd_a, q_b, qd_b)``, shape (12,), (rad, rad/s).
+        diverged: whether the rollout diverged, bool scalar.
+        diverged_step: the first rejected sample, or -1, int scalar.
+    """
 
     value: object
     x_final: jax.Array
@@ -59,8 +81,17 @@ class Reduced(NamedTuple):
 
 @pytree_dataclass(static=("stride",))
 class Every:
-    """A reduction that keeps rows 0, k, 2k, ... (``stride = k``): its result is a
-    :class:`Sample` of stacked rows, equal to ``trajectory[::k]`` field by field."""
+    """A reduction that keeps every ``stride``-th row of a rollout: rows 0, k, 2k, ...
+
+    Its result is a :class:`Sample` of stacked rows, equal to ``trajectory[::k]`` field by
+    field.
+
+    Attributes:
+        stride: the ``k`` (static int >= 1).
+
+    Raises:
+        ValueError: if ``stride`` is not a positive int.
+    """
 
     stride: int
 
@@ -72,12 +103,30 @@ class Every:
         return (n_rows - 1) // self.stride + 1
 
     def init(self, template: Sample, n_rows: int) -> Sample:
+        """The empty accumulator.
+
+        Args:
+            template: a row of zeros, with a row's shapes and dtypes.
+            n_rows: the rollout's number of rows.
+
+        Returns:
+            The rows kept so far (zeros), and one spare row.
+        """
         # (one spare row at the end takes the writes of the rows not kept)
         return jax.tree.map(
             lambda a: jnp.zeros((self._kept(n_rows) + 1, *a.shape), a.dtype), template
         )
 
     def update(self, acc: Sample, row: Sample) -> Sample:
+        """Fold in one row: kept when its ``k`` is a multiple of ``stride``.
+
+        Args:
+            acc: the accumulator.
+            row: the row.
+
+        Returns:
+            The accumulator.
+        """
         spare = acc.k.shape[0] - 1
         slot = jnp.where(row.k % self.stride == 0, row.k // self.stride, spare)
         return jax.tree.map(
@@ -85,6 +134,15 @@ class Every:
         )
 
     def finish(self, acc: Sample, n_rows: int) -> Sample:
+        """The rows kept.
+
+        Args:
+            acc: the accumulator.
+            n_rows: the rollout's number of rows.
+
+        Returns:
+            A :class:`Sample` of stacked rows, ``n_rows // stride`` or one more.
+        """
         return jax.tree.map(lambda b: b[:-1], acc)
 
 
@@ -131,12 +189,31 @@ def reduce_rollout(
     grad_checkpoint: int | None = None,
     key: jax.Array | None = None,
 ) -> Reduced:
-    """:func:`~dajax.rollout`, keeping only what ``reduction`` folds from its rows (see the
-    module docstring) and the final state. The same simulation, row for row: every
-    ``Sample`` equals the trajectory's row (to rounding in ``x_obj``, ``x_obj_ref``).
-    Arguments and checks as in :func:`~dajax.rollout`; pure, jitted and differentiable.
-    ``reduce_rollout(..., dajax.RunningCost(weights, scenario.w_d, scenario.dt))`` gives the
-    cost's terms without storing the trajectory."""
+    """A rollout that keeps only what ``reduction`` folds from its rows, and the final state.
+
+    The same simulation as ``dajax.rollout``, row for row: every :class:`Sample` equals the
+    trajectory's row (to rounding in ``x_obj``, ``x_obj_ref``). Pure, jitted and
+    differentiable. ``reduce_rollout(..., dajax.RunningCost(weights, scenario.w_d,
+    scenario.dt))`` gives the cost's terms without storing the trajectory.
+
+    Args:
+        system: the plant.
+        gains: one gain set.
+        scenario: the move and the simulation settings.
+        scheme: a name of ``dajax.SCHEMES`` or a follower law, as for ``dajax.rollout``.
+        reduction: an object with ``init``, ``update`` and ``finish`` (see the module
+            docstring), best a pytree, e.g. :class:`Every` or ``dajax.RunningCost``.
+        model: the system the controllers believe in (default: the plant).
+        grad_checkpoint: as for ``dajax.rollout``.
+        key: as for ``dajax.rollout``.
+
+    Returns:
+        The :class:`Reduced`.
+
+    Raises:
+        ValueError: if ``reduction`` lacks ``init``, ``update`` or ``finish``, and as
+            ``dajax.rollout`` for the other arguments.
+    """
     for name in ("init", "update", "finish"):
         if not callable(getattr(reduction, name, None)):
             raise ValueError(

@@ -49,14 +49,27 @@ from .stepping import Stepper, _scan_steps, continuous_stepper, sampled_stepper
 
 
 class Trajectory(NamedTuple):
-    """A rollout, stacked over the ``N + 1`` samples ``t_k = k dt``.
+    """A rollout, stacked over the ``N + 1`` samples ``t_k = k dt`` (``N = scenario.n_steps``).
 
-    t (N+1,) [s]; q_a, qd_a, q_b, qd_b, q_ref (N+1, 3) [rad, rad/s]; wrench (N+1, 3)
-    [N, N, N m] applied by the follower to the payload; tau_a, tau_b (N+1, 3) [N m]: the
-    torques applied to the plant (after any saturation); tau_fb_a, tau_fb_b (N+1, 3) [N m]:
-    the feedback part of the commanded torques (the gains' term, before saturation);
-    x_obj, x_obj_ref (N+1, 3): payload-centre pose and its reference (px, py, phi).
-    diverged: bool scalar; diverged_step: int scalar, the first rejected sample, or -1.
+    Attributes:
+        t: sample times, shape (N+1,), s.
+        q_a: the follower's joint angles, shape (N+1, 3), rad.
+        qd_a: the follower's joint rates, shape (N+1, 3), rad/s.
+        q_b: the leader's joint angles, shape (N+1, 3), rad.
+        qd_b: the leader's joint rates, shape (N+1, 3), rad/s.
+        q_ref: the leader's joint reference, shape (N+1, 3), rad.
+        wrench: the wrench the follower applies to the payload, shape (N+1, 3),
+            (N, N, N m).
+        tau_a: the follower's torques applied to the plant (after any saturation), shape
+            (N+1, 3), N m.
+        tau_b: the leader's applied torques, shape (N+1, 3), N m.
+        tau_fb_a: the feedback part of the follower's commanded torques (the gains' term,
+            before saturation), shape (N+1, 3), N m.
+        tau_fb_b: the feedback part of the leader's commanded torques, shape (N+1, 3), N m.
+        x_obj: the payload centre's pose (px, py, phi), shape (N+1, 3), (m, m, rad).
+        x_obj_ref: its reference, shape (N+1, 3), (m, m, rad).
+        diverged: whether the rollout diverged, bool scalar.
+        diverged_step: the first rejected sample, or -1, int scalar.
     """
 
     t: jax.Array
@@ -88,8 +101,18 @@ def _accepted(system: DualArm, scenario: Scenario, x: jax.Array) -> jax.Array:
 
 
 def check_key(key) -> jax.Array | None:
-    """Return ``key`` if it is None or a JAX PRNG key: a typed key (``jax.random.key``) or a
-    raw uint32 (2,) one (``jax.random.PRNGKey``); else raise ``ValueError``."""
+    """Check that ``key`` is None or a JAX PRNG key.
+
+    Args:
+        key: a typed key (``jax.random.key``), a raw uint32 one of shape (2,)
+            (``jax.random.PRNGKey``), or None.
+
+    Returns:
+        ``key`` itself.
+
+    Raises:
+        ValueError: for anything else.
+    """
     if key is None:
         return None
     if isinstance(key, jax.Array) and (
@@ -104,9 +127,19 @@ def check_key(key) -> jax.Array | None:
 
 
 def noise_key(scenario: Scenario, key) -> jax.Array | None:
-    """The key a rollout draws its noise with: None when every noise standard deviation is
-    concretely zero (so that such a run is exactly the noise-free one), else ``key``. Raises
-    ``ValueError`` when ``key`` is None but a concrete standard deviation is not zero."""
+    """The key a rollout draws its noise with.
+
+    Args:
+        scenario: the scenario, whose ``sigma_*`` fields are the noise standard deviations.
+        key: a checked PRNG key, or None.
+
+    Returns:
+        None when every standard deviation is concretely zero (so that such a run is exactly
+        the noise-free one), else ``key``.
+
+    Raises:
+        ValueError: when ``key`` is None but a concrete standard deviation is not zero.
+    """
     sigmas = {name: getattr(scenario, name) for name in NOISE_FIELDS}
     if key is None:
         for name, sigma in sigmas.items():
@@ -124,7 +157,17 @@ def noise_key(scenario: Scenario, key) -> jax.Array | None:
 
 
 def check_grad_checkpoint(grad_checkpoint) -> int | None:
-    """Validate ``grad_checkpoint`` (steps per rematerialised chunk, or None); return it as int."""
+    """Check a rollout's ``grad_checkpoint``.
+
+    Args:
+        grad_checkpoint: steps per rematerialised chunk, a positive int, or None.
+
+    Returns:
+        It as an ``int``, or None.
+
+    Raises:
+        ValueError: for anything but a positive int or None.
+    """
     if grad_checkpoint is None:
         return None
     if isinstance(grad_checkpoint, bool) or not isinstance(grad_checkpoint, (int, np.integer)):
@@ -260,27 +303,39 @@ def rollout(
     grad_checkpoint: int | None = None,
     key: jax.Array | None = None,
 ) -> Trajectory:
-    """Simulate the closed loop of ``scheme`` over the scenario: a name of
-    :data:`~dajax.SCHEMES`, or a follower law with the signature of
-    :data:`~dajax.FOLLOWER_LAWS` (``law(model, gains, w_d, v, measurement) -> (tau_a,
-    tau_fb_a)``; a module-level function is best: it is part of the compilation cache key).
+    """Simulate the closed loop of ``scheme`` over the scenario, by RK4 in one ``lax.scan``.
 
-    ``model`` is the system the controllers believe in (default: the plant). Pure, jitted
-    and differentiable in ``system``, ``gains``, ``scenario`` leaves and ``model``. Inputs
-    are checked first (unknown scheme, wrong types, a batch of gains, unreachable or
-    singular start): those raise ``ValueError``. See the module docstring for how
-    divergence is reported.
+    Pure, jitted and differentiable in ``system``, ``gains``, the ``scenario``'s array
+    leaves and ``model``. The inputs are checked first. A state that is non-finite or past
+    the scenario's bounds marks the rollout diverged, and from then on the state and the
+    outputs that depend on it stay frozen (module ``dajax.simulation.rollouts``).
 
-    ``grad_checkpoint``: None (default) or a number of steps ``c``; then reverse-mode
-    gradients recompute each chunk of ``c`` steps instead of storing it (``jax.checkpoint``),
-    trading about one extra forward pass for memory ``~ n_steps / c + c`` steps. Values
-    are identical either way. ``c ~ sqrt(n_steps)`` minimises memory.
+    Args:
+        system: the plant.
+        gains: one gain set (for a batch, ``jax.vmap`` over ``rollout`` or ``dajax.sweep``).
+        scenario: the move and the simulation settings.
+        scheme: a name of ``dajax.SCHEMES``, or a follower law with the signature of
+            ``dajax.FOLLOWER_LAWS``, ``law(model, gains, w_d, v, measurement) -> (tau_a,
+            tau_fb_a)``; a hashable one, best a module-level function (it is part of the
+            compilation cache key).
+        model: the system the controllers believe in (default: the plant).
+        grad_checkpoint: None, or a number of steps ``c``: reverse mode then recomputes each
+            chunk of ``c`` steps instead of storing it (``jax.checkpoint``), for about one
+            more forward pass and memory of ``~ n_steps / c + c`` steps
+            (``c ~ sqrt(n_steps)`` is least). Values are identical either way.
+        key: a JAX PRNG key for the measurement noise (the scenario's ``sigma_*``),
+            required when one of them is not zero; a key reproduces the rollout exactly, and
+            ``dajax.noise_draws`` returns what it draws. None: no noise. With every
+            ``sigma_*`` concretely zero the key is unused.
 
-    ``key``: a JAX PRNG key that drives the measurement noise (the Scenario's ``sigma_*``),
-    required when any of them is non-zero; a given key reproduces the rollout exactly, and
-    :func:`noise_draws` returns what it draws. ``None`` (default): no noise. With all
-    ``sigma_*`` concretely zero the key is unused and the run is exactly the noise-free one;
-    with traced zero ``sigma_*`` (under a transform) it agrees to rounding only.
+    Returns:
+        The :class:`Trajectory`, with ``scenario.n_steps + 1`` rows.
+
+    Raises:
+        ValueError: for an unknown scheme or an unhashable law, an argument of the wrong
+            type, a batch of gains, a bad ``grad_checkpoint`` or ``key``, noise without a
+            key, an unreachable or singular start, or a trajectory too large for this
+            machine's memory.
     """
     grad_checkpoint, key = check_rollout_inputs(
         system, gains, scenario, scheme, model, grad_checkpoint, key
@@ -303,8 +358,16 @@ def _physical_memory() -> int | None:
 
 
 def check_trajectory_memory(scenario: Scenario) -> None:
-    """Raise ``ValueError`` when the trajectory of ``scenario`` would not fit in this machine's
-    memory, with the estimate (:data:`FLOATS_PER_STEP` floats of JAX's float type per step)."""
+    """Check that the trajectory of a rollout of ``scenario`` fits in this machine's memory.
+
+    The estimate is :data:`FLOATS_PER_STEP` floats of JAX's float type per step.
+
+    Args:
+        scenario: the scenario.
+
+    Raises:
+        ValueError: with the estimate, when it would not fit.
+    """
     memory = _physical_memory()
     need = (scenario.n_steps + 1) * FLOATS_PER_STEP * jnp.dtype(jnp.result_type(float)).itemsize
     if memory is not None and need > memory:
@@ -317,8 +380,23 @@ def check_trajectory_memory(scenario: Scenario) -> None:
 
 
 def check_rollout_inputs(system, gains, scenario, scheme, model, grad_checkpoint, key):
-    """The checks of :func:`rollout` (``ValueError`` for bad input); returns the checked
-    ``(grad_checkpoint, key)``, the key None when no noise is drawn."""
+    """The input checks of :func:`rollout`.
+
+    Args:
+        system: the plant.
+        gains: one gain set.
+        scenario: the scenario.
+        scheme: a name of ``dajax.SCHEMES`` or a follower law.
+        model: the controllers' model, or None.
+        grad_checkpoint: as for :func:`rollout`.
+        key: as for :func:`rollout`.
+
+    Returns:
+        The checked ``(grad_checkpoint, key)``, the key None when no noise is drawn.
+
+    Raises:
+        ValueError: as :func:`rollout` (but for memory).
+    """
     check_law(scheme)
     for name, value, cls in (
         ("system", system, DualArm),

@@ -76,8 +76,20 @@ _start_jit = jax.jit(_start)
 
 
 def check_start(system: DualArm, scenario: Scenario, model: DualArm | None = None) -> None:
-    """Raise ``ValueError`` if a start or end pose is out of reach, or the follower starts
-    at a singular configuration. Does nothing for traced inputs."""
+    """Check that a rollout's start and end poses are in reach and the start not singular.
+
+    Does nothing for traced inputs.
+
+    Args:
+        system: the plant.
+        scenario: the scenario, whose ``x_start``, ``x_end`` and ``w0`` set the poses.
+        model: the system the controllers believe in, whose inverse kinematics gives the
+            reference (default: the plant).
+
+    Raises:
+        ValueError: if a start or end pose is out of reach, or the follower starts at a
+            singular configuration (``|sin q_a2| < SINGULAR_SIN_Q2``).
+    """
     model = system if model is None else model
     if not all(is_concrete(x) for x in jax.tree_util.tree_leaves((system, model, scenario))):
         return
@@ -99,11 +111,16 @@ def check_start(system: DualArm, scenario: Scenario, model: DualArm | None = Non
 
 
 class InitialState(NamedTuple):
-    """Where a rollout starts. ``x`` (12,): the state ``(q_a, qd_a, q_b, qd_b)`` [rad, rad/s],
-    both arms at rest, the leader at the inverse kinematics of ``scenario.x_start`` and the
-    follower preloading the contact with ``scenario.w0``; ``q_ref_start``, ``q_ref_end`` (3,)
-    [rad]: the leader's joint reference at the start and at the end of the move (the model's
-    inverse kinematics)."""
+    """Where a rollout starts.
+
+    Attributes:
+        x: the state ``(q_a, qd_a, q_b, qd_b)``, shape (12,), (rad, rad/s): both arms at
+            rest, the leader at the inverse kinematics of ``scenario.x_start`` and the
+            follower preloading the contact with ``scenario.w0``.
+        q_ref_start: the leader's joint reference at the start of the move (the model's
+            inverse kinematics), shape (3,), rad.
+        q_ref_end: the leader's joint reference at the end of the move, shape (3,), rad.
+    """
 
     x: jax.Array
     q_ref_start: jax.Array
@@ -113,8 +130,19 @@ class InitialState(NamedTuple):
 def initial_state(
     system: DualArm, scenario: Scenario, model: DualArm | None = None
 ) -> InitialState:
-    """The start of :func:`rollout` for this plant, scenario and ``model`` (default: the
-    plant), without simulating. Raises ``ValueError`` for an unreachable or singular start."""
+    """The state a rollout starts from, and the ends of its reference, without simulating.
+
+    Args:
+        system: the plant.
+        scenario: the scenario.
+        model: the system the controllers believe in (default: the plant).
+
+    Returns:
+        The :class:`InitialState`.
+
+    Raises:
+        ValueError: for an argument of the wrong type, or an unreachable or singular start.
+    """
     for name, value, cls in (("system", system, DualArm), ("scenario", scenario, Scenario)):
         if not isinstance(value, cls):
             raise ValueError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")

@@ -23,12 +23,11 @@ def _rk4_step(field, t, x, dt, discard=None):
     """One classic RK4 step of ``field(t, x) -> (x', outputs)``; returns the new state and
     the outputs of the first stage (those at ``(t, x)``).
 
-    The four stages run as a ``lax.scan`` over the Butcher tableau rather than unrolled:
-    XLA then compiles one vector field instead of four, which halves compile time and, on
-    a CPU, also runs faster (see benchmarks/run.py). ``discard`` (bool scalar), when true:
-    the caller throws the step away, so every stage is evaluated at ``x`` itself (the
-    stages of a diverging closed loop reach huge angles, whose sines and cosines cost
-    about 5x the usual)."""
+    The four stages run as a ``lax.scan`` over the Butcher tableau rather than unrolled, so
+    that XLA compiles one vector field instead of four (docs/performance.md). ``discard``
+    (bool scalar), when true: the caller throws the step away, so every stage is evaluated
+    at ``x`` itself (the stages of a diverging closed loop reach huge angles, whose sines
+    and cosines are slow)."""
     c = jnp.array([0.0, 0.5, 0.5, 1.0], x.dtype)
     b = jnp.array([1.0, 2.0, 2.0, 1.0], x.dtype) / 6
 
@@ -48,9 +47,18 @@ def _rk4_step(field, t, x, dt, discard=None):
 
 @partial(jax.jit, static_argnames=("dt", "n_steps"))
 def passive_rollout(system: DualArm, x0: jax.Array, dt: float, n_steps: int) -> jax.Array:
-    """States (n_steps + 1, 12) of the plant with both torques zero, by the same RK4.
+    """The plant's states with both torques zero, by a rollout's RK4.
 
-    ``x0 = (q_a, qd_a, q_b, qd_b)``. For energy checks; no divergence handling.
+    For energy checks; no divergence handling.
+
+    Args:
+        system: the plant.
+        x0: the start state ``(q_a, qd_a, q_b, qd_b)``, shape (12,), (rad, rad/s).
+        dt: the step, s (static).
+        n_steps: the number of steps (static).
+
+    Returns:
+        The states at ``k dt`` for ``k = 0 .. n_steps``, shape (n_steps + 1, 12).
     """
     zero = jnp.zeros(3, x0.dtype)
 
@@ -106,14 +114,19 @@ def _scan_steps(step, init, n_steps: int, grad_checkpoint: int | None):
 
 
 class Stepper(NamedTuple):
-    """How the controllers drive the plant over one step ``k`` (the rows of a trajectory).
+    """How the controllers drive the plant over one step ``k`` (a row of a trajectory).
 
-    ``advance(t, k, x, held, discard) -> (x_new, outputs, held)``: one RK4 step from the
-    state ``x`` (12,) at ``t = k dt``; ``outputs = (wrench, tau_a, tau_b, tau_fb_a, tau_fb_b,
-    q_ref)`` of row k; ``held`` is what the stepper carries between steps (the held torques
-    of digital control); ``discard`` (bool scalar) says the caller throws the step away: its
-    stages stay at ``x``, and digital control samples anew. ``last(t, x, held)``:
-    the outputs of the final row. ``held0(x0)``: the initial ``held``."""
+    ``held`` is what the stepper carries between steps (the held torques of digital
+    control); ``outputs = (wrench, tau_a, tau_b, tau_fb_a, tau_fb_b, q_ref)`` of a row.
+
+    Attributes:
+        advance: ``advance(t, k, x, held, discard) -> (x_new, outputs, held)``: one RK4
+            step from the state ``x`` (12,) at ``t = k dt`` [s], with the outputs of row k;
+            ``discard`` (bool scalar) says the caller throws the step away: its stages stay
+            at ``x``, and digital control samples anew.
+        last: ``last(t, x, held) -> outputs``: the outputs of the final row.
+        held0: ``held0(x0) -> held``: the initial ``held``.
+    """
 
     advance: Callable
     last: Callable
@@ -135,10 +148,22 @@ def _closed_loop(system: DualArm, control):
 def closed_loop_field(
     system: DualArm, gains: Gains, scenario: Scenario, scheme, *, model: DualArm | None = None
 ):
-    """``f(t, x) -> x'``: the closed loop's vector field under continuous control, without
-    noise, as a rollout's RK4 stages evaluate it. ``t`` [s], ``x`` (12,) = ``(q_a, qd_a, q_b,
-    qd_b)``; the reference is the scenario's move. Pure and traceable (for linearisation,
-    ``jax.jacfwd(f, argnums=1)``, or cost analysis)."""
+    """The closed loop's vector field under continuous control, without noise.
+
+    As a rollout's RK4 stages evaluate it, the reference being the scenario's move. Pure and
+    traceable: for linearisation (``jax.jacfwd(f, argnums=1)``) or cost analysis.
+
+    Args:
+        system: the plant.
+        gains: one gain set.
+        scenario: the scenario.
+        scheme: a name of ``dajax.SCHEMES`` or a follower law (as for ``rollout``).
+        model: the system the controllers believe in (default: the plant).
+
+    Returns:
+        ``f(t, x) -> x'``: ``t`` scalar, s; ``x`` the state ``(q_a, qd_a, q_b, qd_b)``,
+        shape (12,), (rad, rad/s); ``x'`` its time derivative, shape (12,).
+    """
     model = system if model is None else model
     start = _start(system, model, scenario)
     control = _controller(
@@ -149,8 +174,21 @@ def closed_loop_field(
 
 
 def continuous_stepper(system: DualArm, control, noise, dt: float, n_steps: int) -> Stepper:
-    """Continuous control: ``control`` is evaluated inside the vector field, at every RK4
-    stage, on the noise draw of the step (``noise(k)``, (18,) or None)."""
+    """The stepper of continuous control: the controllers run inside the vector field.
+
+    ``control`` is evaluated at every RK4 stage, on the noise draw of the step.
+
+    Args:
+        system: the plant.
+        control: ``control(t, state, terms, noise) -> (tau_a, tau_b, tau_fb_a, tau_fb_b,
+            q_ref)``, both controllers with the applied torques.
+        noise: ``noise(k)``: the scaled noise draw of step ``k``, shape (18,), or None.
+        dt: the step, s.
+        n_steps: the number of steps.
+
+    Returns:
+        The :class:`Stepper`.
+    """
     field = _closed_loop(system, control)
 
     def advance(t, k, x, held, discard):
@@ -165,8 +203,17 @@ def continuous_stepper(system: DualArm, control, noise, dt: float, n_steps: int)
 
 
 def held_torque_field(system: DualArm, tau_a: jax.Array, tau_b: jax.Array):
-    """``field(t, x) -> (x', wrench)``: the plant alone under the torques ``tau_a``, ``tau_b``
-    (3,) each, held (zero-order hold between digital control's samples); ``x`` (12,)."""
+    """The plant's vector field under held torques (digital control between its samples).
+
+    Args:
+        system: the plant.
+        tau_a: the follower's applied torques, shape (3,), N m.
+        tau_b: the leader's applied torques, shape (3,), N m.
+
+    Returns:
+        ``field(t, x) -> (x', wrench)``: ``x`` the state, shape (12,); ``x'`` its time
+        derivative, shape (12,); the contact wrench, shape (3,), (N, N, N m).
+    """
 
     def field(t, x):
         terms = _plant_terms(system, x)
@@ -178,9 +225,24 @@ def held_torque_field(system: DualArm, tau_a: jax.Array, tau_b: jax.Array):
 def sampled_stepper(
     system: DualArm, control, noise, reference, dt: float, n_steps: int, period: int
 ) -> Stepper:
-    """Digital control: ``control`` runs on the state at every ``period``-th sample (or when
-    a discarded step), and its torques are held (zero-order hold) while RK4 integrates the plant
-    at ``dt``. ``reference(t)``: the leader's joint reference (3,), for the outputs."""
+    """The stepper of digital control: the controllers sample, and their torques are held.
+
+    ``control`` runs on the state at every ``period``-th sample (and on a discarded step),
+    and its torques are held (zero-order hold) while RK4 integrates the plant at ``dt``.
+
+    Args:
+        system: the plant.
+        control: both controllers, as for :func:`continuous_stepper`.
+        noise: ``noise(k)``: the scaled noise draw of sample ``k``, shape (18,), or None.
+        reference: ``reference(t)``: the leader's joint reference, shape (3,), rad, for
+            the outputs.
+        dt: the step, s.
+        n_steps: the number of steps.
+        period: the number of steps between samples, >= 1.
+
+    Returns:
+        The :class:`Stepper`.
+    """
 
     def sample(t, k, x):
         """The held outputs (tau_a, tau_b, tau_fb_a, tau_fb_b) of a sample at ``(t, x)``."""
