@@ -4,14 +4,13 @@ figure set, and the animation of the arms.
 Every figure function takes plain arrays or [`Trajectory`][dajax.Trajectory] objects (JAX or
 NumPy, float32 or float64) and returns a ``matplotlib.figure.Figure``. Figures are built
 with the object-oriented API only: no pyplot, no backend selection, nothing is shown. Use
-``save_figure`` to write one to PNG, and ``animate`` and ``save_animation`` to
-make and write an animation of the arms (GIF or MP4).
+``save_figure`` to write one to PNG, and ``animate`` and ``save_animation`` to make and write
+an animation of the arms (GIF or MP4).
 
-The modules, one concept each: ``trajectories`` (rollouts),
-``sweep_maps`` (maps over (omega, zeta) grids),
-``tuning_figures`` (tuning histories, budgets and Pareto fronts),
-``saving`` (PNG files), ``animation`` and
-``figures`` (the README's figure set, imported by name).
+The modules, one concept each: ``trajectories`` (rollouts), ``sweep_maps`` (maps over
+(omega, zeta) grids), ``tuning_figures`` (tuning histories, budgets and Pareto fronts),
+``saving`` (PNG files), ``animation``, and ``figures`` (the README's figure set, imported by
+name).
 
 matplotlib is imported when the first figure is made, so ``import dajax.pictures`` is cheap.
 """

@@ -1,8 +1,8 @@
 """Stability certificates: the closed loop linearised about its equilibria along the move.
 
 A rollout that did not diverge is evidence, not proof. [`certify`][dajax.certify] freezes the
-leader's reference at poses along the move (the start, points between, and the end, where the hold
-is), finds the closed loop's equilibrium at each (Newton's method on the vector field: the
+leader's reference at poses along the move (the start, points between, and the end, where the
+hold is), finds the closed loop's equilibrium at each (Newton's method on the vector field: the
 leader at rest where its controller holds it, the follower where the contact wrench is the
 one its law regulates to), and linearises there, both arms, the contact and both controllers
 as they are, with the model the controllers believe in:

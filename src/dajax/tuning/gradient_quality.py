@@ -3,10 +3,10 @@ objective, compared along random directions in log-gain space.
 
 Near divergence and in stiff force loops a gradient through a long rollout can be wrong or
 chaotic, and a tuner that follows it gives confident nonsense.
-[`gradient_check`][dajax.gradient_check] takes ``phi(y) = objective(exp(y))`` in the 12 log-gains
-``y`` (the tuner's own coordinates) and, along each of a few random unit directions ``v``, compares
-the directional derivative three
-ways: reverse mode (``grad phi . v``), forward mode (``jax.jvp``) and central differences
+[`gradient_check`][dajax.gradient_check] takes ``phi(y) = objective(exp(y))`` in the 12
+log-gains ``y`` (the tuner's own coordinates) and, along each of a few random unit directions
+``v``, compares the directional derivative three ways: reverse mode (``grad phi . v``),
+forward mode (``jax.jvp``) and central differences
 ``D(h) = (phi(y + h v) - phi(y - h v)) / (2 h)``. The step follows the classic rule for central
 differences, ``h = eps^(1/3)`` (eps the dtype's machine epsilon: about 6e-6 in float64, 5e-3 in
 float32; the log-gains are of order one), which balances truncation (O(h^2)) against rounding

@@ -212,7 +212,7 @@ def damping_grid(
     """Isotropic gains on the product grid of natural frequencies and damping ratios.
 
     A follower gain in a position scheme is divided by ``K_pp`` as in
-    ``from_damping``.
+    ``Gains.from_damping``.
 
     Args:
         leader_omega: the leader's natural frequencies, a 1-D range (or a number) [rad/s].
