@@ -143,6 +143,7 @@ API = [
     ("Scenario.dt None", "Scenario(dt=None)", ValueError, r"Scenario.dt must be a Python float, got None"),
     ("Scenario.dt a bool", "Scenario(dt=True)", ValueError, r"Scenario.dt must be a Python float, got True"),
     ("Scenario.dt a NumPy float32", "Scenario(dt=np.float32(1e-3))", ValueError, r"Scenario.dt must be a Python float, got np.float32\(0.001\)"),
+    ("Scenario.dt subnormal", "Scenario(dt=5e-324)", ValueError, r"Scenario.dt=5e-324 s is too small: horizon / dt = 3.0 / 5e-324 overflows to inf steps"),
     ("Scenario.horizon 0", "Scenario(horizon=0.0)", ValueError, r"Scenario.horizon must be finite and > 0, got 0.0"),
     ("Scenario.horizon inf", "Scenario(horizon=np.inf)", ValueError, r"Scenario.horizon must be finite and > 0, got inf"),
     ("horizon shorter than one step", "Scenario(horizon=1e-4, motion_time=1e-4)", ValueError, r"Scenario.horizon=0.0001 is shorter than one step dt=0.001"),

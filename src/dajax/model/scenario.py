@@ -98,6 +98,11 @@ class Scenario:
                 f"got {p!r}"
             )
         set_field(self, "control_period_steps", int(p))
+        if not math.isfinite(self.horizon / self.dt):  # (a subnormal dt: n_steps would raise)
+            raise ValueError(
+                f"Scenario.dt={self.dt!r} s is too small: horizon / dt = "
+                f"{self.horizon} / {self.dt!r} overflows to inf steps"
+            )
         if self.n_steps < 1:
             raise ValueError(
                 f"Scenario.horizon={self.horizon} is shorter than one step dt={self.dt}"
