@@ -3,8 +3,8 @@ as broadcast-multiply-and-sum.
 
 On a CPU each ``dot`` is its own kernel, while elementwise products and reductions fuse with
 their neighbours; at 3x3 the kernel count, not the arithmetic, sets the speed of a rollout,
-so the simulator's products go through :func:`mv`, :func:`mm` and
-:func:`vdot` rather than ``@``. All accept leading batch dimensions."""
+so the simulator's products go through ``mv``, ``mm`` and
+``vdot`` rather than ``@``. All accept leading batch dimensions."""
 
 from __future__ import annotations
 

@@ -88,7 +88,7 @@ def partition(tree) -> tuple[list, Static]:
 
     Returns:
         ``(arrays, static)``: the leaves, None where a leaf is not an array, and the
-        :class:`Static`.
+        ``Static``.
     """
     leaves, treedef = jax.tree_util.tree_flatten(tree)
     arrays = [leaf if _is_array(leaf) else None for leaf in leaves]
@@ -97,7 +97,7 @@ def partition(tree) -> tuple[list, Static]:
 
 
 def combine(arrays, static: Static):
-    """The inverse of :func:`partition`.
+    """The inverse of ``partition``.
 
     Args:
         arrays: the array leaves.
@@ -120,7 +120,7 @@ def bind_static(jitted, static: Static, **options):
 
     Args:
         jitted: a ``jax.jit`` whose keyword ``static`` and ``options`` are static.
-        static: the :class:`Static` to bind.
+        static: the ``Static`` to bind.
         **options: further static keywords to bind.
 
     Returns:

@@ -1,7 +1,7 @@
 """Sine and cosine in float64 from multiply-adds, so that XLA's CPU backend vectorises them.
 
 XLA's CPU backend calls the C library's scalar ``sin`` and ``cos`` for float64, one element at
-a time, far slower than a multiply-add (``python benchmarks/batching.py``). :func:`sincos`
+a time, far slower than a multiply-add (``python benchmarks/batching.py``). ``sincos``
 computes both from one range reduction and two short polynomials, which XLA fuses and
 vectorises with the rest of the field.
 
@@ -34,7 +34,7 @@ _PIO2 = (
     8.47842766036889956997e-32,
 )
 _TWO_OVER_PI = 6.36619772367581382433e-01
-#: Largest |x| [rad] that :func:`sincos` reduces exactly (|k| < 2^20); NaN beyond
+#: Largest |x| [rad] that ``sincos`` reduces exactly (|k| < 2^20); NaN beyond
 LIMIT = 2.0**20 * 1.5
 # fdlibm's __kernel_sin: sin r = r + r^3 (S1 + z S2 + ... + z^5 S6), z = r^2
 _SIN = (
@@ -109,7 +109,7 @@ def _sincos_jvp(primals, tangents):
 
 
 def sin(x: jax.Array) -> jax.Array:
-    """The sine of ``x``, elementwise: :func:`sincos`'s first half.
+    """The sine of ``x``, elementwise: ``sincos``'s first half.
 
     Args:
         x: angles, any shape, rad.
@@ -121,7 +121,7 @@ def sin(x: jax.Array) -> jax.Array:
 
 
 def cos(x: jax.Array) -> jax.Array:
-    """The cosine of ``x``, elementwise: :func:`sincos`'s second half.
+    """The cosine of ``x``, elementwise: ``sincos``'s second half.
 
     Args:
         x: angles, any shape, rad.

@@ -94,7 +94,7 @@ def check_positive(name: str, arr) -> None:
 
 
 def positive_array(name: str, value, shape: tuple[int, ...]) -> jax.Array:
-    """:func:`as_float_array`, checked finite and > 0 (:func:`check_positive`).
+    """``as_float_array``, checked finite and > 0 (``check_positive``).
 
     Args:
         name: what the value is called in the error message.
@@ -113,7 +113,7 @@ def positive_array(name: str, value, shape: tuple[int, ...]) -> jax.Array:
 
 
 def finite_array(name: str, value, shape: tuple[int, ...]) -> jax.Array:
-    """:func:`as_float_array`, checked finite (:func:`check_finite`).
+    """``as_float_array``, checked finite (``check_finite``).
 
     Args:
         name: what the value is called in the error message.

@@ -1,14 +1,14 @@
 """Multi-process jobs (multi-controller JAX): joining one, and spreading a batch over it.
 
-In a job, every process runs the same program and :func:`jax.distributed.initialize` has
+In a job, every process runs the same program and ``jax.distributed.initialize`` has
 joined them; ``jax.devices()`` then lists every process's devices. dajax spreads a batch (the
 gain sets of a sweep, the plants and noise keys of a robust objective) over all of them with a
 sharding constraint inside the compiled program, and gathers what the host reads back with
 one more, so that XLA's collectives (Gloo on CPU) move the data: every process then holds
 the same results, and a reduction over the batch (a risk measure, a Jacobian's normal
 equations) is computed over all of it. The same split serves one process with several
-devices (XLA host devices, say, one per core). With one device :func:`spread` and
-:func:`everywhere` are the identity, so a one-device process computes exactly what it
+devices (XLA host devices, say, one per core). With one device ``spread`` and
+``everywhere`` are the identity, so a one-device process computes exactly what it
 computed without them.
 """
 
@@ -21,7 +21,7 @@ import jax
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-#: The environment variables :func:`start_job` reads for an argument that is not given.
+#: The environment variables [`start_job`][dajax.start_job] reads for an argument not given.
 JOB_ENVIRONMENT = {
     "coordinator_address": "DAJAX_COORDINATOR",
     "num_processes": "DAJAX_NUM_PROCESSES",
@@ -30,9 +30,9 @@ JOB_ENVIRONMENT = {
 
 
 def job_settings(coordinator_address=None, num_processes=None, process_id=None) -> dict:
-    """The settings :func:`start_job` would use.
+    """The settings [`start_job`][dajax.start_job] would use.
 
-    Each argument, else its environment variable (:data:`JOB_ENVIRONMENT`), else None (left
+    Each argument, else its environment variable (``JOB_ENVIRONMENT``), else None (left
     to JAX's detection).
 
     Args:
@@ -81,7 +81,7 @@ def local_job_environment(num_processes: int, process_id: int, port: int) -> dic
     """The environment variables that make a process join a job on this machine.
 
     For tests and benchmarks: the process joins over 127.0.0.1 (the coordinator bound there
-    too), with CPU devices only, when it calls :func:`start_job`.
+    too), with CPU devices only, when it calls [`start_job`][dajax.start_job].
 
     Args:
         num_processes: the number of processes in the job.
@@ -111,7 +111,7 @@ def start_job(
 ) -> bool:
     """Join a multi-process job (``jax.distributed.initialize``), before anything else uses JAX.
 
-    Each argument left None is read from its environment variable (:data:`JOB_ENVIRONMENT`).
+    Each argument left None is read from its environment variable (``JOB_ENVIRONMENT``).
     When none is set anywhere, nothing happens unless ``detect``.
 
     Args:
@@ -206,7 +206,7 @@ def everywhere(tree):
 def replicated(tree, beside=()):
     """Outside a traced function: place ``tree``'s arrays whole on every device of the job.
 
-    For a loop whose program splits its work over every device (:func:`spread`) and feeds
+    For a loop whose program splits its work over every device (``spread``) and feeds
     its outputs back in: started from these, its first call has the later calls' input
     shardings, and it compiles once. In a job every process must call it, together, with
     the same values.

@@ -1,7 +1,7 @@
 """Run folders: everything a run computed, written atomically so that nothing is half-saved.
 
 A run folder holds ``config.json`` (system, scenario, weights, scheme, versions),
-``gains_<label>.json`` (loadable with :meth:`Gains.from_dict`), ``history_<label>.csv``,
+``gains_<label>.json`` (loadable with ``Gains.from_dict``), ``history_<label>.csv``,
 figures (PNG) and checkpoints (``.npz``). A checkpoint is plain NumPy arrays plus one JSON
 document; object arrays are refused when read, so loading a run folder executes no code.
 """
@@ -61,8 +61,8 @@ def _umask() -> int:
     return mask
 
 
-#: The temporary files :func:`atomic_path` is writing now (named before they exist, so that
-#: no signal can leave one unnamed): what :func:`remove_partial_files` deletes.
+#: The temporary files ``atomic_path`` is writing now (named before they exist, so that
+#: no signal can leave one unnamed): what ``remove_partial_files`` deletes.
 _IN_FLIGHT: set[Path] = set()
 
 
@@ -93,7 +93,7 @@ def remove_stale_partial_files(folder) -> list[Path]:
     return stale
 
 
-#: The name of :func:`atomic_path`'s temporary file: ``.<name>.<12 hex digits><suffix>``,
+#: The name of ``atomic_path``'s temporary file: ``.<name>.<12 hex digits><suffix>``,
 #: the suffix ``.tmp`` or ``.tmp.<ext>`` (an animation's writer needs its extension).
 _PARTIAL = re.compile(r"\..+\.[0-9a-f]{12}\.tmp(\.\w+)?")
 
@@ -165,7 +165,7 @@ def to_jsonable(obj):
 
 
 def write_json(path, data) -> Path:
-    """Write ``data`` (see :func:`to_jsonable`) to ``path`` as indented JSON, atomically.
+    """Write ``data`` (see ``to_jsonable``) to ``path`` as indented JSON, atomically.
 
     Args:
         path: the file to write.
@@ -266,7 +266,7 @@ def gains_record(gains, scheme: str, system, scenario) -> dict:
         scenario: the scenario, fingerprinted.
 
     Returns:
-        ``gains.to_dict()`` with ``scheme`` and the :func:`fingerprint` of ``system`` and
+        ``gains.to_dict()`` with ``scheme`` and the ``fingerprint`` of ``system`` and
         ``scenario`` added.
     """
     return {**gains.to_dict(), "scheme": scheme, "fingerprint": fingerprint(system, scenario)}
@@ -282,7 +282,7 @@ def write_arrays(path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
     Args:
         path: the file to write.
         arrays: name -> array.
-        meta: a dict :func:`to_jsonable` makes JSON.
+        meta: a dict ``to_jsonable`` makes JSON.
 
     Returns:
         ``path`` as a ``Path``.
@@ -300,7 +300,7 @@ def write_arrays(path, arrays: dict[str, np.ndarray], meta: dict) -> Path:
 
 
 def read_arrays(path) -> tuple[dict[str, np.ndarray], dict]:
-    """Read the arrays and the meta dict that :func:`write_arrays` wrote.
+    """Read the arrays and the meta dict that ``write_arrays`` wrote.
 
     Object arrays are refused (NumPy's default), so reading executes no code.
 
@@ -341,7 +341,7 @@ def read_arrays(path) -> tuple[dict[str, np.ndarray], dict]:
 
 
 class StoredTree(NamedTuple):
-    """A pytree as a checkpoint stores it; :meth:`restore` rebuilds it on a live tree.
+    """A pytree as a checkpoint stores it; ``restore`` rebuilds it on a live tree.
 
     Attributes:
         treedef: the tree's structure in words (``str`` of the treedef).
@@ -406,7 +406,7 @@ def save_checkpoint(path, checkpoint) -> Path:
 
 
 def load_checkpoint(path, kind):
-    """Read a checkpoint that :func:`save_checkpoint` wrote; executes no code.
+    """Read a checkpoint that [`save_checkpoint`][dajax.save_checkpoint] wrote; executes no code.
 
     Args:
         path: the ``.npz`` file.

@@ -3,18 +3,19 @@ and the benchmarks. Importing dajax sets none.
 
 XLA reads its flags from the ``XLA_FLAGS`` environment variable once, when JAX starts its
 backend, and they apply to every program of the process; that is why a library must not set
-them, and why an application sets them before it computes anything (:func:`add_xla_flags`).
+them, and why an application sets them before it computes anything
+([`add_xla_flags`][dajax.add_xla_flags]).
 
-:data:`ONE_FUNCTION_LOOPS`: XLA's CPU runtime runs each fused kernel of a loop body as a task
-of its own, at a fixed cost per kernel. A rollout's RK4 step is a few hundred small kernels,
-so on one gain set, or a few, that cost and not the arithmetic sets the speed. XLA compiles a
-``while`` loop into one function instead when one iteration touches fewer bytes than a
+[`ONE_FUNCTION_LOOPS`][dajax.ONE_FUNCTION_LOOPS]: XLA's CPU runtime runs each fused kernel of a loop
+body as a task of its own, at a fixed cost per kernel. A rollout's RK4 step is a few hundred small
+kernels, so on one gain set, or a few, that cost and not the arithmetic sets the speed. XLA compiles
+a ``while`` loop into one function instead when one iteration touches fewer bytes than a
 threshold (its ``SmallWhileLoopHoistingPass``; 1 KiB by default, which no rollout meets).
 This flag raises it to 1 MB, which takes in one rollout, its gradient, a ``jacfwd`` over the
 12 gains and a sweep chunk of up to 64 gain sets, and leaves larger batches as they were.
 Results agree to rounding (tests/test_xla_flags.py); the speed-ups are on the benchmarks
 page. It is a plain ``XLA_FLAGS`` entry: a library user sets it the same way, or calls
-:func:`add_xla_flags` before JAX starts.
+[`add_xla_flags`][dajax.add_xla_flags] before JAX starts.
 """
 
 from __future__ import annotations

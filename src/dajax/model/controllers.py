@@ -1,7 +1,7 @@
 """The leader's computed-torque controller and the follower's four control schemes.
 
 Every function here is what the controller computes: it uses the ``model`` (a
-:class:`~dajax.model.system.DualArm` the controller believes in), the measured joint states and,
+[`DualArm`][dajax.DualArm] the controller believes in), the measured joint states and,
 in the force schemes, the sensor's wrench and wrench rate. Equations: model.md section 5.
 """
 
@@ -63,7 +63,7 @@ def leader_reference(q0: jax.Array, qf: jax.Array, motion_time, t) -> Reference:
         t: time, scalar, s.
 
     Returns:
-        The :class:`Reference` at ``t``.
+        The ``Reference`` at ``t``.
     """
     s = t / motion_time
     moving = s < 1.0
@@ -232,10 +232,10 @@ def position_position_feedforward(model, gains, w_d, v, m, terms=None):
 #: Scheme name -> follower law. Every law has the signature
 #: ``law(model, gains, w_d, v, m) -> (tau_a, tau_fb_a)``: the model the controller believes in
 #: (a DualArm), the Gains, the desired wrench ``w_d`` (3,), the leader's commanded acceleration
-#: ``v`` (3,) [rad/s^2], and the :class:`Measurement`; it returns the follower's torque and its
-#: feedback part (what the gains add), (3,) each [N m]. These four also take ``terms=``, the
-#: model's :class:`~dajax.model.dynamics.StateTerms` at the measurement, which the simulator passes
-#: so that what the plant has computed is not computed again (:func:`takes_terms`).
+#: ``v`` (3,) [rad/s^2], and the [`Measurement`][dajax.Measurement]; it returns the follower's
+#: torque and its feedback part (what the gains add), (3,) each [N m]. These four also take
+#: ``terms=``, the model's ``StateTerms`` at the measurement, which the simulator passes
+#: so that what the plant has computed is not computed again (``takes_terms``).
 FOLLOWER_LAWS = {
     "force_position": force_position,
     "force_position_decoupled": force_position_decoupled,
@@ -248,7 +248,7 @@ def follower_law(scheme):
     """The follower law of a scheme.
 
     Args:
-        scheme: a name of :data:`FOLLOWER_LAWS`, or a callable with their signature
+        scheme: a name of [`FOLLOWER_LAWS`][dajax.FOLLOWER_LAWS], or a callable with their signature
             ``law(model, gains, w_d, v, measurement) -> (tau_a, tau_fb_a)``.
 
     Returns:
@@ -272,14 +272,14 @@ def check_law(scheme):
     """The follower law of a scheme that a compiled rollout is keyed on, so hashable.
 
     Args:
-        scheme: as for :func:`follower_law`.
+        scheme: as for [`follower_law`][dajax.follower_law].
 
     Returns:
         The law.
 
     Raises:
-        ValueError: as :func:`follower_law`, and naming the class of a law that is not
-            hashable.
+        ValueError: as [`follower_law`][dajax.follower_law], and naming the class of a law that is
+            not hashable.
     """
     law = follower_law(scheme)
     try:
@@ -294,7 +294,7 @@ def check_law(scheme):
 
 
 def takes_terms(law) -> bool:
-    """Whether ``law`` is one of :data:`FOLLOWER_LAWS`, which accept ``terms=``.
+    """Whether ``law`` is one of [`FOLLOWER_LAWS`][dajax.FOLLOWER_LAWS], which accept ``terms=``.
 
     A user's law keeps the five-argument signature and is called with it.
 

@@ -1,6 +1,6 @@
 """Rigid-body dynamics of the two arms in closed form (model.md section 4), and the contact.
 
-Every function takes a :class:`~dajax.model.system.DualArm` and joint states of shape (3,), and
+Every function takes a [`DualArm`][dajax.DualArm] and joint states of shape (3,), and
 returns joint-space quantities: ``H q'' + bias = tau + (contact term)`` with
 ``bias = C(q, q') q' + g(q)``.
 """
@@ -224,16 +224,17 @@ class StateTerms(NamedTuple):
     """What the plant and the controllers read of a model at one state.
 
     Attributes:
-        H_a: the follower's mass matrix (:func:`follower_dynamics`), shape (3, 3), kg m^2.
+        H_a: the follower's mass matrix ([`follower_dynamics`][dajax.follower_dynamics]),
+            shape (3, 3), kg m^2.
         b_a: the follower's bias, shape (3,), N m.
         J_a: the follower's pose Jacobian, shape (3, 3).
         Jd_a: ``J_a' q_a'``, shape (3,), (m/s^2, m/s^2, rad/s^2).
-        H_b: the leader's mass matrix with the payload (:func:`leader_dynamics`), shape
-            (3, 3), kg m^2.
+        H_b: the leader's mass matrix with the payload ([`leader_dynamics`][dajax.leader_dynamics]),
+            shape (3, 3), kg m^2.
         b_b: the leader's bias, shape (3,), N m.
-        J_c: the contact Jacobian (:func:`contact_jacobian`), shape (3, 3).
+        J_c: the contact Jacobian ([`contact_jacobian`][dajax.contact_jacobian]), shape (3, 3).
         Jd_c: ``J_c' q_b'``, shape (3,), (m/s^2, m/s^2, rad/s^2).
-        dx: the contact offset ``x_a - x_c`` (:func:`contact_offset`), shape (3,),
+        dx: the contact offset ``x_a - x_c`` ([`contact_offset`][dajax.contact_offset]), shape (3,),
             (m, m, rad); ``K_pp dx`` is the wrench.
     """
 
@@ -249,7 +250,7 @@ class StateTerms(NamedTuple):
 
 
 def state_terms(system: DualArm, q_a, qd_a, q_b, qd_b) -> StateTerms:
-    """The :class:`StateTerms` of ``system`` at one state.
+    """The ``StateTerms`` of ``system`` at one state.
 
     Computed once per field evaluation for the plant and the controllers alike, they give
     reverse mode one chain to transpose instead of one per caller.
@@ -318,7 +319,8 @@ def coriolis_matrix(dynamics, system: DualArm, q: jax.Array, qd: jax.Array) -> j
     With this ``C``, ``H' - 2 C`` is skew-symmetric. Meant for checks, not for the hot path.
 
     Args:
-        dynamics: :func:`leader_dynamics` or :func:`follower_dynamics`.
+        dynamics: [`leader_dynamics`][dajax.leader_dynamics] or
+            [`follower_dynamics`][dajax.follower_dynamics].
         system: the system.
         q: the arm's joint angles, shape (3,), rad.
         qd: the arm's joint rates, shape (3,), rad/s.

@@ -19,7 +19,7 @@ POSITION_OMEGA = 20.0
 
 
 #: What a run folder's gains file records beside the gains: the scheme they were tuned or
-#: chosen for, and a fingerprint of the system and scenario (:func:`dajax.core.storage.gains_record`).
+#: chosen for, and a fingerprint of the system and scenario (``dajax.core.storage.gains_record``).
 GAINS_RECORD = ("scheme", "fingerprint")
 
 
@@ -156,13 +156,13 @@ class Gains:
 
     @classmethod
     def from_dict(cls, data: dict) -> Gains:
-        """The inverse of :meth:`to_dict`.
+        """The inverse of ``to_dict``.
 
-        The record a run folder's gains file adds (:data:`GAINS_RECORD`) is ignored.
+        The record a run folder's gains file adds (``GAINS_RECORD``) is ignored.
 
         Args:
             data: a dict with exactly the keys ``K_pb``, ``K_db``, ``K_pf``, ``K_df`` (each
-                three numbers), and optionally those of :data:`GAINS_RECORD`.
+                three numbers), and optionally those of ``GAINS_RECORD``.
 
         Returns:
             The Gains.
@@ -227,8 +227,8 @@ def damping_fields(
             N m/rad); default: that of ``paper_system(scheme)``.
 
     Returns:
-        A dict of the fields of :class:`Gains` (``K_pb``, ``K_db``, ``K_pf``, ``K_df``), each
-        of shape (3,) for inputs of shape () or (3,), (B, 3) for (B, 1).
+        A dict of the fields of [`Gains`][dajax.Gains] (``K_pb``, ``K_db``, ``K_pf``, ``K_df``),
+        each of shape (3,) for inputs of shape () or (3,), (B, 3) for (B, 1).
 
     Raises:
         ValueError: for an unknown ``scheme``, or a ``K_pp`` not of shape (3,) and > 0.
@@ -251,8 +251,9 @@ def damping_fields(
 def implied_damping(gains: Gains, scheme: str = "force_position", K_pp=None) -> dict:
     """The natural frequency and damping ratio of each loop, per axis, that ``gains`` imply.
 
-    The inverse of :func:`damping_fields`: ``omega = sqrt(k_p)``, ``zeta = k_d / (2 omega)``,
-    the follower's gains multiplied by ``K_pp`` in the position schemes.
+    The inverse of [`damping_fields`][dajax.damping_fields]: ``omega = sqrt(k_p)``,
+    ``zeta = k_d / (2 omega)``, the follower's gains multiplied by ``K_pp`` in the position
+    schemes.
 
     Args:
         gains: one gain set (fields of shape (3,)) or a batch (shape (B, 3)).
@@ -284,9 +285,9 @@ def implied_damping(gains: Gains, scheme: str = "force_position", K_pp=None) -> 
 def paper_gains(case: str, scheme: str = "force_position", K_pp=None) -> Gains:
     """The assumed gain preset of a damping case.
 
-    The leader's loop is :data:`LEADER_PRESET`; the follower's has the damping ratio of
-    ``case`` (:data:`DAMPING_CASES`) and the natural frequency :data:`FORCE_OMEGA` or
-    :data:`POSITION_OMEGA`.
+    The leader's loop is [`LEADER_PRESET`][dajax.LEADER_PRESET]; the follower's has the damping
+    ratio of ``case`` ([`DAMPING_CASES`][dajax.DAMPING_CASES]) and the natural frequency
+    ``FORCE_OMEGA`` or ``POSITION_OMEGA``.
 
     Args:
         case: ``"overdamped"``, ``"critical"`` or ``"underdamped"``.

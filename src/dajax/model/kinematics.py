@@ -106,7 +106,7 @@ def elbow_up_sign(wrist: jax.Array) -> jax.Array:
 def inverse_kinematics(lengths: jax.Array, base: jax.Array, pose: jax.Array):
     """The elbow-up joint angles of a 3R arm for an end pose.
 
-    Pure and traceable; :func:`solve_pose` is the checked, eager version.
+    Pure and traceable; ``solve_pose`` is the checked, eager version.
 
     Args:
         lengths: link lengths, shape (3,), m.

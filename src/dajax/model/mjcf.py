@@ -1,4 +1,4 @@
-"""MJCF (MuJoCo XML) text of the dual-arm system, built from a :class:`~dajax.model.system.DualArm`.
+"""MJCF (MuJoCo XML) text of the dual-arm system, built from a [`DualArm`][dajax.DualArm].
 
 The string is meant for cross-checking dajax's dynamics against MuJoCo and for viewing the arms.
 This module only writes text: it never imports mujoco, so dajax itself does not depend on it.
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Slices of ``qpos``, ``qvel`` and every nv-sized vector of the model from :func:`dual_arm_mjcf`.
+#: Slices of ``qpos``, ``qvel`` and every nv-sized vector of the model from ``dual_arm_mjcf``.
 FOLLOWER_QPOS = slice(0, 3)
 LEADER_QPOS = slice(3, 6)
 #: Joint names in ``qpos`` order: the follower (arm a) first, then the leader (arm b).
@@ -79,7 +79,7 @@ def dual_arm_mjcf(system, dt: float = 1e-3) -> str:
     SI units: lengths m, masses kg, inertias kg m^2 about each link's centre, ``dt`` s.
     Hinges about z, relative angles, CCW positive, joint 1 measured from +x.
     Joint order in ``qpos``/``qvel``: follower (arm a) ``a1, a2, a3`` then leader (arm b)
-    ``b1, b2, b3``, i.e. :data:`FOLLOWER_QPOS` = ``0:3`` and :data:`LEADER_QPOS` = ``3:6``.
+    ``b1, b2, b3``, i.e. ``FOLLOWER_QPOS`` = ``0:3`` and ``LEADER_QPOS`` = ``3:6``.
     The payload is a jointless body welded to the leader's link 3. RK4, no contacts, no
     joint damping, armature, friction or limits; geoms are visual and massless.
 

@@ -53,7 +53,7 @@ class Scenario:
 
     Raises:
         ValueError: for a field out of its range or of another shape or type, a horizon
-            shorter than one step, not a whole number of steps (to :data:`STEP_TOLERANCE`
+            shorter than one step, not a whole number of steps (to ``STEP_TOLERANCE``
             of a step) or shorter than ``motion_time``.
     """
 
@@ -140,13 +140,13 @@ def paper_scenario(**overrides) -> Scenario:
     """The paper's scenario, with the assumed timing: a 2 s move, a 3 s horizon, dt = 1 ms.
 
     Args:
-        **overrides: :class:`Scenario` fields to set instead of the defaults.
+        **overrides: [`Scenario`][dajax.Scenario] fields to set instead of the defaults.
 
     Returns:
         The Scenario.
 
     Raises:
-        ValueError: for an override out of its range (see :class:`Scenario`).
-        TypeError: for a name that is not a field of :class:`Scenario`.
+        ValueError: for an override out of its range (see [`Scenario`][dajax.Scenario]).
+        TypeError: for a name that is not a field of [`Scenario`][dajax.Scenario].
     """
     return Scenario(**overrides)

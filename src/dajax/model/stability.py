@@ -33,7 +33,7 @@ def force_coupling_matrix(system: DualArm, q_b: jax.Array) -> jax.Array:
 
 
 def force_coupling_eigenvalues(system: DualArm, q_b) -> np.ndarray:
-    """The eigenvalues of :func:`force_coupling_matrix`, ascending.
+    """The eigenvalues of ``force_coupling_matrix``, ascending.
 
     ``G`` is similar to a symmetric positive-definite matrix, so they are real and positive.
 
@@ -52,7 +52,7 @@ def force_position_threshold(system: DualArm, q_b) -> float:
     """The lowest force-loop natural frequency at which ``force_position`` can be stable.
 
     For an isotropic force loop, frozen at the leader pose ``q_b``:
-    ``omega_f = sqrt(lambda_max(G))`` with ``G`` the :func:`force_coupling_matrix`.
+    ``omega_f = sqrt(lambda_max(G))`` with ``G`` the ``force_coupling_matrix``.
 
     Args:
         system: the system.

@@ -24,13 +24,13 @@ def check_scheme(scheme) -> str:
     """Check that ``scheme`` names one of the built-in schemes.
 
     Args:
-        scheme: a name of :data:`SCHEMES`.
+        scheme: a name of [`SCHEMES`][dajax.SCHEMES].
 
     Returns:
         ``scheme`` itself.
 
     Raises:
-        ValueError: if ``scheme`` is not in :data:`SCHEMES`.
+        ValueError: if ``scheme`` is not in [`SCHEMES`][dajax.SCHEMES].
     """
     if scheme not in SCHEMES:
         raise ValueError(f"unknown scheme {scheme!r}; valid schemes are {', '.join(SCHEMES)}")
@@ -193,7 +193,7 @@ def paper_system(scheme: str = "force_position") -> DualArm:
         scheme: a name of ``dajax.SCHEMES``.
 
     Returns:
-        The :class:`DualArm`, without torque limits.
+        The [`DualArm`][dajax.DualArm], without torque limits.
 
     Raises:
         ValueError: if ``scheme`` is not in ``dajax.SCHEMES``.

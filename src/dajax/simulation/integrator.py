@@ -6,8 +6,8 @@ then grows per step by ``R(lambda dt)``, ``R(z) = 1 + z + z^2/2 + z^3/6 + z^4/24
 that decays in continuous time (``Re lambda < 0``) but has ``|R(lambda dt)| > 1`` blows up
 in the simulation only. Such gains are not unstable; the step is too long for them.
 
-:func:`pole_report` linearises the closed loop (``jax.jacfwd`` of its vector field) at the
-start state, the reference held at its start, with the controllers' ``model``, and returns
+[`pole_report`][dajax.pole_report] linearises the closed loop (``jax.jacfwd`` of its vector field)
+at the start state, the reference held at its start, with the controllers' ``model``, and returns
 its poles with both verdicts. The poles of a frozen pose are a heuristic for the moving
 system: they explain a divergence at the start, or one whose fastest modes do not change
 much along the move (the force loop's do not: its poles are set by the gains).
@@ -97,7 +97,7 @@ def pole_report(
         model: the system the controllers believe in (default: the plant).
 
     Returns:
-        The :class:`PoleReport`.
+        The [`PoleReport`][dajax.PoleReport].
 
     Raises:
         ValueError: for the inputs ``dajax.rollout`` refuses.
@@ -131,7 +131,7 @@ def _pole_report(system, gains, scenario, model, scheme) -> PoleReport:
 
 
 def divergence_verdict(report: PoleReport, dt: float) -> str:
-    """One sentence on a diverged rollout's cause, from the :class:`PoleReport` of its gains.
+    """One sentence on a diverged rollout's cause, from the PoleReport of its gains.
 
     Args:
         report: the PoleReport.

@@ -1,4 +1,4 @@
-"""Scalar performance measures of a :class:`~dajax.Trajectory` (what users compare gains by)."""
+"""Scalar performance measures of a ``Trajectory``, by which users compare gains."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ TRACKING_BAND = 1e-3
 #: from ``w0`` to ``w_d``; the presets' force loops settle within about 0.1 s).
 TRANSIENT = 0.2
 
-#: Units of :func:`trajectory_metrics`' entries.
+#: Units of [`trajectory_metrics`][dajax.trajectory_metrics]' entries.
 UNITS = {
     "tracking_rms": "m",
     "tracking_peak": "m",
@@ -79,13 +79,13 @@ def trajectory_metrics(tr, w_d=(0.0, 0.0, 0.0), *, transient: float = TRANSIENT)
         transient: how long after the start ``force_peak_late`` begins, s.
 
     Returns:
-        A dict (units in :data:`UNITS`). Tracking, of the payload centre's position against
+        A dict (units in ``UNITS``). Tracking, of the payload centre's position against
         its reference: ``tracking_rms``, ``tracking_peak`` [m]; ``tracking_settling`` [s],
-        when the error enters :data:`TRACKING_BAND` for good; ``overshoot`` [m], how far
+        when the error enters ``TRACKING_BAND`` for good; ``overshoot`` [m], how far
         the payload passes its end point along the move (0 if never, nan for a move of zero
         length); ``orientation_peak`` [rad]. Force, ``|(fx, fy) - w_d|`` [N]:
         ``force_rms`` over the run, ``force_rms_move`` while the reference moves and
-        ``force_rms_hold`` after (:func:`move_end`; nan for an empty part); ``force_peak``
+        ``force_rms_hold`` after (``move_end``; nan for an empty part); ``force_peak``
         and ``force_peak_late``, after ``transient`` (nan for a shorter run);
         ``force_settling`` [s], when it enters the 0.1 N band for good; ``moment_rms``
         [N m]. Effort: ``torque_peak_a``, ``torque_peak_b`` [N m], and

@@ -21,13 +21,13 @@ from ..model.system import DualArm
 
 
 def _plant_terms(system: DualArm, x: jax.Array) -> StateTerms:
-    """The plant's :class:`~dajax.model.dynamics.StateTerms` at the state ``x`` (12,)."""
+    """The plant's ``StateTerms`` at the state ``x`` (12,)."""
     return state_terms(system, *_split(x))
 
 
 def _wrench(system: DualArm, terms: StateTerms) -> jax.Array:
     """The contact wrench ``K_pp dx`` [N, N, N m] (3,) at the plant's ``terms``
-    (:func:`~dajax.model.dynamics.contact_wrench`)."""
+    ([`contact_wrench`][dajax.contact_wrench])."""
     return system.K_pp * terms.dx
 
 

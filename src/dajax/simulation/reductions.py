@@ -3,15 +3,18 @@ stacked trajectory (compare diffrax's ``SaveAt``).
 
 A *reduction* is any object (best a pytree: its arrays are then traced, not baked in) with
 
-- ``init(template, n_rows) -> acc``: the empty accumulator; ``template`` is a :class:`Sample`
-  of zeros with a row's shapes and dtypes, ``n_rows = N + 1`` the number of rows;
-- ``update(acc, row) -> acc``: fold in one :class:`Sample`, called for rows k = 0 .. N in order;
-- ``finish(acc, n_rows) -> result``: what :func:`reduce_rollout` returns as ``value``.
+- ``init(template, n_rows) -> acc``: the empty accumulator; ``template`` is a
+  [`Sample`][dajax.Sample] of zeros with a row's shapes and dtypes, ``n_rows = N + 1`` the
+  number of rows;
+- ``update(acc, row) -> acc``: fold in one [`Sample`][dajax.Sample], called for rows
+  k = 0 .. N in order;
+- ``finish(acc, n_rows) -> result``: what [`reduce_rollout`][dajax.reduce_rollout] returns as
+  ``value``.
 
 Only the accumulator lives in the scan's carry, so forward memory does not grow with the
-horizon. Built in: :class:`~dajax.RunningCost` (the cost's terms as running sums, what
-:func:`~dajax.objective` and :func:`~dajax.sweep` use by default) and :class:`Every` (every
-k-th row).
+horizon. Built in: [`RunningCost`][dajax.RunningCost] (the cost's terms as running sums, what
+[`objective`][dajax.objective] and [`sweep`][dajax.sweep] use by default) and [`Every`][dajax.Every]
+(every k-th row).
 """
 
 from __future__ import annotations
@@ -64,7 +67,7 @@ class Sample(NamedTuple("_Sample", [(name, jax.Array) for name in _SAMPLE_FIELDS
 
 
 class Reduced(NamedTuple):
-    """The result of :func:`reduce_rollout`.
+    """The result of [`reduce_rollout`][dajax.reduce_rollout].
 
     Attributes:
         value: what the reduction's ``finish`` returned.
@@ -83,7 +86,7 @@ class Reduced(NamedTuple):
 class Every:
     """A reduction that keeps every ``stride``-th row of a rollout: rows 0, k, 2k, ...
 
-    Its result is a :class:`Sample` of stacked rows, equal to ``trajectory[::k]`` field by
+    Its result is a [`Sample`][dajax.Sample] of stacked rows, equal to ``trajectory[::k]`` field by
     field.
 
     Attributes:
@@ -141,7 +144,7 @@ class Every:
             n_rows: the rollout's number of rows.
 
         Returns:
-            A :class:`Sample` of stacked rows, ``n_rows // stride`` or one more.
+            A [`Sample`][dajax.Sample] of stacked rows, ``n_rows // stride`` or one more.
         """
         return jax.tree.map(lambda b: b[:-1], acc)
 
@@ -191,7 +194,7 @@ def reduce_rollout(
 ) -> Reduced:
     """A rollout that keeps only what ``reduction`` folds from its rows, and the final state.
 
-    The same simulation as ``dajax.rollout``, row for row: every :class:`Sample` equals the
+    The same simulation as ``dajax.rollout``, row for row: every [`Sample`][dajax.Sample] equals the
     trajectory's row (to rounding in ``x_obj``, ``x_obj_ref``). Pure, jitted and
     differentiable. ``reduce_rollout(..., dajax.RunningCost(weights, scenario.w_d,
     scenario.dt))`` gives the cost's terms without storing the trajectory.
@@ -202,13 +205,13 @@ def reduce_rollout(
         scenario: the move and the simulation settings.
         scheme: a name of ``dajax.SCHEMES`` or a follower law, as for ``dajax.rollout``.
         reduction: an object with ``init``, ``update`` and ``finish`` (see the module
-            docstring), best a pytree, e.g. :class:`Every` or ``dajax.RunningCost``.
+            docstring), best a pytree, e.g. [`Every`][dajax.Every] or ``dajax.RunningCost``.
         model: the system the controllers believe in (default: the plant).
         grad_checkpoint: as for ``dajax.rollout``.
         key: as for ``dajax.rollout``.
 
     Returns:
-        The :class:`Reduced`.
+        The [`Reduced`][dajax.Reduced].
 
     Raises:
         ValueError: if ``reduction`` lacks ``init``, ``update`` or ``finish``, and as

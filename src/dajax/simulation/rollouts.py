@@ -16,8 +16,8 @@ Actuation and sensing, each off by default (and then the rollout is exactly the 
 - Measurement noise. Given ``rollout(..., key=key)``, the controllers read the joint angles
   and rates of both arms and, in the force schemes, the force sensor's wrench and rate, each
   plus ``sigma * z``: ``sigma`` from the Scenario's ``sigma_*`` fields, ``z`` row k of
-  :func:`noise_draws`, drawn once per sample k and held until the next one (over the four
-  RK4 stages of step k under continuous control, over the period under digital control).
+  [`noise_draws`][dajax.noise_draws], drawn once per sample k and held until the next one (over the
+  four RK4 stages of step k under continuous control, over the period under digital control).
   The position schemes' wrench estimate is computed from the noisy joint readings.
 - Digital control. With ``Scenario.control_period_steps = p > 0`` the controllers run only at
   ``t_k``, ``k = 0, p, 2p, ...`` (on the state ``x_k``), and their torques are held (zero-order
@@ -216,7 +216,7 @@ class _Loop(NamedTuple):
 
 
 def _loop(system, gains, scenario, model, scheme, key) -> _Loop:
-    """The scan of a rollout, shared by :func:`rollout` and :func:`reduce_rollout`."""
+    """The scan of a rollout, shared by ``rollout`` and ``reduce_rollout``."""
     # ``model=None`` is part of the cache key; the plant then doubles as the model (the same
     # object here, inside the trace), and without noise the controllers reuse the plant's
     # terms at each stage (``_controller``). So is ``key=None``: no noise is drawn at all.
@@ -329,7 +329,7 @@ def rollout(
             ``sigma_*`` concretely zero the key is unused.
 
     Returns:
-        The :class:`Trajectory`, with ``scenario.n_steps + 1`` rows.
+        The [`Trajectory`][dajax.Trajectory], with ``scenario.n_steps + 1`` rows.
 
     Raises:
         ValueError: for an unknown scheme or an unhashable law, an argument of the wrong
@@ -360,7 +360,7 @@ def _physical_memory() -> int | None:
 def check_trajectory_memory(scenario: Scenario) -> None:
     """Check that the trajectory of a rollout of ``scenario`` fits in this machine's memory.
 
-    The estimate is :data:`FLOATS_PER_STEP` floats of JAX's float type per step.
+    The estimate is ``FLOATS_PER_STEP`` floats of JAX's float type per step.
 
     Args:
         scenario: the scenario.
@@ -380,7 +380,7 @@ def check_trajectory_memory(scenario: Scenario) -> None:
 
 
 def check_rollout_inputs(system, gains, scenario, scheme, model, grad_checkpoint, key):
-    """The input checks of :func:`rollout`.
+    """The input checks of [`rollout`][dajax.rollout].
 
     Args:
         system: the plant.
@@ -388,14 +388,14 @@ def check_rollout_inputs(system, gains, scenario, scheme, model, grad_checkpoint
         scenario: the scenario.
         scheme: a name of ``dajax.SCHEMES`` or a follower law.
         model: the controllers' model, or None.
-        grad_checkpoint: as for :func:`rollout`.
-        key: as for :func:`rollout`.
+        grad_checkpoint: as for [`rollout`][dajax.rollout].
+        key: as for [`rollout`][dajax.rollout].
 
     Returns:
         The checked ``(grad_checkpoint, key)``, the key None when no noise is drawn.
 
     Raises:
-        ValueError: as :func:`rollout` (but for memory).
+        ValueError: as [`rollout`][dajax.rollout] (but for memory).
     """
     check_law(scheme)
     for name, value, cls in (

@@ -138,7 +138,7 @@ def initial_state(
         model: the system the controllers believe in (default: the plant).
 
     Returns:
-        The :class:`InitialState`.
+        The [`InitialState`][dajax.InitialState].
 
     Raises:
         ValueError: for an argument of the wrong type, or an unreachable or singular start.

@@ -187,7 +187,7 @@ def continuous_stepper(system: DualArm, control, noise, dt: float, n_steps: int)
         n_steps: the number of steps.
 
     Returns:
-        The :class:`Stepper`.
+        The ``Stepper``.
     """
     field = _closed_loop(system, control)
 
@@ -232,7 +232,7 @@ def sampled_stepper(
 
     Args:
         system: the plant.
-        control: both controllers, as for :func:`continuous_stepper`.
+        control: both controllers, as for ``continuous_stepper``.
         noise: ``noise(k)``: the scaled noise draw of sample ``k``, shape (18,), or None.
         reference: ``reference(t)``: the leader's joint reference, shape (3,), rad, for
             the outputs.
@@ -241,7 +241,7 @@ def sampled_stepper(
         period: the number of steps between samples, >= 1.
 
     Returns:
-        The :class:`Stepper`.
+        The ``Stepper``.
     """
 
     def sample(t, k, x):
