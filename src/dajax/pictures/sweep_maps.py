@@ -58,6 +58,20 @@ def _cost_norm(good: np.ndarray) -> tuple[Normalize, bool]:
     return norm, log_c
 
 
+def _cost_mesh(fig: Figure, ax: Axes, x_e, y_e, cost, bad, cost_label: str) -> np.ndarray:
+    """Draw the cells outside ``bad`` coloured by ``cost``, with the colour bar; returns their
+    costs (the finite, non-diverged ones)."""
+    good = cost[~bad]
+    norm, log_c = _cost_norm(good)
+    # pcolormesh takes C[row = y, col = x]: transpose cost[i_omega, j_zeta].
+    mesh = ax.pcolormesh(
+        x_e, y_e, np.ma.masked_array(cost, bad).T, norm=norm, cmap="viridis", shading="flat"
+    )
+    cbar = fig.colorbar(mesh, ax=ax)
+    cbar.set_label(cost_label + (" (log scale)" if log_c else ""))
+    return good
+
+
 def _grey_cells(ax: Axes, x_e, y_e, bad: np.ndarray, diverged_given: bool):
     """Draw the ``bad`` cells flat grey; returns their legend handle."""
     from matplotlib.colors import ListedColormap
@@ -206,18 +220,10 @@ def sweep_heatmap(
         omega, zeta, cost, diverged, boundary, integrator
     )
     log_x, log_y = _spans(omega, 10.0), _spans(zeta, 10.0)
-    good = cost[~bad]
-    norm, log_c = _cost_norm(good)
-
     fig = _figure((8.0, 6.0))
     ax = fig.subplots()
     x_e, y_e = _edges(omega, log_x), _edges(zeta, log_y)
-    # pcolormesh takes C[row = y, col = x]: transpose cost[i_omega, j_zeta].
-    mesh = ax.pcolormesh(
-        x_e, y_e, np.ma.masked_array(cost, bad).T, norm=norm, cmap="viridis", shading="flat"
-    )
-    cbar = fig.colorbar(mesh, ax=ax)
-    cbar.set_label(cost_label + (" (log scale)" if log_c else ""))
+    good = _cost_mesh(fig, ax, x_e, y_e, cost, bad, cost_label)
     handles = []
     if bad.any():
         handles.append(_grey_cells(ax, x_e, y_e, bad, diverged is not None))
