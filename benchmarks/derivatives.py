@@ -8,7 +8,7 @@ forward objective (the running cost, no trajectory stored), timed interleaved af
 (15 rounds, each calling every function once; the median of the per-round ratios, with
 their quartiles, so that the machine's drift during the run does not bias them):
 ``value_and_grad``, ``jax.vmap`` of 12 forwards, ``jax.jacfwd`` over the 12
-log-gains of the cost and of the residuals (what ``tune(optimizer="lm")`` takes). Then
+log-gains of the cost and of the residuals (what ``tune(objective, gains, dajax.LevenbergMarquardt())`` takes). Then
 where their time goes (XLA's FLOPs per field evaluation and the FLOP rates the times imply,
 against the rate each target needs, and a matmul's for scale). Then a
 sweep of 1024 sets accumulating (default) against stacking (``cost=`` of the trajectory),

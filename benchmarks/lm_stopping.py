@@ -1,5 +1,5 @@
 """What Levenberg-Marquardt's stopping rule costs and gives: the whole ``dajax.tune`` call
-with ``optimizer="lm"`` and ``model_rtol`` 0 (the flat-cost rule alone: relative change
+with ``dajax.LevenbergMarquardt(model_rtol=...)`` at 0 (the flat-cost rule alone: relative change
 below 1e-5 for 3 steps), 1e-4, 1e-3 and 3e-3 (the default), on ``tune/compare_tuners.py``'s eight
 problems, each timed as ``compare_tuners.gradient_run`` times a tuner (after a 1-step warm-up
 call compiled it, divided by the problem's forward objective timed just before and just
@@ -38,7 +38,7 @@ def main(argv=None) -> None:
         rows = {}
         for tol in args.model_rtol:
             result, paid, _, _ = compare_tuners.gradient_run(
-                objective, start, "lm", forward, model_rtol=tol
+                objective, start, dajax.LevenbergMarquardt(model_rtol=tol), forward
             )
             rows[f"{tol:g}"] = {
                 "final_cost": result.final_cost,

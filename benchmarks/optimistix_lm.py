@@ -1,4 +1,4 @@
-"""dajax's Levenberg-Marquardt (``tune(..., optimizer="lm")``) against optimistix's, on the
+"""dajax's Levenberg-Marquardt (``tune(..., dajax.LevenbergMarquardt())``) against optimistix's, on the
 six README problems (two schemes, three presets, the paper's 3 s move, float64).
 
 Both minimise the same residuals (``objective.residuals``) in the 12 log-gains from the same
@@ -51,9 +51,11 @@ def main() -> None:
         for case in dajax.DAMPING_CASES:
             preset = dajax.paper_gains(case, scheme)
             t_forward = median_time(lambda g=preset: forward(g))
-            dajax.tune(problem, preset, optimizer="lm", steps=1)  # (compiles)
+            dajax.tune(problem, preset, dajax.LevenbergMarquardt(), steps=1)  # (compiles)
             t_ours, ours = _seconds(
-                lambda g=preset: dajax.tune(problem, g, optimizer="lm", steps=100, model_rtol=0.0)
+                lambda g=preset: dajax.tune(
+                    problem, g, dajax.LevenbergMarquardt(model_rtol=0.0), steps=100
+                )
             )
             y0, unravel = ravel_pytree(jax.tree.map(jnp.log, preset))
 

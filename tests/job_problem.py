@@ -82,7 +82,7 @@ def structure() -> dict[str, int]:
         "loops": loops,
         "collectives_in_loops": in_loops,
         "collectives": len(COLLECTIVE.findall(hlo)),
-        "lm_step_programs": dajax.tuning.tuner._lm_tune_step._cache_size(),
+        "lm_step_programs": dajax.tuning.tune_steps.lm_tune_step._cache_size(),
     }
 
 

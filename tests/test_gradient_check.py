@@ -84,7 +84,7 @@ def test_a_check_of_an_objective_of_the_same_structure_compiles_nothing_new():
     """The check's derivatives and differences are module-level programs taking the
     objective's arrays: other weights and other gains reuse them (as tune's step does);
     before, every call traced and compiled its own."""
-    from dajax import gradient_quality
+    from dajax.tuning import gradient_quality
 
     scenario = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
     system = dajax.paper_system()
@@ -142,7 +142,7 @@ def test_an_objective_with_a_cost_that_cannot_be_hashed_is_never_served_a_stale_
     for weight in (1.0, 3.0):
         cost.weight = weight
         checks.append(dajax.gradient_check(objective, gains, directions=1))
-        starts.append(dajax.tune(objective, gains, steps=1, optimizer="adam").initial_cost)
+        starts.append(dajax.tune(objective, gains, dajax.Adam(), steps=1).initial_cost)
     np.testing.assert_allclose(checks[1].reverse, 3.0 * checks[0].reverse, rtol=1e-12)
     assert starts[1] == pytest.approx(3.0 * starts[0], rel=1e-12)
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax import tuning
+from dajax.tuning import tune_steps
 from dajax.tuning.least_squares import model_decrease
 
 # (the move of tests/test_tuning.py, whose rollouts are reused)
@@ -14,6 +14,10 @@ SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
 SLOW_FORCE_LOOP = dajax.Gains.from_damping(
     (10.0, 1.0), (20.0, 1.0), scheme="force_position"
 )  # diverges at 0.35 s
+
+
+LM = dajax.LevenbergMarquardt
+LM_FLAT_OFF = LM(rtol=0.0)  # (the flat-cost rule off: the model rule or the steps stop it)
 
 
 def _objective(**options):
@@ -75,7 +79,7 @@ def test_an_objective_gives_its_residuals_and_a_custom_cost_its_own():
 
 def test_levenberg_marquardt_lowers_the_cost_at_every_step_and_resumes_exactly(tmp_path):
     objective, start = _objective(), dajax.paper_gains("overdamped")
-    full = dajax.tune(objective, start, optimizer="lm", steps=6, rtol=0.0)
+    full = dajax.tune(objective, start, LM_FLAT_OFF, steps=6)
     costs = full.history["cost"]
     assert len(costs) == 6 and np.all(np.diff(costs) < 0), costs
     assert full.final_cost < 0.1 * full.initial_cost  # measured: 0.029
@@ -88,24 +92,24 @@ def test_levenberg_marquardt_lowers_the_cost_at_every_step_and_resumes_exactly(t
     # Interrupted after 3 steps and resumed: the same run, and no new compile.
     path = tmp_path / "checkpoint.npz"
     dajax.tune(
-        objective, start, optimizer="lm", steps=3, rtol=0.0,
+        objective, start, LM_FLAT_OFF, steps=3,
         on_step=lambda ck: dajax.save_checkpoint(path, ck),
     )  # fmt: skip
-    compiled = tuning._lm_tune_step._cache_size()
+    compiled = tune_steps.lm_tune_step._cache_size()
     loaded = dajax.load_checkpoint(path, dajax.TuneCheckpoint)
-    resumed = dajax.tune(objective, start, optimizer="lm", steps=6, rtol=0.0, resume=loaded)
-    assert tuning._lm_tune_step._cache_size() == compiled
+    resumed = dajax.tune(objective, start, LM_FLAT_OFF, steps=6, resume=loaded)
+    assert tune_steps.lm_tune_step._cache_size() == compiled
     for a, b in zip(jax.tree.leaves(full.gains), jax.tree.leaves(resumed.gains)):
         np.testing.assert_array_equal(a, b)
     for key, values in full.history.items():
         np.testing.assert_array_equal(values, resumed.history[key], err_msg=key)
     with pytest.raises(ValueError, match="another problem"):
-        dajax.tune(objective, start, optimizer="lbfgs", steps=6, resume=loaded)
+        dajax.tune(objective, start, dajax.LBFGS(), steps=6, resume=loaded)
 
 
 def test_levenberg_marquardt_from_a_diverging_start_stays_finite_and_never_raises_the_cost():
     """(It does not escape divergence as L-BFGS does: see the README's tuning section.)"""
-    result = dajax.tune(_objective(), SLOW_FORCE_LOOP, optimizer="lm", steps=4, rtol=0.0)
+    result = dajax.tune(_objective(), SLOW_FORCE_LOOP, LM_FLAT_OFF, steps=4)
     costs = result.history["cost"]
     assert np.all(np.isfinite(costs)) and np.all(np.diff(costs) <= 0), costs
     assert all(np.all(np.isfinite(g)) and np.all(g > 0) for g in jax.tree.leaves(result.gains))
@@ -113,8 +117,8 @@ def test_levenberg_marquardt_from_a_diverging_start_stays_finite_and_never_raise
 
 
 def test_levenberg_marquardt_needs_residuals():
-    with pytest.raises(ValueError, match='optimizer="lm" needs an objective with residuals'):
-        dajax.tune(lambda g: jax.numpy.sum(g.K_pb), dajax.paper_gains("critical"), optimizer="lm")
+    with pytest.raises(ValueError, match="LevenbergMarquardt needs an objective with residuals"):
+        dajax.tune(lambda g: jnp.sum(g.K_pb), dajax.paper_gains("critical"), LM())
 
 
 def test_auto_picks_levenberg_marquardt_where_it_can_and_lbfgs_elsewhere():
@@ -126,7 +130,7 @@ def test_auto_picks_levenberg_marquardt_where_it_can_and_lbfgs_elsewhere():
     assert preset.message.startswith(
         "lm (auto: the objective has residuals and the start does not diverge); "
     )
-    explicit = dajax.tune(_objective(), dajax.paper_gains("overdamped"), optimizer="lm", steps=2)
+    explicit = dajax.tune(_objective(), dajax.paper_gains("overdamped"), LM(), steps=2)
     np.testing.assert_array_equal(preset.history["cost"], explicit.history["cost"])
     assert explicit.optimizer == "lm" and "auto" not in explicit.message
     diverging = dajax.tune(_objective(), SLOW_FORCE_LOOP, steps=1)
@@ -170,7 +174,7 @@ def test_a_default_call_runs_the_objective_as_often_as_it_counts_and_no_more():
     score is the last accepted trial's: every run of the objective is one of the counted
     evaluations (besides one Jacobian per step), and none is repeated."""
     objective = _CountedObjective()
-    result = dajax.tune(objective, dajax.paper_gains("critical"), steps=5, rtol=0.0)
+    result = dajax.tune(objective, dajax.paper_gains("critical"), steps=5)
     jax.effects_barrier()
     assert result.optimizer == "lm"
     evaluations, steps = result.history["evaluations"], len(result.history["cost"])
@@ -227,9 +231,7 @@ def test_linearising_the_trial_visits_the_same_points_for_fewer_passes():
             jax.effects_barrier()
             counts.append((objective.values + objective.passes, ck.history["evaluations"][-1]))
 
-        result = dajax.tune(
-            objective, start, optimizer="lm", steps=40, rtol=0.0, certify=False, on_step=count
-        )
+        result = dajax.tune(objective, start, LM_FLAT_OFF, steps=40, certify=False, on_step=count)
         ran, counted = np.array(counts).T
         np.testing.assert_array_equal(ran, counted)
         runs[type(objective)] = result, np.diff(result.history["evaluations"])
@@ -251,7 +253,7 @@ def test_a_run_that_the_flat_rule_stops_linearises_nothing_it_does_not_use():
     does not linearise its taken trial (so no Jacobian is left unused), and every run of the
     objective up to each step is counted."""
     start = dajax.paper_gains("critical")
-    for options in (dict(rtol=0.3, model_rtol=0.0, steps=40), dict(rtol=0.0, steps=6)):
+    for options, steps in ((dict(rtol=0.3, model_rtol=0.0), 40), (dict(rtol=0.0), 6)):
         objective, seen, counts = _JointValley(), [], []
 
         def count(ck, objective=objective, seen=seen, counts=counts):
@@ -260,7 +262,7 @@ def test_a_run_that_the_flat_rule_stops_linearises_nothing_it_does_not_use():
             counts.append((objective.values + objective.passes, ck.history["evaluations"][-1]))
 
         result = dajax.tune(
-            objective, start, optimizer="lm", certify=False, on_step=count, **options
+            objective, start, LM(**options), steps=steps, certify=False, on_step=count
         )
         ran, counted = np.array(counts).T
         np.testing.assert_array_equal(ran, counted)
@@ -294,10 +296,10 @@ class _MismatchedValley(_JointValley):
 
 def test_linearised_residuals_of_another_dtype_work_and_a_mismatched_aux_is_named():
     start = dajax.paper_gains("critical")
-    result = dajax.tune(_Float32Valley(), start, optimizer="lm", steps=4, certify=False)
+    result = dajax.tune(_Float32Valley(), start, LM(), steps=4, certify=False)
     assert np.all(np.diff(result.history["cost"]) < 0) and set(result.history) >= {"first"}
     with pytest.raises(ValueError, match=r"residuals_and_value must return the aux terms"):
-        dajax.tune(_MismatchedValley(), start, optimizer="lm", steps=2, certify=False)
+        dajax.tune(_MismatchedValley(), start, LM(), steps=2, certify=False)
 
 
 def test_the_model_decrease_is_what_the_gauss_newton_step_gains_and_never_less():
@@ -345,18 +347,18 @@ def test_levenberg_marquardt_stops_once_its_model_says_nothing_is_left():
     objective, start = _LinearInLogGains(9), dajax.paper_gains("critical")
     x = np.linalg.lstsq(objective.A, objective.b, rcond=None)[0]
     best = float(np.sum((objective.A @ x - objective.b) ** 2))
-    by_model = dajax.tune(objective, start, optimizer="lm", model_rtol=1e-3, certify=False)
-    flat = dajax.tune(objective, start, optimizer="lm", model_rtol=0.0, certify=False)
+    by_model = dajax.tune(objective, start, LM(model_rtol=1e-3), certify=False)
+    flat = dajax.tune(objective, start, LM(model_rtol=0.0), certify=False)
     for result in (by_model, flat):
         assert result.converged and result.final_cost == pytest.approx(best, rel=1e-9)
     assert "Gauss-Newton model" in by_model.message and "flat" in flat.message
     assert len(by_model.history["cost"]) < len(flat.history["cost"])
-    default = dajax.tune(objective, start, optimizer="lm", certify=False)
+    default = dajax.tune(objective, start, LM(), certify=False)
     assert default.converged and "Gauss-Newton model" in default.message
     assert best * (1 - 1e-12) <= default.final_cost <= best * (1 + 3e-3)
     assert len(default.history["cost"]) <= len(by_model.history["cost"])
-    with pytest.raises(ValueError, match="model_rtol"):
-        dajax.tune(objective, start, optimizer="lm", model_rtol=-1.0)
+    with pytest.raises(ValueError, match="model_rtol must be a finite number >= 0, got -1.0"):
+        LM(model_rtol=-1.0)
 
 
 def test_each_step_records_the_objective_at_its_gains():
@@ -366,9 +368,9 @@ def test_each_step_records_the_objective_at_its_gains():
     objective, start = _objective(), dajax.paper_gains("critical")
     seen = []
     result = dajax.tune(
-        objective, start, optimizer="lm", steps=4, rtol=0.0, model_rtol=0.0, on_step=seen.append
+        objective, start, LM(rtol=0.0, model_rtol=0.0), steps=4, on_step=seen.append
     )
-    points = [start, *(tuning._exp_gains(ck.params) for ck in seen[:-1])]
+    points = [start, *(tune_steps.exp_gains(ck.params) for ck in seen[:-1])]
     assert len(points) == len(result.history["cost"]) == 4
     for k, gains in enumerate(points):
         value, aux = objective(gains)

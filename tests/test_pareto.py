@@ -57,7 +57,7 @@ def test_the_front_is_tuned_from_the_default_weighting_outwards(front):
     # The default point is what tuning at the default weights from the preset gives.
     alone = dajax.tune(
         dajax.objective(SYSTEM, SHORT, SCHEME), dajax.paper_gains("critical"),
-        optimizer="lm", steps=STEPS,
+        dajax.LevenbergMarquardt(), steps=STEPS,
     )  # fmt: skip
     np.testing.assert_array_equal(alone.gains.K_pf, result.points[1].gains.K_pf)
 

@@ -32,10 +32,10 @@ def test_tune_shows_its_bar_on_stderr_only_when_asked(capsys):
         return jnp.sum(jnp.log(gains.K_pb) ** 2)
 
     start = dajax.paper_gains("critical")
-    dajax.tune(bowl, start, steps=2, optimizer="adam", progress="tune bowl")
+    dajax.tune(bowl, start, steps=2, optimizer=dajax.Adam(), progress="tune bowl")
     shown = capsys.readouterr()
     assert shown.out == ""
     last = shown.err.rstrip("\n").split("\r")[-1]
     assert last.startswith("tune bowl") and "2/2" in last and "cost" in last
-    dajax.tune(bowl, start, steps=2, optimizer="adam", progress=False)
+    dajax.tune(bowl, start, steps=2, optimizer=dajax.Adam(), progress=False)
     assert capsys.readouterr().err == ""

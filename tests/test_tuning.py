@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 import dajax
-from dajax import CostWeights, cost, cost_terms, damping_grid, stack_gains, sweep, tune, tuning
+from dajax import CostWeights, cost, cost_terms, damping_grid, stack_gains, sweep, tune
+from dajax.tuning import tune_steps
 
 # (also the quick scenario of notebooks/02_gradient_tuning.ipynb, which shares its compiled step)
 SHORT = dajax.paper_scenario(horizon=0.5, motion_time=0.5)
@@ -224,8 +225,8 @@ def test_adam_tuner_lowers_the_cost_at_every_step():
     result = tune(
         dajax.objective(dajax.paper_system(), scenario, "force_position"),
         dajax.paper_gains("overdamped"),
+        dajax.Adam(),
         steps=8,
-        optimizer="adam",
     )
     history = result.history["cost"]
     assert len(history) == 8 and np.all(np.diff(history) < 0), history
@@ -245,9 +246,9 @@ def test_tune_minimises_a_plain_function_of_the_gains():
             for a, b in zip(jax.tree.leaves(g), jax.tree.leaves(target))
         )
 
-    compiled = tuning._tune_step._cache_size()
+    compiled = tune_steps.optax_tune_step._cache_size()
     result = tune(distance, dajax.paper_gains("critical"), steps=30)
-    assert tuning._tune_step._cache_size() == compiled + 1
+    assert tune_steps.optax_tune_step._cache_size() == compiled + 1
     assert result.final_cost < 1e-10 and result.converged
     for a, b in zip(jax.tree.leaves(result.gains), jax.tree.leaves(target)):
         np.testing.assert_allclose(a, b, rtol=1e-5)
@@ -272,7 +273,7 @@ def test_tune_takes_an_objective_that_cannot_be_hashed_and_sees_it_mutated():
         hash(objective)
     for target in (1.0, 2.0):
         objective.target = target
-        result = tune(objective, dajax.paper_gains("critical"), steps=60, learning_rate=0.3)
+        result = tune(objective, dajax.paper_gains("critical"), steps=60)
         assert result.final_cost < 1e-6, (target, result.final_cost)
         for x in jax.tree.leaves(result.gains):
             np.testing.assert_allclose(np.log(x), target, atol=1e-3)
@@ -281,15 +282,15 @@ def test_tune_takes_an_objective_that_cannot_be_hashed_and_sees_it_mutated():
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     # Same problem as the L-BFGS test above, so the compiled step is reused.
     objective, start = _objective(), dajax.paper_gains("overdamped")
-    common = dict(optimizer="lbfgs", rtol=0.0)
+    common = dict(optimizer=dajax.LBFGS(rtol=0.0))
     full = tune(objective, start, steps=4, **common)
     path = tmp_path / "checkpoint.npz"
     tune(objective, start, steps=2, **common, on_step=lambda ck: dajax.save_checkpoint(path, ck))
     loaded = dajax.load_checkpoint(path, dajax.TuneCheckpoint)
     assert loaded.step == 2
-    compiled = tuning._tune_step._cache_size()
+    compiled = tune_steps.optax_tune_step._cache_size()
     resumed = tune(objective, start, steps=4, **common, resume=loaded)
-    assert tuning._tune_step._cache_size() == compiled  # a loaded state is typed like a live one
+    assert tune_steps.optax_tune_step._cache_size() == compiled  # a loaded state is typed like a live one
     for name in ("K_pb", "K_db", "K_pf", "K_df"):
         np.testing.assert_array_equal(getattr(full.gains, name), getattr(resumed.gains, name))
     for key, values in full.history.items():
@@ -300,7 +301,7 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     with pytest.raises(ValueError, match="belongs to another problem"):
         tune(other, start, steps=4, **common, resume=loaded)
     with pytest.raises(ValueError, match="another problem"):
-        tune(objective, start, steps=4, optimizer="adam", resume=loaded)
+        tune(objective, start, dajax.Adam(), steps=4, resume=loaded)
 
 
 def test_a_tampered_or_truncated_checkpoint_is_refused_and_nothing_else_is_lost(tmp_path):

@@ -45,6 +45,7 @@ import dajax
 from dajax.core._progress import Progress
 from dajax.core.storage import versions, write_json
 from dajax.pictures import budget_figure, save_figure
+from dajax.tuning.optimizers import named_optimizer
 
 NAMES = ("K_pb", "K_db", "K_pf", "K_df")
 GRADIENT = ("lm", "lbfgs", "adam")
@@ -109,15 +110,16 @@ def median_time(fn, *args, repeats=5):
     return float(np.median(times))
 
 
-def gradient_run(objective, start, optimizer, forward, **options):
-    """The whole default tune call (with ``options`` for ``dajax.tune``, if any), timed after
+def gradient_run(objective, start, optimizer, forward):
+    """The whole tune call with ``optimizer`` (a dajax optimiser, at its defaults unless the
+    caller set options), timed after
     a warm-up that compiled it, in units of one forward rollout timed just before and just
     after it (the median of both: the machine's speed drifts). Returns (result,
     rollout-equivalents, curve, forward time [s])."""
-    dajax.tune(objective, start, optimizer=optimizer, steps=1)
+    dajax.tune(objective, start, optimizer, steps=1)
     before = median_time(forward, start)
     t0 = time.perf_counter()
-    result = dajax.tune(objective, start, optimizer=optimizer, **options)
+    result = dajax.tune(objective, start, optimizer)
     seconds = time.perf_counter() - t0
     t_forward = float(np.median([before, median_time(forward, start)]))
     ratio = seconds / result.history["evaluations"][-1]  # (seconds per evaluation)
@@ -224,7 +226,9 @@ def main(argv=None):
             entry[method] = previous[name][method]
             curves[method] = tuple(previous[name]["curves"][method])
         for optimizer in [m for m in GRADIENT if m in args.methods]:
-            result, paid, curve, t_forward = gradient_run(objective, start, optimizer, forward)
+            result, paid, curve, t_forward = gradient_run(
+                objective, start, named_optimizer(optimizer), forward
+            )
             curves[optimizer] = curve
             entry[optimizer] = {
                 "t_forward_s": t_forward,

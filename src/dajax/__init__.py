@@ -37,6 +37,7 @@ from .simulation.rollouts import Trajectory, rollout
 from .simulation.start_state import InitialState, initial_state
 from .simulation.stepping import closed_loop_field
 from .tuning.certificates import Certificate, certify
+from .tuning.checkpoints import TuneCheckpoint
 from .tuning.costs import (
     TERMS,
     CostWeights,
@@ -48,6 +49,7 @@ from .tuning.costs import (
 )
 from .tuning.gradient_quality import GradientCheck, GradientWarning, gradient_check
 from .tuning.objectives import Evaluation, Objective, objective
+from .tuning.optimizers import LBFGS, OPTIMIZERS, Adam, LevenbergMarquardt, Optax
 from .tuning.pareto import DEFAULT_TRADES, TRADED_TERMS, ParetoFront, ParetoPoint, pareto_front
 from .tuning.robust import (
     RISKS,
@@ -69,7 +71,7 @@ from .tuning.sweeping import (
     stack_gains,
     sweep,
 )
-from .tuning.tuner import OPTIMIZERS, TuneCheckpoint, TuneResult, tune
+from .tuning.tuner import TuneResult, tune
 
 __all__ = [
     "ONE_FUNCTION_LOOPS",
@@ -89,7 +91,11 @@ __all__ = [
     "SPREAD_GROUPS",
     "TERMS",
     "TRADED_TERMS",
+    "Adam",
     "Arm",
+    "LBFGS",
+    "LevenbergMarquardt",
+    "Optax",
     "BestCell",
     "Certificate",
     "CostWeights",

@@ -20,6 +20,7 @@ from ..model.system import paper_system
 from ..simulation.rollouts import Trajectory, rollout
 from ..tuning.objectives import objective
 from ..tuning.sweeping import damping_grid, sweep
+from ..tuning.optimizers import LBFGS
 from ..tuning.tuner import tune
 
 #: (omega_min, omega_max) [rad/s] and (zeta_min, zeta_max) of the follower sweeps, per scheme.
@@ -127,7 +128,7 @@ def tune_from_preset(
     system, start = paper_system(scheme), paper_gains(case, scheme)
     label = f"tune {scheme}" if progress else False
     problem = objective(system, scenario, scheme)
-    result = tune(problem, start, optimizer="lbfgs", steps=steps, progress=label)
+    result = tune(problem, start, LBFGS(), steps=steps, progress=label)
     before = rollout(system, start, scenario, scheme)
     after = rollout(system, result.gains, scenario, scheme)
     return result, before, after

@@ -1,4 +1,4 @@
-"""Levenberg-Marquardt on a sum of squares: the step behind ``tune(..., optimizer="lm")``.
+"""Levenberg-Marquardt on a sum of squares: the step behind :class:`~dajax.LevenbergMarquardt`.
 
 The cost is ``f(x) = sum(r(x)**2)``. A step needs the residuals' Jacobian ``J`` (m, n) at
 ``x``, by forward mode (one ``jax.jvp`` per parameter, vmapped), solves the damped
@@ -29,6 +29,7 @@ once it is small next to the cost (``tune``'s ``model_rtol``).
 from __future__ import annotations
 
 from collections.abc import Callable
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -154,6 +155,69 @@ def _damped_step(model: _Model, lam, max_step):
     return lam, dx, -(2.0 * g @ dx + dx @ A @ dx)
 
 
+def _evaluators(state: LMState, cost, residuals, joint) -> tuple[Callable, Callable]:
+    """``(linearised, valued)``: a point's cost with its Gauss-Newton model (a Jacobian
+    pass), and its cost alone, each as a :class:`_Model`."""
+
+    def linearised(y) -> _Model:
+        if joint is None:  # (only at x: the value from state when known)
+            r, J = residuals_and_jacobian(residuals, y)
+            value, extra = jax.lax.cond(
+                state.known, lambda: (state.value, state.extra), lambda: cost(y)
+            )  # fmt: skip
+        else:
+            r, J, (value, extra) = _jacobian_with_aux(joint, y)
+        dtype = state.gram.dtype  # (the parameters', whatever the residuals' dtype)
+        J, r = J.astype(dtype), r.astype(dtype)
+        value = jnp.asarray(value, state.value.dtype)
+        gram, gradient = J.T @ J, J.T @ r
+        return _Model(value, extra, gram, gradient, model_decrease(gram, gradient))
+
+    def valued(y) -> _Model:
+        none = jnp.zeros_like(state.gram), jnp.zeros_like(state.gradient)  # (no model here)
+        return _Model(*cost(y), *none, jnp.full_like(state.decrease, jnp.inf))
+
+    return linearised, valued
+
+
+def _where(c, a, b):
+    return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
+
+
+def _trial(carry, *, x, state, max_step, model_rtol, speculative, linearised, valued):
+    """One pass of a step's loop: without a model yet, linearise ``x``; else solve the
+    damped system for the current damping and try the point, adapting the damping."""
+    lam, nu, trials, _, ready, base, reached = carry
+    lam_fit, dx, predicted = jax.lax.cond(
+        ready,
+        lambda: _damped_step(base, lam, max_step),
+        lambda: (lam, jnp.zeros_like(x), jnp.ones_like(lam)),
+    )
+    done = base.decrease <= model_rtol * jnp.abs(base.value)
+    # (whether this trial is linearised too: see the module's text)
+    first = ready & (trials == 0) & (state.trials == 1)
+    speculate = first & ~done & speculative
+    y = jnp.where(ready, x + dx, x)
+    out = jax.lax.cond(~ready | speculate, linearised, valued, y)
+    # The first pass without a model: it is x's (keeping a value known already).
+    at_x = out._replace(
+        value=jnp.where(state.known, state.value, out.value),
+        extra=_where(state.known, state.extra, out.extra),
+    )
+    new_base = _where(ready, base, at_x)
+    # A trial: taken if it lowers the cost.
+    better = ready & jnp.isfinite(out.value) & (out.value < base.value)
+    rho = (base.value - out.value) / predicted
+    shrink = jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
+    new_lam = jnp.where(ready, jnp.where(better, lam_fit * shrink, lam_fit * nu), lam)
+    new_nu = jnp.where(ready, jnp.where(better, 2.0, 2.0 * nu), nu)
+    # (if no trial is taken, x's model is not kept: ``linear`` also says that the value
+    # came from the model's pass, and at_x's may not have)
+    reached = _where(ready, reached, (x, at_x, False))
+    reached = _where(better, (x + dx, out, speculate), reached)
+    return new_lam, new_nu, trials + ready, better, jnp.asarray(True), new_base, reached
+
+
 def lm_step(
     x: jax.Array,
     state: LMState,
@@ -181,59 +245,12 @@ def lm_step(
     The Jacobian has one call site in the compiled program: a loop whose first pass, when
     ``state`` holds no model, linearises ``x``, and whose later passes are the trials."""
 
-    def linearised(y) -> _Model:
-        if joint is None:  # (only at x: the value from state when known)
-            r, J = residuals_and_jacobian(residuals, y)
-            value, extra = jax.lax.cond(
-                state.known, lambda: (state.value, state.extra), lambda: cost(y)
-            )  # fmt: skip
-        else:
-            r, J, (value, extra) = _jacobian_with_aux(joint, y)
-        dtype = state.gram.dtype  # (the parameters', whatever the residuals' dtype)
-        J, r = J.astype(dtype), r.astype(dtype)
-        value = jnp.asarray(value, state.value.dtype)
-        gram, gradient = J.T @ J, J.T @ r
-        return _Model(value, extra, gram, gradient, model_decrease(gram, gradient))
-
-    def valued(y) -> _Model:
-        none = jnp.zeros_like(state.gram), jnp.zeros_like(state.gradient)  # (no model here)
-        return _Model(*cost(y), *none, jnp.full_like(state.decrease, jnp.inf))
-
-    def where(c, a, b):
-        return jax.tree.map(lambda u, v: jnp.where(c, u, v), a, b)
-
+    linearised, valued = _evaluators(state, cost, residuals, joint)
     held = _Model(state.value, state.extra, state.gram, state.gradient, state.decrease)
-
-    def body(carry):
-        lam, nu, trials, _, ready, base, reached = carry
-        lam_fit, dx, predicted = jax.lax.cond(
-            ready,
-            lambda: _damped_step(base, lam, max_step),
-            lambda: (lam, jnp.zeros_like(x), jnp.ones_like(lam)),
-        )
-        done = base.decrease <= model_rtol * jnp.abs(base.value)
-        # (whether this trial is linearised too: see the module's text)
-        first = ready & (trials == 0) & (state.trials == 1)
-        speculate = first & ~done & may_linearise & (joint is not None)
-        y = jnp.where(ready, x + dx, x)
-        out = jax.lax.cond(~ready | speculate, linearised, valued, y)
-        # The first pass without a model: it is x's (keeping a value known already).
-        at_x = out._replace(
-            value=jnp.where(state.known, state.value, out.value),
-            extra=where(state.known, state.extra, out.extra),
-        )
-        new_base = where(ready, base, at_x)
-        # A trial: taken if it lowers the cost.
-        better = ready & jnp.isfinite(out.value) & (out.value < base.value)
-        rho = (base.value - out.value) / predicted
-        shrink = jnp.maximum(1.0 / 3.0, 1.0 - (2.0 * rho - 1.0) ** 3)
-        new_lam = jnp.where(ready, jnp.where(better, lam_fit * shrink, lam_fit * nu), lam)
-        new_nu = jnp.where(ready, jnp.where(better, 2.0, 2.0 * nu), nu)
-        # (if no trial is taken, x's model is not kept: ``linear`` also says that the value
-        # came from the model's pass, and at_x's may not have)
-        reached = where(ready, reached, (x, at_x, False))
-        reached = where(better, (x + dx, out, speculate), reached)
-        return new_lam, new_nu, trials + ready, better, jnp.asarray(True), new_base, reached
+    body = partial(
+        _trial, x=x, state=state, max_step=max_step, model_rtol=model_rtol,
+        speculative=may_linearise & (joint is not None), linearised=linearised, valued=valued,
+    )  # fmt: skip
 
     def again(carry):
         return ~carry[3] & (carry[2] < MAX_TRIALS)
