@@ -19,8 +19,8 @@ from ..model.scenario import Scenario, paper_scenario
 from ..model.system import paper_system
 from ..simulation.rollouts import Trajectory, rollout
 from ..tuning.objectives import objective
-from ..tuning.sweeping import damping_grid, sweep
 from ..tuning.optimizers import LBFGS
+from ..tuning.sweeping import damping_grid, sweep
 from ..tuning.tuner import tune
 
 #: (omega_min, omega_max) [rad/s] and (zeta_min, zeta_max) of the follower sweeps, per scheme.
