@@ -1,8 +1,8 @@
 """What a command works on: a cell read once into its system (one per scheme), scenario,
 cost weights and run options, each built once, on first use, and then handed to the library.
 
->>> problem = Problem.from_file("cell.toml")     # or Problem.from_file(): the paper's cell
->>> rollout(problem.system("force_position"), gains, problem.scenario, "force_position")
+    problem = Problem.from_file("cell.toml")  # or Problem.from_file(): the paper's cell
+    rollout(problem.system("force_position"), gains, problem.scenario, "force_position")
 """
 
 from __future__ import annotations
