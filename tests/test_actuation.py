@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -246,6 +247,9 @@ FLOAT32_SCRIPT = textwrap.dedent(
 def test_float32_with_all_features_on():
     script = f"from math import inf\nNOISE = {NOISE!r}\nLIMITS = {LIMITS!r}\n" + FLOAT32_SCRIPT
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    # (the NumPy oracle lives beside this file, outside the package)
+    here = str(Path(__file__).resolve().parent)
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (here, env.get("PYTHONPATH")) if p)
     proc = subprocess.run(
         [sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300
     )

@@ -253,3 +253,33 @@ def test_initial_state_is_the_first_row_of_a_rollout():
         np.testing.assert_allclose(start.q_ref_end, tr.q_ref[-1], rtol=0, atol=1e-12)
     with pytest.raises(ValueError, match="out of reach"):
         dajax.initial_state(dajax.paper_system(), dajax.paper_scenario(x_end=(5.0, 0.0, 0.0)))
+
+
+#: The most lines a source file and a function of the package may have (data tables aside:
+#: none is longer today).
+MAX_FILE_LINES, MAX_FUNCTION_LINES = 500, 80
+
+
+def long_parts(source: str, name: str) -> list[str]:
+    """The file ``name`` if ``source`` is over MAX_FILE_LINES, and each function in it over
+    MAX_FUNCTION_LINES (its docstring included)."""
+    found = [f"{name}: {source.count(chr(10))} lines"] * (source.count("\n") > MAX_FILE_LINES)
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+            lines = node.end_lineno - node.lineno + 1
+            if lines > MAX_FUNCTION_LINES:
+                found.append(f"{name}:{node.lineno} {node.name}: {lines} lines")
+    return found
+
+
+def test_no_source_file_or_function_is_long():
+    found = [
+        part
+        for path in sorted(PACKAGE.rglob("*.py"))
+        for part in long_parts(path.read_text(), str(path.relative_to(PACKAGE)))
+    ]
+    assert found == []
+    # and the check sees a long function and a long file
+    body = "def f():\n" + "    x = 1\n" * MAX_FUNCTION_LINES
+    assert long_parts(body, "a.py") == ["a.py:1 f: 81 lines"]
+    assert long_parts("x = 1\n" * (MAX_FILE_LINES + 1), "b.py") == ["b.py: 501 lines"]
