@@ -43,6 +43,7 @@ import json  # noqa: E402
 import platform  # noqa: E402
 import resource  # noqa: E402
 import subprocess  # noqa: E402
+import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import jax  # noqa: E402
@@ -216,6 +217,7 @@ def main(argv=None) -> int:
         print(f"wrote {page} from {args.page_from}")
         return 0
     quick = args.quick
+    started = time.perf_counter()
     repeats = 3 if quick else 5
     scenario = dajax.paper_scenario()
     batches = (1, 64) if quick else (1, 64, 1024, 8192)
@@ -313,6 +315,7 @@ def main(argv=None) -> int:
     }
     result["targets"] = targets
     result["load_average"] = os.getloadavg()
+    result["wall_s"] = time.perf_counter() - started
     print_table(result)
     write_json(Path(args.out), result)
     print(f"wrote {args.out}")
@@ -423,7 +426,9 @@ def benchmarks_page(r: dict) -> str:
         f"**Versions**: "
         + ", ".join(f"{k} {val}" for k, val in v.items())
         + f", MuJoCo {mujoco_bench.mujoco.__version__}. "
-        f"**Run**: {r['date'][:10]}{', quick sizes' if r['quick'] else ''}; load average "
+        f"**Run**: {r['date'][:10]}{', quick sizes' if r['quick'] else ''}"
+        + (f", {r['wall_s'] / 60:.0f} min" if "wall_s" in r else "")
+        + "; load average "
         f"{load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f} (1 / 5 / 15 min) at the end.",
         "",
     ]
