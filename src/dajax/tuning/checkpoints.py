@@ -1,4 +1,4 @@
-"""Checkpoints of :func:`~dajax.tune`: everything a run needs to continue where it stopped,
+"""Checkpoints of [`tune`][dajax.tune]: everything a run needs to continue where it stopped,
 and the check that a checkpoint belongs to the run that resumes it."""
 
 from __future__ import annotations
@@ -17,15 +17,15 @@ _GAIN_NAMES = ("K_pb", "K_db", "K_pf", "K_df")
 
 
 class TuneCheckpoint(NamedTuple):
-    """Everything :func:`~dajax.tune` needs to continue a run exactly where it stopped.
+    """Everything [`tune`][dajax.tune] needs to continue a run exactly where it stopped.
 
-    :func:`~dajax.save_checkpoint` and :func:`~dajax.load_checkpoint` write and read it as
+    [`save_checkpoint`][dajax.save_checkpoint] and [`load_checkpoint`][dajax.load_checkpoint] write and read it as
     ``.npz`` arrays beside JSON (no pickle); a loaded one holds its optimiser state as a
-    :class:`~dajax.core.storage.StoredTree` until ``tune`` resumes it.
+    ``StoredTree`` until ``tune`` resumes it.
 
     Attributes:
         step: steps done.
-        params: the current log-gains (a :class:`~dajax.Gains` of logarithms).
+        params: the current log-gains (a [`Gains`][dajax.Gains] of logarithms).
         opt_state: the optimiser's state.
         history: the history so far, column name -> list of floats.
         best_params: the log-gains of the best cost so far.
@@ -70,7 +70,8 @@ class TuneCheckpoint(NamedTuple):
 
     @classmethod
     def from_arrays(cls, arrays: dict, meta: dict) -> TuneCheckpoint:
-        """The checkpoint that :meth:`to_arrays` wrote; ``ValueError`` if it is malformed."""
+        """The checkpoint that ``to_arrays`` wrote; ``ValueError`` if it is malformed."""
+
         def gains(which):
             shapes = [arrays[f"{which}/{n}"].shape for n in _GAIN_NAMES]
             if shapes != [(3,)] * 4:

@@ -1,4 +1,4 @@
-"""Levenberg-Marquardt on a sum of squares: the step behind :class:`~dajax.LevenbergMarquardt`.
+"""Levenberg-Marquardt on a sum of squares: the step behind [`LevenbergMarquardt`][dajax.LevenbergMarquardt].
 
 The cost is ``f(x) = sum(r(x)**2)``. A step needs the residuals' Jacobian ``J`` (m, n) at
 ``x``, by forward mode (one ``jax.jvp`` per parameter, vmapped), solves the damped
@@ -51,7 +51,7 @@ class LMState(NamedTuple):
     e.g. the objective's aux), which the next step starts from instead of computing them
     again (``known``: false before the first step); and, when ``linear``, the Gauss-Newton
     model there, ``gram`` ``J^T J`` (n, n), ``gradient`` ``J^T r`` (n,) and its
-    ``decrease`` (:func:`model_decrease`), so that the next step needs no Jacobian (the
+    ``decrease`` (``model_decrease``), so that the next step needs no Jacobian (the
     value and extra then come from the same pass)."""
 
     damping: jax.Array
@@ -125,7 +125,7 @@ def model_decrease(gram: jax.Array, gradient: jax.Array) -> jax.Array:
 
 
 class _Model(NamedTuple):
-    """The cost and its Gauss-Newton model at a point (see :class:`LMState`)."""
+    """The cost and its Gauss-Newton model at a point (see ``LMState``)."""
 
     value: jax.Array
     extra: object
@@ -157,7 +157,7 @@ def _damped_step(model: _Model, lam, max_step):
 
 def _evaluators(state: LMState, cost, residuals, joint) -> tuple[Callable, Callable]:
     """``(linearised, valued)``: a point's cost with its Gauss-Newton model (a Jacobian
-    pass), and its cost alone, each as a :class:`_Model`."""
+    pass), and its cost alone, each as a ``_Model``."""
 
     def linearised(y) -> _Model:
         if joint is None:  # (only at x: the value from state when known)
@@ -237,7 +237,7 @@ def lm_step(
     the last. Steps fit in norm ``max_step`` (by more damping). Returns
     ``(x_new, state, grad_norm, value, extra)``: ``x_new = x`` when no trial lowered the
     cost; ``grad_norm`` is ``|2 J^T r|``, the cost's gradient norm, and ``value``, ``extra``
-    and ``state.model_decrease`` (:func:`model_decrease`) are at ``x``; ``state`` holds the
+    and ``state.model_decrease`` (``model_decrease``) are at ``x``; ``state`` holds the
     value and extra at ``x_new``, and its model there when the step's taken trial was
     linearised. (Under ``jax.vmap`` the loop's ``cond`` becomes a select, and every trial
     would compute a Jacobian: vmap the whole tuner's objective instead, not this step.)

@@ -1,11 +1,11 @@
-"""The optimisers :func:`~dajax.tune` runs, each an object holding its own options and stop
+"""The optimisers [`tune`][dajax.tune] runs, each an object holding its own options and stop
 rule, as ``optimistix.LevenbergMarquardt(rtol, atol)`` or ``optax.adam(learning_rate)`` do.
 
 Every optimiser stops once the cost changed by at most ``rtol`` (relative) for ``patience``
 steps in a row. Levenberg-Marquardt also stops once its Gauss-Newton model predicts that
 less than ``model_rtol`` of the cost (relative) is left to gain. Any
 ``optax.GradientTransformation`` is accepted as it is, with the default stop rule; wrap it in
-:class:`Optax` to set the rule.
+``Optax`` to set the rule.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import optax
 from ..core._validate import check_number
 
 #: The optimisers known by name (a cell file's ``run.optimizer``, the CLI's ``--optimizer``);
-#: "auto" lets :func:`~dajax.tune` choose (:func:`choose`).
+#: "auto" lets [`tune`][dajax.tune] choose (``choose``).
 OPTIMIZERS = ("auto", "lbfgs", "adam", "lm")
 
 
@@ -44,8 +44,8 @@ class LevenbergMarquardt:
     """Levenberg-Marquardt on the objective's residuals, in log-gains.
 
     The Jacobian is taken in forward mode; the damping sizes the steps
-    (:mod:`dajax.tuning.least_squares`). Needs an objective with ``residuals(gains)``, as
-    :func:`~dajax.objective` and :func:`~dajax.robust_objective` give.
+    (``dajax.tuning.least_squares``). Needs an objective with ``residuals(gains)``, as
+    [`objective`][dajax.objective] and [`robust_objective`][dajax.robust_objective] give.
 
     Attributes:
         rtol: the flat-cost rule's relative change, >= 0.
@@ -103,7 +103,7 @@ class LBFGS:
 
     def _optax(self) -> tuple[optax.GradientTransformation, bool]:
         """``(transformation, needs_value_fn)``: the same object for equal options, so that
-        the compiled step is reused across :func:`~dajax.tune` calls."""
+        the compiled step is reused across [`tune`][dajax.tune] calls."""
         return _lbfgs(self.max_step), True
 
 
@@ -136,7 +136,7 @@ class Adam:
         _set(self, rtol=rtol, patience=patience, max_step=_check_max_step(self.max_step))
 
     def _optax(self) -> tuple[optax.GradientTransformation, bool]:
-        """``(transformation, needs_value_fn)``, as :meth:`LBFGS._optax`."""
+        """``(transformation, needs_value_fn)``, as ``_optax``."""
         return _adam(self.learning_rate, self.max_step), False
 
 
@@ -183,13 +183,13 @@ def _adam(learning_rate, max_step: float) -> optax.GradientTransformation:
     return optax.chain(optax.clip_by_global_norm(max_step), optax.adam(learning_rate))
 
 
-#: What :func:`~dajax.tune` takes as its ``optimizer``.
+#: What [`tune`][dajax.tune] takes as its ``optimizer``.
 Optimizer = LevenbergMarquardt | LBFGS | Adam | Optax
 
 
 def as_optimizer(optimizer) -> Optimizer | None:
     """``optimizer`` as an optimiser object: None stays None (choose for the problem), and an
-    optax transformation is wrapped in :class:`Optax`.
+    optax transformation is wrapped in ``Optax``.
 
     Args:
         optimizer: None, an optimiser object, or an ``optax.GradientTransformation``.
@@ -211,10 +211,10 @@ def as_optimizer(optimizer) -> Optimizer | None:
 
 
 def named_optimizer(name: str, **options) -> Optimizer | None:
-    """The optimiser a name of :data:`OPTIMIZERS` stands for, with the options it takes.
+    """The optimiser a name of ``OPTIMIZERS`` stands for, with the options it takes.
 
     Args:
-        name: "auto" (None: :func:`~dajax.tune` chooses), "lm", "lbfgs" or "adam".
+        name: "auto" (None: [`tune`][dajax.tune] chooses), "lm", "lbfgs" or "adam".
         **options: options of that optimiser's class (those it does not take are ignored,
             so that one set of command-line options serves every name).
 

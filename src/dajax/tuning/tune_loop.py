@@ -1,6 +1,6 @@
-"""The loop behind :func:`~dajax.tune`: a run's set-up (:class:`Run`), its state between
-steps (:class:`Loop`), the stability margin a run may keep (:class:`MarginGuard`), and
-:func:`iterate`, which steps until the optimiser's stop rule or the step budget ends it."""
+"""The loop behind [`tune`][dajax.tune]: a run's set-up (``Run``), its state between
+steps (``Loop``), the stability margin a run may keep (``MarginGuard``), and
+``iterate``, which steps until the optimiser's stop rule or the step budget ends it."""
 
 from __future__ import annotations
 
@@ -76,7 +76,7 @@ class MarginGuard(NamedTuple):
 
 
 class Run(NamedTuple):
-    """What a run of :func:`~dajax.tune` holds fixed: the objective split into arrays and
+    """What a run of [`tune`][dajax.tune] holds fixed: the objective split into arrays and
     statics, the start (log-gains), the history's columns, the problem's fingerprint, the
     optimiser (and for an optax one its transformation), and its bound step."""
 
@@ -99,12 +99,12 @@ class Run(NamedTuple):
         return float(value), (float(aux["divergence"]) if "divergence" in aux else None)
 
     def evaluate(self, params) -> tuple[float, float | None]:
-        """:meth:`scored` of the objective at ``params`` (log-gains)."""
+        """``scored`` of the objective at ``params`` (log-gains)."""
         return self.scored(*self.value_at(params, self.arrays))
 
 
 def _aux_names(aux: dict) -> tuple[str, ...]:
-    """The names of the aux terms ``aux``, in :data:`~dajax.TERMS` order, then sorted."""
+    """The names of the aux terms ``aux``, in [`TERMS`][dajax.TERMS] order, then sorted."""
     known = [k for k in TERMS if k in aux]
     return (*known, *sorted(k for k in aux if k not in TERMS))
 
@@ -172,7 +172,7 @@ def set_up(objective, init_gains, solver: Optimizer | None, guard: MarginGuard |
 
 @dataclasses.dataclass
 class Loop:
-    """A run's state between steps (what a :class:`~dajax.TuneCheckpoint` records), with the
+    """A run's state between steps (what a [`TuneCheckpoint`][dajax.TuneCheckpoint] records), with the
     evaluations counted, whether it converged, and why it stopped early (None if not)."""
 
     step: int

@@ -1,4 +1,4 @@
-"""The compiled steps of :func:`~dajax.tune`, on log-gains (so that gains stay positive): an
+"""The compiled steps of [`tune`][dajax.tune], on log-gains (so that gains stay positive): an
 optax step, a Levenberg-Marquardt step, and the objective's value; each guarded, so that a
 non-finite cost, gradient or step leaves the point where it was."""
 
@@ -72,7 +72,7 @@ def optax_tune_step(params, opt_state, arrays, *, static, tx, needs_value_fn):
 
 @partial(jax.jit, static_argnames=("static", "max_step"))
 def lm_tune_step(params, state, arrays, model_rtol, last, *, static, max_step):
-    """One guarded Levenberg-Marquardt step (see :mod:`dajax.tuning.least_squares`) on log-gains of
+    """One guarded Levenberg-Marquardt step (see ``dajax.tuning.least_squares``) on log-gains of
     the objective ``combine(arrays, static)``, which has ``residuals(gains)``, and maybe
     ``residuals_and_value(gains)`` (both from one pass). ``last``: the run's last step, which
     does not linearise its trial."""

@@ -1,6 +1,6 @@
 """Gain tuning: minimise any objective of the gains on log-gains (so that gains stay
-positive), one compiled step reused across calls. :func:`tune` checks its inputs, sets the
-run up (:mod:`~dajax.tuning.tune_loop`), hands the loop to it, and reports."""
+positive), one compiled step reused across calls. ``tune`` checks its inputs, sets the
+run up (``dajax.tuning.tune_loop``), hands the loop to it, and reports."""
 
 from __future__ import annotations
 
@@ -20,12 +20,12 @@ from .tune_steps import exp_gains
 
 
 class TuneResult(NamedTuple):
-    """What :func:`tune` returns.
+    """What ``tune`` returns.
 
     Attributes:
         gains: the best gains found (finite and > 0).
         history: per step, 1-D NumPy arrays: "cost", each scalar term of the objective's aux
-            dict (for :func:`~dajax.objective`, every cost term), "grad_norm" and
+            dict (for [`objective`][dajax.objective], every cost term), "grad_norm" and
             "evaluations" (cumulative: value-and-grads with line searches; for
             Levenberg-Marquardt, values and Jacobians). Row 0 is the start.
         initial_cost: the start's cost (inf if not finite).
@@ -38,7 +38,7 @@ class TuneResult(NamedTuple):
             "divergence" term; else None.
         diverged: whether the returned gains diverge, as ``start_diverged``.
         optimizer: the optimiser's name: "lm", "lbfgs", "adam" or "custom".
-        certificate: the returned gains' stability :class:`~dajax.Certificate`, for an
+        certificate: the returned gains' stability [`Certificate`][dajax.Certificate], for an
             objective with ``certify(gains)`` and ``certify=True``; else None.
         shortened: steps that ``require_stable`` halved to keep its margin.
     """
@@ -76,29 +76,29 @@ def tune(
     string stores it in the checkpoints, and ``resume`` refuses another problem's.
 
     Args:
-        objective: a differentiable JAX function of a :class:`~dajax.Gains` returning a
+        objective: a differentiable JAX function of a [`Gains`][dajax.Gains] returning a
             scalar or ``(scalar, aux dict)``; the aux dict's scalars are recorded. Build the
-            standard one with :func:`~dajax.objective`, the robust one with
-            :func:`~dajax.robust_objective`.
+            standard one with [`objective`][dajax.objective], the robust one with
+            [`robust_objective`][dajax.robust_objective].
         init_gains: the start.
         optimizer: None (Levenberg-Marquardt when the objective has ``residuals`` and the
             start does not diverge, else L-BFGS; the message says which), an optimiser
-            object (:class:`~dajax.LevenbergMarquardt`, :class:`~dajax.LBFGS`,
-            :class:`~dajax.Adam`, :class:`~dajax.Optax`), or any
+            object ([`LevenbergMarquardt`][dajax.LevenbergMarquardt], [`LBFGS`][dajax.LBFGS],
+            [`Adam`][dajax.Adam], [`Optax`][dajax.Optax]), or any
             ``optax.GradientTransformation``. Its options hold the stop rule.
         steps: the most steps to take, >= 1.
         progress: a progress bar on stderr: True, or its label.
-        on_step: called with a :class:`~dajax.TuneCheckpoint` after every step.
+        on_step: called with a [`TuneCheckpoint`][dajax.TuneCheckpoint] after every step.
         resume: a checkpoint of this problem to continue from, exactly where it stopped.
         certify: report the returned gains' certificate, for an objective with
             ``certify(gains)``.
         require_stable: a margin (least damping ratio, in [0, 1)) that every step keeps: a
-            step that loses it is halved, up to :data:`~dajax.tuning.tune_loop.HALVINGS`
+            step that loses it is halved, up to ``dajax.tuning.tune_loop.HALVINGS``
             times, or the run stops. Needs an objective with ``certify``; the start must
             keep it.
 
     Returns:
-        The :class:`~dajax.TuneResult`.
+        The [`TuneResult`][dajax.TuneResult].
 
     Raises:
         ValueError: an objective that is not callable, bad gains, ``steps`` < 1, an unknown
