@@ -1,10 +1,10 @@
 """What a command works on: the cell file a user writes, read into the parts the library
 takes, and the run folders that commands, scripts and notebooks write and resume.
 
-- ``cell``: :class:`~dajax.app.cell.Cell` and :func:`~dajax.app.cell.read_cell`, a cell
+- ``cell``: ``Cell`` and ``read_cell``, a cell
   file's settings; ``fields`` the table of its keys, ``values`` their checks and units,
   ``template`` the paper's cell as TOML.
-- ``problem``: :class:`~dajax.app.problem.Problem`, a cell read once into its systems,
+- ``problem``: ``Problem``, a cell read once into its systems,
   scenario, weights, objectives and run options.
 - ``checks``: what a problem must pass for a command before a run folder is made.
 - ``runs``: new run folders, their config.json, resuming one, checkpoints, multi-process jobs;

@@ -2,7 +2,7 @@
 
 Every field is optional: a missing one keeps the paper's value (for ``system.K_pp``, the
 stiff sensor in the force schemes and the soft material in the position schemes). A number
-is in the unit :data:`FIELDS` gives it (the template of :func:`paper_cell_toml` says it on
+is in the unit ``FIELDS`` gives it (the template of ``paper_cell_toml`` says it on
 each line); a string ``"<number> <unit>"`` in another unit of the same kind is converted
 (``dt = "0.5 ms"``, ``x_end = ["1.8 m", "0 m", "5 deg"]``). Unknown tables and keys, a unit
 of the wrong kind and a value out of its range are refused with ``ValueError`` naming the
@@ -70,7 +70,7 @@ class Cell:
         return f"{name} = {shown} ({origin})"
 
     def get(self, name: str, default=None):
-        """The value of ``name``; else ``default``, else :data:`RUN_DEFAULTS`'s."""
+        """The value of ``name``; else ``default``, else ``RUN_DEFAULTS``'s."""
         if name in self.values:
             return self.values[name]
         return RUN_DEFAULTS.get(name) if default is None else default
@@ -87,7 +87,7 @@ class Cell:
         return any(name.startswith("robust.") for name in self.values)
 
     def system(self, scheme: str):
-        """The :class:`~dajax.DualArm` of the cell for ``scheme`` (the paper's where not given)."""
+        """The [`DualArm`][dajax.DualArm] of the cell for ``scheme`` (the paper's where not given)."""
         base = paper_system(scheme)
         parts = {}
         for part, cls in (("leader", Arm), ("follower", Arm), ("payload", Payload)):
@@ -97,7 +97,7 @@ class Cell:
         return self._built(DualArm, parts, "system", base)
 
     def scenario(self):
-        """The :class:`~dajax.Scenario` of the cell (the paper's where not given)."""
+        """The [`Scenario`][dajax.Scenario] of the cell (the paper's where not given)."""
         self.check_move()
         return self._built(paper_scenario, self._table("scenario"), "scenario", None)
 
@@ -113,11 +113,11 @@ class Cell:
             )
 
     def weights(self):
-        """The :class:`~dajax.CostWeights` of the cell (the defaults where not given)."""
+        """The [`CostWeights`][dajax.CostWeights] of the cell (the defaults where not given)."""
         return self._built(CostWeights, self._table("cost"), "cost", None)
 
     def spread(self) -> dict[str, float]:
-        """The relative spreads of :func:`~dajax.sample_systems`, per group."""
+        """The relative spreads of [`sample_systems`][dajax.sample_systems], per group."""
         return {g: float(self.get(f"robust.spread_{g}")) for g in ("links", "payload", "K_pp")}
 
     def _table(self, table: str) -> dict:
@@ -150,7 +150,7 @@ class Cell:
 
 
 def read_cell(path) -> Cell:
-    """The :class:`Cell` of the TOML file at ``path``; ``ValueError`` naming the file, the
+    """The ``Cell`` of the TOML file at ``path``; ``ValueError`` naming the file, the
     key and its line for anything it cannot use."""
     path = Path(path)
     try:

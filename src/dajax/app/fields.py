@@ -15,7 +15,7 @@ from ..tuning.robust import RISKS
 class Field(NamedTuple):
     """One key of a cell file: ``units`` (one kind per element; a scalar has one), whether
     a scalar is repeated for each joint (``per_joint``), its ``rule`` (a
-    :data:`dajax.app.values.RULES` name, ``"int>=0"``, ``"int>0"``, or the tuple of valid
+    ``dajax.app.values.RULES`` name, ``"int>=0"``, ``"int>0"``, or the tuple of valid
     strings), ``many`` (a list of those strings) and a ``comment`` for the template."""
 
     units: tuple[str, ...] | None

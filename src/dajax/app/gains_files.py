@@ -1,6 +1,6 @@
 """Gains files: the JSON that ``dajax tune`` and ``dajax simulate`` write for each gain set
-(:meth:`~dajax.Gains.to_dict`'s layout, plus the record of
-:func:`dajax.core.storage.gains_record`), read back for a scheme."""
+(``to_dict``'s layout, plus the record of
+``dajax.core.storage.gains_record``), read back for a scheme."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from ..model.gains import Gains
 
 def load_gains(path, scheme: str, force: bool = False, cell_fingerprint: str | None = None):
     """Gains from a JSON file written by ``dajax tune`` or ``simulate`` (``Gains.to_dict``
-    layout, plus the record of :func:`dajax.core.storage.gains_record`), for ``scheme``: gains
+    layout, plus the record of ``dajax.core.storage.gains_record``), for ``scheme``: gains
     recorded for another scheme are refused unless ``force``; a file without the record (an
     older one) is used with a one-line notice on stderr, and so are gains recorded for
     another system or scenario than ``cell_fingerprint``'s (running them there is a fair

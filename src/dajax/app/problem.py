@@ -18,16 +18,16 @@ from .cell import Cell, read_cell
 
 
 class Problem:
-    """A cell (:class:`~dajax.app.cell.Cell`) and the objects it describes.
+    """A cell (``Cell``) and the objects it describes.
 
-    Each object is built on its first use and kept: :attr:`scenario`, :attr:`weights`,
-    :meth:`system` of each scheme, :attr:`key`, and for robust tuning the sampled plants of
+    Each object is built on its first use and kept: ``scenario``, ``weights``,
+    ``system`` of each scheme, ``key``, and for robust tuning the sampled plants of
     each scheme. A cell that cannot build one raises the ``ValueError`` naming its key when
     that object is first asked for.
 
     Args:
         cell: the settings (a cell file's, with the command line's over them, or the ones a
-            run folder recorded: :func:`dajax.app.recorded.recorded_cell`).
+            run folder recorded: ``dajax.app.recorded.recorded_cell``).
     """
 
     def __init__(self, cell: Cell):
@@ -47,26 +47,26 @@ class Problem:
 
         Raises:
             ValueError: the file cannot be read, or a key of it is unknown or bad
-                (:func:`~dajax.app.cell.read_cell`).
+                (``read_cell``).
         """
         return cls(read_cell(path) if path is not None else Cell({}, {}))
 
     def get(self, name: str, default=None):
-        """A setting of the cell (:meth:`Cell.get <dajax.app.cell.Cell.get>`)."""
+        """A setting of the cell (``Cell.get``)."""
         return self.cell.get(name, default)
 
     @functools.cached_property
     def scenario(self):
-        """The cell's :class:`~dajax.Scenario`."""
+        """The cell's [`Scenario`][dajax.Scenario]."""
         return self.cell.scenario()
 
     @functools.cached_property
     def weights(self):
-        """The cell's :class:`~dajax.CostWeights`."""
+        """The cell's [`CostWeights`][dajax.CostWeights]."""
         return self.cell.weights()
 
     def system(self, scheme: str):
-        """The cell's :class:`~dajax.DualArm` for ``scheme``."""
+        """The cell's [`DualArm`][dajax.DualArm] for ``scheme``."""
         if scheme not in self._systems:
             self._systems[scheme] = self.cell.system(scheme)
         return self._systems[scheme]

@@ -10,7 +10,7 @@ RESULT_KEYS = ("run", "initial_cost", "final_cost", "before", "after")
 
 
 def certificate_record(c) -> dict | None:
-    """A :class:`~dajax.Certificate` as the JSON a run records (None: no certificate)."""
+    """A [`Certificate`][dajax.Certificate] as the JSON a run records (None: no certificate)."""
     if c is None:
         return None
     return {
@@ -29,7 +29,7 @@ def certificate_record(c) -> dict | None:
 
 
 def certificate_line(label: str, c: dict) -> str:
-    """One line of a certificate's record (:func:`certificate_record`)."""
+    """One line of a certificate's record (``certificate_record``)."""
     verdict = "stable" if c["stable"] else "NOT stable"
     growth = (
         f"spectral radius {max(c['growth']):.4f} per period"
@@ -49,7 +49,7 @@ def certificate_line(label: str, c: dict) -> str:
 
 
 def gradient_record(check) -> dict:
-    """A :class:`~dajax.GradientCheck` as the JSON a run records."""
+    """A [`GradientCheck`][dajax.GradientCheck] as the JSON a run records."""
     return {
         "ok": check.ok,
         "warning": check.warning,
@@ -62,7 +62,7 @@ def gradient_record(check) -> dict:
 
 
 def gradient_line(check: dict) -> str:
-    """One line of a gradient check's record (:func:`gradient_record`)."""
+    """One line of a gradient check's record (``gradient_record``)."""
     agree = ", ".join(
         f"{pair} cosine {c:.9f} error {check['relative_error'][pair]:.2g}"
         for pair, c in check["cosine"].items()

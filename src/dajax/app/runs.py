@@ -2,7 +2,7 @@
 back (its settings, its checkpoints, the results it finished), also in a multi-process job.
 
 A run folder holds ``config.json`` (the command, its settings, the cell and what it built),
-then the files the command writes, each atomically (:mod:`dajax.core.storage`), and the
+then the files the command writes, each atomically (``dajax.core.storage``), and the
 checkpoints a stopped run continues from. ``dajax tune``, ``sweep``, ``pareto`` and
 ``simulate`` use these functions; so can a script or a notebook."""
 
@@ -77,7 +77,7 @@ def start_run(
         command: the command that makes the run.
         problem: what it runs; its cell, scenario and weights are recorded.
         settings: the command's own settings (JSON-able), recorded first.
-        out, name: where the folder is (:func:`new_run_folder`).
+        out, name: where the folder is (``new_run_folder``).
         float32: whether the run computes in float32.
         config_file: the cell file it was read from, or None.
 
@@ -85,7 +85,7 @@ def start_run(
         (folder, config): the folder, and the config.json written into it.
 
     Raises:
-        ValueError: the folder cannot be used (:func:`new_run_folder`).
+        ValueError: the folder cannot be used (``new_run_folder``).
     """
     folder = new_run_folder(command, out, name)
     scenario = problem.scenario
@@ -114,7 +114,7 @@ def resume_run(folder, command: str, spec: dict, float32: bool = False) -> dict:
         folder: the run folder.
         command: the command the run must be of.
         spec: the settings it must hold, ``spec[key] = (test, what it must be)``
-            (:mod:`dajax.app.specs`).
+            (``dajax.app.specs``).
         float32: whether this process computes in float32, as the run must have.
 
     Returns:
@@ -167,7 +167,7 @@ def load_run_checkpoint(path: Path, kind, what: str):
 
     Args:
         path: its ``.npz`` file (an old ``.pkl`` beside it is never loaded, only named).
-        kind: its type (:class:`~dajax.TuneCheckpoint`, :class:`~dajax.SweepCheckpoint`).
+        kind: its type ([`TuneCheckpoint`][dajax.TuneCheckpoint], [`SweepCheckpoint`][dajax.SweepCheckpoint]).
         what: what to do about a corrupt one, for the error.
 
     Returns:

@@ -1,5 +1,5 @@
 """What a run folder's ``config.json`` must hold for each command, to be resumed, animated
-or certified: ``spec[key] = (test, what it must be)``, and :func:`check_config`."""
+or certified: ``spec[key] = (test, what it must be)``, and ``check_config``."""
 
 from __future__ import annotations
 

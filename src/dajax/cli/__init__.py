@@ -51,7 +51,7 @@ _running = None  # the parsed arguments of the command that main() runs
 
 def build_parser() -> argparse.ArgumentParser:
     """The parser of the ``dajax`` command line: one sub-command per module of
-    :data:`COMMANDS`."""
+    ``COMMANDS``."""
     # No abbreviated options: ``--resume`` checks which options were given by their names.
     parser = Parser(
         prog="dajax",
@@ -146,7 +146,7 @@ def _interrupted(args, signum: int) -> str:
 
 
 def console() -> None:
-    """The ``dajax`` command: :func:`main`, and after SIGINT or SIGTERM an exit that skips
+    """The ``dajax`` command: ``main``, and after SIGINT or SIGTERM an exit that skips
     the interpreter's teardown, which can crash (SIGSEGV) when the signal stopped the command
     while XLA's threads were compiling. Everything was written and flushed by then."""
     global _watchdog

@@ -42,7 +42,7 @@ JOB_FLAGS = ("--coordinator", "--num-processes", "--process-id", "--detect-job")
 
 
 def problem_of(args) -> Problem:
-    """The :class:`~dajax.app.problem.Problem` of a new run: ``--config``'s cell file (if
+    """The ``Problem`` of a new run: ``--config``'s cell file (if
     given), with each flag the command has overriding it where given, and filling in where
     the file is silent. The one place a command reads its cell file."""
     cell = read_cell(args.config) if getattr(args, "config", None) is not None else Cell({}, {})
@@ -68,7 +68,7 @@ def robust_note(problem: Problem, command: str) -> None:
 
 def resumed(args, command: str, spec: dict) -> tuple:
     """(folder, config, problem) of ``--resume RUN``, with every setting ``spec`` names
-    checked (:func:`dajax.app.runs.resume_run`); the problem is the one the run recorded.
+    checked (``dajax.app.runs.resume_run``); the problem is the one the run recorded.
     Options besides ``--resume``, ``--quiet``, ``--no-animation`` and a ``--float32`` that
     matches the run are refused: the settings come from its config.json."""
     folder = Path(args.resume)
@@ -85,7 +85,7 @@ def resumed(args, command: str, spec: dict) -> tuple:
 
 def started(args, command: str, problem: Problem, settings: dict) -> tuple:
     """(folder, config, problem) of a new run, its folder made and its config.json written
-    (:func:`dajax.app.runs.start_run`)."""
+    (``dajax.app.runs.start_run``)."""
     folder, config = start_run(
         command,
         problem,

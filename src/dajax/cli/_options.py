@@ -52,7 +52,7 @@ def positive(kind):
 
 
 def margin(text: str) -> float:
-    """A stability margin from the command line (:func:`dajax.app.specs.is_margin`)."""
+    """A stability margin from the command line (``dajax.app.specs.is_margin``)."""
     try:
         value = float(text)
     except ValueError:

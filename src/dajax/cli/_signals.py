@@ -28,9 +28,9 @@ class Interrupted(BaseException):
 class Watchdog:
     """Stops the process when SIGINT or SIGTERM finds the main thread inside a long native
     call that releases the GIL (XLA's and LAPACK's do): such a call runs no Python until it
-    returns, so :func:`on_signal` cannot run there; and where it runs inside a garbage
+    returns, so ``on_signal`` cannot run there; and where it runs inside a garbage
     collector's callback, its exception is dropped. The C-level handler writes the signal to
-    a pipe (``signal.set_wakeup_fd``); if :func:`dajax.cli.main` has not caught the handler's
+    a pipe (``signal.set_wakeup_fd``); if ``dajax.cli.main`` has not caught the handler's
     exception ``SIGNAL_GRACE`` s later, this thread deletes the temporary file of any write
     in progress, prints the command's one line and exits with 128 + the signal. Every file is
     written atomically, so none is left half-written, and a run folder keeps every finished
@@ -67,7 +67,7 @@ class Watchdog:
 
 
 def on_signal(signum, frame):
-    """The SIGINT / SIGTERM handler of a command: raises :class:`Interrupted`."""
+    """The SIGINT / SIGTERM handler of a command: raises ``Interrupted``."""
     # (The watchdog stands down only once main() catches the exception: raised inside a
     # garbage-collector callback or a __del__, it is dropped, and the command would go on
     # to finish as if never stopped; the watchdog then ends it.)

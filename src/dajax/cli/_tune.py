@@ -113,7 +113,7 @@ def _run_folder(args) -> tuple:
 
 
 def _run_tuner(problem, objective, start, *, checkpoint, restart, resume, config, progress):
-    """The one call of :func:`dajax.tune` of ``dajax tune``: ``objective`` from ``start``,
+    """The one call of [`tune`][dajax.tune] of ``dajax tune``: ``objective`` from ``start``,
     with the cell's steps and optimizer, checkpointing after every step."""
     return resuming(checkpoint, restart, tune)(
         objective,
