@@ -1,5 +1,5 @@
 """dajax's Levenberg-Marquardt (``tune(..., dajax.LevenbergMarquardt())``) against optimistix's, on the
-six README problems (two schemes, three presets, the paper's 3 s move, float64).
+six problems of docs/results.md (two schemes, three presets, the paper's 3 s move, float64).
 
 Both minimise the same residuals (``objective.residuals``) in the 12 log-gains from the same
 start. dajax's is the whole ``tune`` call with the flat-cost stopping rule alone (relative

@@ -2,9 +2,9 @@
 
     pip install -e ".[dev]"            # cma and optuna
     python tune/compare_tuners.py --out runs/compare
-    python tune/report.py              # the README's tables
+    python tune/report.py              # the tables of docs/results.md
 
-Problems: the six README problems (force_position and position_position from each of the
+Problems: the six problems of docs/results.md (force_position and position_position from each of the
 paper's presets, the 3 s case, default weights) and two more, from the critical preset:
 force_position with a 1 s move (another move) and position_position with the force terms
 weighted 10x and effort 0.1x (another weighting).
@@ -25,7 +25,7 @@ evaluations after which its best cost so far is within 1 % of the best known; fo
 tuner, the rollout-equivalents of its whole call if it ends within 1 %, and the hindsight
 count at its first step within 1 % besides. Writes compare.json and budget_<problem>.png.
 ``--methods`` runs some methods only and ``--merge`` takes the others from an earlier
-compare.json (the README's table: the black-box methods, which are seeded and counted in
+compare.json (the results page's table: the black-box methods, which are seeded and counted in
 evaluations, in one run; the gradient tuners, which are timed, on a quiet machine after).
 """
 

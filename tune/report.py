@@ -1,4 +1,4 @@
-"""Print the README's tuning tables from runs/compare/compare.json and runs/sweep-*/sweep.json.
+"""Print the tuning tables of docs/results.md from runs/compare/compare.json and runs/sweep-*/sweep.json.
 
 python tune/report.py
 """

@@ -1,4 +1,4 @@
-"""``dajax figures``: regenerate every figure the README shows."""
+"""``dajax figures``: regenerate every figure the docs show."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from ._options import add_command, positive
 
 
 def add_parser(subparsers) -> None:
-    fig_p = add_command(subparsers, "figures", "regenerate every figure the README shows")
+    fig_p = add_command(subparsers, "figures", "regenerate every figure the docs show")
     fig_p.add_argument("--out", default="docs/figures", help="folder for the PNGs")
     fig_p.add_argument("--tune-steps", type=positive(int), default=20, help="L-BFGS steps")
     fig_p.add_argument("--quiet", action="store_true", help="no progress bars")

@@ -1,4 +1,4 @@
-"""Pictures of results (matplotlib): figures of rollouts, sweeps and tuning runs, the README's
+"""Pictures of results (matplotlib): figures of rollouts, sweeps and tuning runs, the docs'
 figure set, and the animation of the arms.
 
 Every figure function takes plain arrays or [`Trajectory`][dajax.Trajectory] objects (JAX or
@@ -9,7 +9,7 @@ an animation of the arms (GIF or MP4).
 
 The modules, one concept each: ``trajectories`` (rollouts), ``sweep_maps`` (maps over
 (omega, zeta) grids), ``tuning_figures`` (tuning histories, budgets and Pareto fronts),
-``saving`` (PNG files), ``animation``, and ``figures`` (the README's figure set, imported by
+``saving`` (PNG files), ``animation``, and ``figures`` (the docs' figure set, imported by
 name).
 
 matplotlib is imported when the first figure is made, so ``import dajax.pictures`` is cheap.

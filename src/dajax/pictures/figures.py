@@ -1,9 +1,9 @@
-"""The figure set of the README: the paper's Figs. 2-4 for both schemes, a paper-style
+"""The figure set of the docs (``docs/figures``): the paper's Figs. 2-4 for both schemes, a paper-style
 rollout, (omega, zeta) sweeps with the stability boundary, tuning before and after, and one
 frame of the animation of the arms.
 
 ``dajax figures --out DIR`` calls ``make_figures``; the notebooks call the smaller
-functions here, so the README, the notebooks and the CLI draw the same data the same way.
+functions here, so the docs, the notebooks and the CLI draw the same data the same way.
 """
 
 from __future__ import annotations
@@ -149,7 +149,7 @@ def mean_follower_damping(gains: Gains, scheme: str) -> tuple[float, float]:
     return tuple(float(np.exp(np.mean(np.log(d[k])))) for k in ("follower_omega", "follower_zeta"))
 
 
-#: The time [s] of the animation frame the README shows: the preset's object is 20 mm off
+#: The time [s] of the animation frame the docs show: the preset's object is 20 mm off
 #: its reference there, the tuned one's on it.
 STILL_TIME = 0.3
 
@@ -202,7 +202,7 @@ def pareto_of_preset(scheme: str, case: str = "critical", *, scenario=None, **op
 
 
 def make_figures(out: str | Path, *, tune_steps: int = 20, progress: bool = False) -> list[Path]:
-    """Write every README figure into a folder (the force_position and position_position schemes).
+    """Write every figure of the docs into a folder (the force_position and position_position schemes).
 
     The files: damping_<scheme>.png, the three presets side by side (the paper's Figs. 2-4);
     trajectory_<scheme>.png, the critical preset, paper-style; tuned_<scheme>.png and

@@ -18,7 +18,7 @@ with ``s = lambda`` (continuous) or ``s = log(z) / (p dt)`` (digital): dimension
 [-1, 1], > 0 exactly when every mode decays. A frozen pose is a heuristic for the moving
 system: the move's velocities and accelerations are not in the linearisation, so a
 certificate speaks for the hold and for slow moves; a fast move can still diverge where the
-frozen poses do not (see the README).
+frozen poses do not (the limitations in the docs' certificate page).
 """
 
 from __future__ import annotations
