@@ -144,6 +144,16 @@ def pytest_collection_modifyitems(items):
     items.sort(key=lambda item: not any(slow in item.nodeid for slow in FIRST))
 
 
+#: The tests that ``-m`` or ``-k`` deselected this session (tests/test_api.py checks that
+#: every module keeps a test out of the ``slow`` marker, deselected or not).
+DESELECTED = pytest.StashKey[list]()
+
+
+def pytest_deselected(items):
+    for item in items:
+        item.session.stash.setdefault(DESELECTED, []).append(item)
+
+
 def pytest_configure(config):
     config.addinivalue_line(
         "markers",

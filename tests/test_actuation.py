@@ -91,6 +91,7 @@ def test_saturate_and_its_first_two_derivatives_are_continuous_at_the_knee(sign)
         assert abs(float(grad(x)) - 1.0) < 1e-12 and abs(float(hess(x))) < 1e-9
 
 
+@pytest.mark.slow
 def test_torque_limits_match_the_reference_bound_the_torques_and_vanish_when_huge():
     system, gains = dajax.paper_system(), dajax.paper_gains("critical")
     limited = dataclasses.replace(system, **LIMITS)
@@ -110,6 +111,7 @@ def test_torque_limits_match_the_reference_bound_the_torques_and_vanish_when_hug
     assert_equal(dajax.rollout(huge, gains, SCENARIO, "force_position"), free)
 
 
+@pytest.mark.slow
 def test_noise_matches_the_reference_and_is_reproducible_by_key():
     system, gains = dajax.paper_system(), dajax.paper_gains("critical")
     noisy = dataclasses.replace(SCENARIO, **NOISE)
@@ -129,6 +131,7 @@ def test_noise_matches_the_reference_and_is_reproducible_by_key():
     assert_equal(dajax.rollout(system, gains, SCENARIO, "force_position", key=key), free)
 
 
+@pytest.mark.slow
 def test_digital_control_matches_the_reference_and_holds_the_torques():
     system, gains = dajax.paper_system(), dajax.paper_gains("critical")
     p = 5
@@ -146,6 +149,7 @@ def test_digital_control_matches_the_reference_and_holds_the_torques():
     np.testing.assert_allclose(np.asarray(tr.tau_a[0]), np.asarray(free.tau_a[0]), rtol=1e-13)
 
 
+@pytest.mark.slow
 def test_all_three_features_together_match_the_reference_with_a_partial_last_period():
     scheme = "position_position_feedforward"
     system = dataclasses.replace(dajax.paper_system(scheme), **LIMITS)
@@ -168,6 +172,7 @@ def test_all_three_features_together_match_the_reference_with_a_partial_last_per
     assert_parity(tr, reference.rollout(system, gains, quiet, scheme))
 
 
+@pytest.mark.slow
 def test_gradients_through_limits_and_digital_control_match_reference_differences():
     """Forward mode (it compiles in a third of reverse mode's time); reverse mode through an
     inf limit is checked on ``saturate`` above."""
@@ -199,6 +204,7 @@ def test_gradients_through_limits_and_digital_control_match_reference_difference
         assert abs(d - fd) <= 1e-6 * abs(fd), (i, d, fd)
 
 
+@pytest.mark.slow
 def test_zero_order_hold_each_step_departs_from_continuous_control_at_first_order():
     """Holding the control over a step instead of evaluating it at every RK4 stage is a
     first-order (in dt) change: halving dt halves the gap. On the reference, which the JAX
@@ -244,6 +250,7 @@ FLOAT32_SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_float32_with_all_features_on():
     script = f"from math import inf\nNOISE = {NOISE!r}\nLIMITS = {LIMITS!r}\n" + FLOAT32_SCRIPT
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}

@@ -80,6 +80,7 @@ def test_each_frame_draws_the_kinematics_of_its_sample(rollouts):
     assert legend == ["critical", "underdamped", "object reference"]
 
 
+@pytest.mark.slow
 def test_the_force_arrows_are_to_scale_and_each_panel_has_a_scale_bar(rollouts):
     tr = rollouts["critical"]
     anim = plot.animate(SYSTEM, tr)
@@ -99,6 +100,7 @@ def test_the_force_arrows_are_to_scale_and_each_panel_has_a_scale_bar(rollouts):
         assert key.text.get_text() == f"{key.U:g} N force on the object"
 
 
+@pytest.mark.slow
 def test_a_diverged_rollout_says_so_once_it_has():
     gains = dajax.Gains.from_damping(
         (10.0, 1.0), (20.0, 1.0), scheme="force_position"
@@ -117,6 +119,7 @@ def test_a_diverged_rollout_says_so_once_it_has():
     _assert_frame(anim, [tr], step + 100, atol=1e-12 * REACH)
 
 
+@pytest.mark.slow
 def test_float32_rollouts_animate():
     with jax.enable_x64(False):
         system, scenario = (
@@ -139,6 +142,7 @@ def _frames(path) -> int:
         return image.n_frames
 
 
+@pytest.mark.slow
 def test_save_animation_writes_a_whole_gif_and_leaves_nothing_else(tmp_path, rollouts):
     anim = plot.animate(SYSTEM, rollouts["critical"])
     path = plot.save_animation(anim, tmp_path / "run" / "a.gif")
@@ -149,6 +153,7 @@ def test_save_animation_writes_a_whole_gif_and_leaves_nothing_else(tmp_path, rol
     assert [p.name for p in path.parent.iterdir()] == ["a.gif"]  # no temporary file left
 
 
+@pytest.mark.slow
 def test_a_failing_writer_leaves_no_part_and_the_old_file_whole(tmp_path, rollouts, monkeypatch):
     anim = plot.animate(SYSTEM, rollouts["critical"])
     grab = mpl_animation.PillowWriter.grab_frame
@@ -172,6 +177,7 @@ def test_a_failing_writer_leaves_no_part_and_the_old_file_whole(tmp_path, rollou
     assert [p.name for p in tmp_path.iterdir()] == ["old.gif"]
 
 
+@pytest.mark.slow
 def test_mp4_is_written_with_ffmpeg_and_refused_clearly_without(tmp_path, rollouts):
     anim = plot.animate(SYSTEM, rollouts["critical"])
     path = tmp_path / "a.mp4"
@@ -190,6 +196,7 @@ def _written(gif) -> list[str]:
     return [str(gif), *mp4]
 
 
+@pytest.mark.slow
 def test_dajax_animate_writes_a_preset_and_gains_against_it(tmp_path, run_cli):
     gains = tmp_path / "mine.json"
     gains.write_text(json.dumps(dajax.paper_gains("underdamped", SCHEME).to_dict()))
@@ -210,6 +217,7 @@ def test_dajax_animate_writes_a_preset_and_gains_against_it(tmp_path, run_cli):
     assert _frames(path) == len(FRAMES)
 
 
+@pytest.mark.slow
 def test_simulate_animates_unless_told_not_to_and_animate_remakes_it(tmp_path, run_cli):
     args = ("simulate", "--case", "critical", "--horizon", 0.3, "--motion-time", 0.3)
     assert run_cli(*args, "--out", tmp_path / "a").returncode == 0
@@ -225,6 +233,7 @@ def test_simulate_animates_unless_told_not_to_and_animate_remakes_it(tmp_path, r
     ).read_bytes()
 
 
+@pytest.mark.slow
 def test_animate_of_a_tune_run_overlays_the_preset_and_the_tuned_gains(tmp_path, run_cli):
     out = tmp_path / "tune"
     # (the settings of tests/test_cli.py's tune: its compiled step is reused)

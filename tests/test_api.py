@@ -187,6 +187,7 @@ def my_position_law(model, gains, w_d, v, m):
     return fb + b_a, fb
 
 
+@pytest.mark.slow
 def test_a_user_law_equal_to_a_built_in_one_gives_its_trajectory():
     scheme = "position_position"
     system, gains = dajax.paper_system(scheme), dajax.paper_gains("underdamped", scheme)
@@ -237,6 +238,7 @@ def test_bad_follower_laws_are_refused():
     np.testing.assert_array_equal(*fields)
 
 
+@pytest.mark.slow
 def test_initial_state_is_the_first_row_of_a_rollout():
     for scheme in ("force_position", "position_position"):
         # (the move of the user-law test above, whose position_position rollout is reused)
@@ -283,3 +285,16 @@ def test_no_source_file_or_function_is_long():
     body = "def f():\n" + "    x = 1\n" * MAX_FUNCTION_LINES
     assert long_parts(body, "a.py") == ["a.py:1 f: 81 lines"]
     assert long_parts("x = 1\n" * (MAX_FILE_LINES + 1), "b.py") == ["b.py: 501 lines"]
+
+
+def test_every_test_module_keeps_a_test_in_the_fast_tier(request):
+    """``pytest -m "not slow"``, the fast tier, runs a test of every module: of the tests this
+    session collected (those that ``-m`` or ``-k`` deselected too), each module has one that
+    is not marked ``slow``. (A full run, as CI's, checks every module.)"""
+    from conftest import DESELECTED
+
+    items = [*request.session.items, *request.session.stash.get(DESELECTED, [])]
+    modules = {item.path.name for item in items}
+    fast = {item.path.name for item in items if item.get_closest_marker("slow") is None}
+    assert modules - fast == set(), f"modules whose every test is slow: {sorted(modules - fast)}"
+    assert len(modules) >= 1 and "test_api.py" in fast

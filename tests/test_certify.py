@@ -19,6 +19,7 @@ def _gains(scheme, omega, zeta=1.0):
     return dajax.Gains.from_damping(dajax.LEADER_PRESET, (omega, zeta), scheme=scheme, K_pp=K)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "scheme, margins",
     [
@@ -63,6 +64,7 @@ def _boundary(system, scenario, scheme, low, high, stable_above):
     return 0.5 * (low + high)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "scheme, period, bracket, stable_above",
     [
@@ -103,6 +105,7 @@ def test_bad_arguments_are_refused():
         dajax.certify(system, gains, scenario, "force")
 
 
+@pytest.mark.slow
 def test_dajax_certify_prints_the_presets_and_refuses_unstable_gains(run_cli, tmp_path):
     done = run_cli("certify", "--schemes", "force_position", "--horizon", LONG)  # (as above)
     assert done.returncode == 0, done.stderr
@@ -121,6 +124,7 @@ def test_dajax_certify_prints_the_presets_and_refuses_unstable_gains(run_cli, tm
     assert "slow.json" in slow.stdout and "NOT stable" in slow.stdout
 
 
+@pytest.mark.slow
 def test_tune_reports_the_certificate_and_require_stable_keeps_a_margin():
     """The tuner's result carries its gains' certificate; with ``require_stable`` every step
     keeps the margin (measured, LM from the critical preset on the 0.5 s move: unconstrained,

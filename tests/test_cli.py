@@ -11,6 +11,7 @@ import dajax
 # (run_cli, the fixture that runs the command line in-process, is in tests/conftest.py)
 
 
+@pytest.mark.slow
 def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
     # (every preset, as `dajax simulate` runs them: one compiled rollout, three gain sets)
     proc = run_cli("simulate", "--horizon", "0.3", "--motion-time", "0.3", "--out", tmp_path)
@@ -33,6 +34,7 @@ def test_simulate_prints_metrics_and_writes_plots(tmp_path, run_cli):
     assert row["cost"] == pytest.approx(float(dajax.cost(tr, w_d=scenario.w_d)), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_sweep_writes_a_run_folder(tmp_path, run_cli):
     out = tmp_path / "sweep"
     proc = run_cli(
@@ -92,6 +94,7 @@ def test_bad_arguments_exit_nonzero_without_traceback(args, message, run_cli):
     assert "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_tune_writes_a_loadable_run_and_resume_finishes_it(tmp_path, run_cli):
     import dajax
 
@@ -174,6 +177,7 @@ def test_bad_gains_file_is_a_clear_error(tmp_path, gains, message, run_cli):
     assert message in proc.stderr and "Traceback" not in proc.stderr
 
 
+@pytest.mark.slow
 def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_path, run_cli):
     from dajax.core.storage import fingerprint, gains_record
 
@@ -229,6 +233,7 @@ def test_a_run_that_cannot_write_its_folder_fails_before_computing(tmp_path, run
         assert "cannot write to" in proc.stderr and proc.stdout.count("\n") <= 1, proc.stdout
 
 
+@pytest.mark.slow
 def test_an_old_format_checkpoint_is_never_loaded_and_is_kept(tmp_path, run_cli):
     """A run folder from an older dajax holds checkpoint_<label>.pkl: resuming says it will not
     read it (such files can run code when loaded), starts that part afresh and keeps the file."""
@@ -289,6 +294,7 @@ def test_a_run_recorded_before_motion_time_keeps_the_rule_it_ran_under():
             _recorded_scenario(broken)
 
 
+@pytest.mark.slow
 def test_simulate_says_whose_failure_a_divergence_is(tmp_path, run_cli):
     fast = dajax.Gains.from_damping(dajax.LEADER_PRESET, (500.0, 10.0), scheme="force_position")
     path = tmp_path / "fast.json"
@@ -303,6 +309,7 @@ def test_simulate_says_whose_failure_a_divergence_is(tmp_path, run_cli):
     assert "the integrator's failure, not the gains'" in cause["divergence_cause"]
 
 
+@pytest.mark.slow
 def test_tune_of_a_robust_cell_of_ones_own(tmp_path, run_cli):
     """A cell that is not the paper's, with a [robust] table: the plants are sampled around
     the cell's own system, the report is on them, and a resume rebuilds the run from its
@@ -382,6 +389,7 @@ def _raise(error):
     return run
 
 
+@pytest.mark.slow
 def test_tune_reports_certificates_keeps_a_margin_and_checks_gradients(tmp_path, run_cli):
     """--require-stable and --check-gradients on the 0.5 s move (the problem of
     tests/test_certify.py and tests/test_gradient_check.py, whose programs are reused)."""

@@ -38,6 +38,7 @@ def test_decoupled_force_loop_matches_closed_form(case):
         assert np.max(np.abs(np.asarray(tr.wrench[:, i]) - exact)) <= 1e-5
 
 
+@pytest.mark.slow
 def test_coupled_force_loop_departs_from_closed_form():
     """In the paper's force_position scheme the leader's motion drives the force loop."""
     gains = dajax.paper_gains("critical")
@@ -48,6 +49,7 @@ def test_coupled_force_loop_departs_from_closed_form():
     assert np.max(np.abs(np.asarray(tr.wrench[:, 0]) - exact)) > 1e-2
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme", dajax.SCHEMES)
 def test_leader_error_obeys_eq_12(scheme):
     """e'' + K_db e' + K_pb e = H*^-1 J_c^T w along a rollout, with e'' from a fourth-order

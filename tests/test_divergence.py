@@ -3,6 +3,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import dajax
 
@@ -15,6 +16,7 @@ def _all_finite(tree):
     return all(np.all(np.isfinite(np.asarray(x))) for x in jax.tree_util.tree_leaves(tree))
 
 
+@pytest.mark.slow
 def test_paper_scheme_diverges_at_low_force_gain_and_decoupled_does_not():
     system, scenario = dajax.paper_system(), dajax.paper_scenario()
     bad = dajax.rollout(system, SLOW_FORCE_LOOP, scenario, "force_position")
@@ -33,6 +35,7 @@ def test_paper_scheme_diverges_at_low_force_gain_and_decoupled_does_not():
     assert np.max(np.abs(np.asarray(bad.wrench))) > 100.0
 
 
+@pytest.mark.slow
 def test_gradient_through_a_diverged_rollout_is_finite():
     system, scenario = dajax.paper_system(), dajax.paper_scenario()
 
@@ -45,6 +48,7 @@ def test_gradient_through_a_diverged_rollout_is_finite():
     assert any(float(jnp.max(jnp.abs(g))) > 0 for g in jax.tree_util.tree_leaves(grad))
 
 
+@pytest.mark.slow
 def test_non_finite_state_is_caught_even_with_bounds_disabled():
     """With bounds out of the way, the finiteness check alone must still stop the rollout."""
     scenario = dajax.paper_scenario(max_joint_speed=1e300, max_wrench=1e300)
@@ -70,6 +74,7 @@ def test_a_discarded_step_evaluates_every_stage_at_its_start():
     assert not np.allclose(np.asarray(kept), np.asarray(euler))
 
 
+@pytest.mark.slow
 def test_wild_gains_diverge_with_a_finite_cost():
     """A tuner's rejected trial may scale a gain by e^300: the rollout diverges at once, and
     its cost stays finite, so the trial is simply rejected."""

@@ -51,6 +51,7 @@ def test_the_entry_pattern_sees_an_entry():
     assert ENTRY.findall(text) == ["rollout", "__version__"]
 
 
+@pytest.mark.slow
 def test_the_site_builds_strictly(tmp_path):
     """``mkdocs build --strict``: a broken link or anchor, a reference that does not
     resolve, a docstring that griffe cannot parse, any warning fails it."""

@@ -44,6 +44,7 @@ def _energy_drift(system, x0, dt=1e-3, n_steps=3000):
     return float(jnp.max(jnp.abs(energy - energy[0])) / jnp.abs(energy[0]))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("params", ["paper", "random"])
 def test_passive_energy_is_conserved(params, random_system):
     system = dajax.paper_system() if params == "paper" else random_system
@@ -55,6 +56,7 @@ def test_passive_energy_is_conserved(params, random_system):
     assert _energy_drift(system, x0) <= 1e-6
 
 
+@pytest.mark.slow
 def test_energy_check_detects_a_wrong_sign(monkeypatch):
     """The energy test can fail: flipping the contact force on the leader breaks it."""
     import dajax.simulation.plant as ro
@@ -74,6 +76,7 @@ def test_energy_check_detects_a_wrong_sign(monkeypatch):
     assert good <= 1e-6 < bad
 
 
+@pytest.mark.slow
 def test_the_3x3_solve_and_its_derivatives_are_those_of_cramers_rule_differentiated():
     """solve3's hand-written derivative (forward, reverse and second order) equals the
     derivative of Cramer's rule itself, and its value solves the system."""
@@ -105,6 +108,7 @@ def test_the_3x3_solve_and_its_derivatives_are_those_of_cramers_rule_differentia
             np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-13)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [3, 4])
 def test_angle_differences_and_their_derivatives_are_those_of_the_full_matrix(n):
     """The pairs-only cosines and sines, and their hand-written derivative (forward, reverse
@@ -132,6 +136,7 @@ def test_angle_differences_and_their_derivatives_are_those_of_the_full_matrix(n)
             np.testing.assert_allclose(a, b, rtol=1e-13, atol=1e-13)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("params", ["paper", "random"])
 def test_the_leader_is_the_four_link_chain_with_its_last_joint_locked(params, random_system):
     """``leader_dynamics`` (three angles, the payload a fourth body on link 3) equals the

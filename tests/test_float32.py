@@ -11,6 +11,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 
 import dajax
 
@@ -47,6 +48,7 @@ SCRIPT = textwrap.dedent(
 )
 
 
+@pytest.mark.slow
 def test_float32_rollouts_match_float64_within_stated_bound(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
     saved = tmp_path / "float32.npz"
@@ -73,3 +75,35 @@ def test_float32_rollouts_match_float64_within_stated_bound(tmp_path):
             a, b = float32[f"{scheme}/{f}"].astype(float), np.asarray(b, float)
             errors[f] = float(np.max(np.abs(a - b))) / max(1.0, float(np.max(np.abs(b))))
         assert max(errors.values()) <= FLOAT32_REL, (scheme, errors)
+
+
+SHORT_SCRIPT = textwrap.dedent(
+    """
+    import json, numpy as np, jax, dajax
+    assert not jax.config.jax_enable_x64
+    scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
+    tr = dajax.rollout(dajax.paper_system(), dajax.paper_gains("critical"), scenario, "force_position")
+    print(json.dumps({f: np.asarray(v).tolist() for f, v in zip(tr._fields, tr)} | {"dtype": str(tr.q_a.dtype)}))
+    """
+)
+
+
+def test_a_short_float32_rollout_matches_float64_within_stated_bound():
+    """The fast tier's float32 check (``pytest -m "not slow"``): a 50-step rollout in a fresh
+    interpreter with x64 off is float32, and every field is within FLOAT32_REL of this
+    process's float64 one."""
+    env = {k: v for k, v in os.environ.items() if k != "JAX_ENABLE_X64"}
+    proc = subprocess.run(
+        [sys.executable, "-c", SHORT_SCRIPT], capture_output=True, text=True, env=env, timeout=300
+    )
+    assert proc.returncode == 0, proc.stderr
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out.pop("dtype") == "float32"
+    scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05)
+    tr = dajax.rollout(
+        dajax.paper_system(), dajax.paper_gains("critical"), scenario, "force_position"
+    )
+    assert tr.q_a.dtype == np.float64 and not out["diverged"]
+    for f, b in zip(tr._fields, tr):
+        a, b = np.asarray(out[f], float), np.asarray(b, float)
+        assert float(np.max(np.abs(a - b))) <= FLOAT32_REL * max(1.0, float(np.max(np.abs(b)))), f

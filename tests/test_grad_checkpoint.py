@@ -8,6 +8,7 @@ import dajax
 from dajax import cost
 
 
+@pytest.mark.slow
 @pytest.mark.default_codegen  # (bit for bit, as XLA's default codegen fuses the two programs)
 def test_checkpointed_rollout_and_gradient_equal_plain_ones():
     # 50 steps in chunks of 7: seven full chunks and one padded partial chunk.

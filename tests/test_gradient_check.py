@@ -66,6 +66,7 @@ def test_a_wrong_derivative_is_caught_and_named():
     assert "verdict: " + c.warning in c.table()
 
 
+@pytest.mark.slow
 def test_the_rollout_gradient_passes_at_a_preset_and_at_a_diverging_start():
     """(measured, 0.5 s move: mismatch at most 3e-7 at the critical preset, 1.4e-6 from a
     force loop that diverges at 0.35 s)"""
@@ -80,6 +81,7 @@ def test_the_rollout_gradient_passes_at_a_preset_and_at_a_diverging_start():
     assert np.all(c.lost > 0.25)  # (the slow force loop diverges at every point differenced)
 
 
+@pytest.mark.slow
 def test_a_check_of_an_objective_of_the_same_structure_compiles_nothing_new():
     """The check's derivatives and differences are module-level programs taking the
     objective's arrays: other weights and other gains reuse them (as tune's step does);
@@ -123,6 +125,7 @@ def test_an_objective_that_cannot_be_hashed_is_checked_as_it_is_now():
     np.testing.assert_allclose(second.reverse, 3.0 * first.reverse, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_an_objective_with_a_cost_that_cannot_be_hashed_is_never_served_a_stale_program():
     """dajax.objective(cost=...) with a plain dataclass as the cost: the objective's own
     hash leaves its static fields out, and jit matches them by ==, so a shared program
@@ -147,6 +150,7 @@ def test_an_objective_with_a_cost_that_cannot_be_hashed_is_never_served_a_stale_
     assert starts[1] == pytest.approx(3.0 * starts[0], rel=1e-12)
 
 
+@pytest.mark.slow
 def test_the_warning_fires_where_the_divergence_step_changes():
     """A diverging rollout's cost is piecewise smooth: it jumps where the step at which
     the divergence is detected changes. Found by bisection along the check's direction,

@@ -51,6 +51,7 @@ def _relative(a, b):
     return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "scheme, period",
     [
@@ -129,6 +130,7 @@ def test_gain_gradients_match_reference_finite_differences(scheme, period):
         assert abs(fwd - fd) <= REL_TOL * abs(fd), ("forward", fwd, fd)
 
 
+@pytest.mark.slow
 def test_gradients_in_plant_and_model_parameters():
     """d/d(payload mass) of the plant and of the controllers' model, in both modes."""
     scheme, gains = "force_position", dajax.paper_gains("critical")
@@ -161,3 +163,26 @@ def test_gradients_in_plant_and_model_parameters():
         assert abs(fd) > 0
         assert abs(float(rev[arg]) - fd) <= REL_TOL * abs(fd)
         assert abs(float(fwd[arg]) - fd) <= REL_TOL * abs(fd)
+
+
+def test_a_gain_gradient_over_a_short_move_matches_reference_differences():
+    """The fast tier's gradient check (``pytest -m "not slow"``): the reverse-mode gradient
+    of :func:`objective` over a 50-step rollout (force_position, no limits, noise or digital
+    control), along one random direction of the 12 log-gains, against a central difference
+    of the NumPy reference's rollouts, to REL_TOL."""
+    system, scheme = dajax.paper_system(), "force_position"
+    scenario = dajax.paper_scenario(horizon=0.05, motion_time=0.05, w0=(10.0, 10.0, 0.5))
+    gains, d = dajax.paper_gains("underdamped"), DIRECTIONS[0]
+    loss = jax.jit(jax.grad(lambda g: objective(dajax.rollout(system, g, scenario, scheme))))
+    grad = loss(gains)
+    along = sum(
+        float(np.sum(np.asarray(getattr(grad, n)) * np.asarray(getattr(gains, n)) * d[3 * i :][:3]))
+        for i, n in enumerate(GAIN_NAMES)
+    )
+
+    def ref_loss(t):
+        return objective(reference.rollout(system, _along(gains, d, t), scenario, scheme), np)
+
+    h = 1e-4
+    difference = (ref_loss(h) - ref_loss(-h)) / (2 * h)
+    assert abs(along - difference) <= REL_TOL * abs(difference), (along, difference)

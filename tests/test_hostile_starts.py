@@ -32,6 +32,7 @@ def _check_gains(gains):
         assert np.all(np.isfinite(values)) and np.all(values > 0), (name, values)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "start, start_diverges",
     [
@@ -65,6 +66,7 @@ def test_hostile_start_gives_finite_gains_and_says_what_happened(start, start_di
         assert "diverge" not in result.message
 
 
+@pytest.mark.slow
 def test_start_with_an_overflowing_cost_stops_and_returns_the_start():
     """Gains of 1e200: the effort term overflows to inf at the start, so there is no gradient
     to follow. The tuner stops at the first step instead of repeating it."""
@@ -102,6 +104,7 @@ def test_a_step_out_of_the_finite_gains_is_refused(value):
     assert "stopped at step 1" in result.message
 
 
+@pytest.mark.slow
 def test_from_a_diverging_start_the_tuner_escapes_the_divergence():
     """From the coupled force loop's unstable side (omega_f = 20 rad/s), three L-BFGS steps
     reach gains that run clean, at a small fraction of the start's cost."""

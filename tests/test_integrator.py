@@ -21,6 +21,7 @@ def test_rk4_growth_is_one_on_the_stability_region_edge():
     assert float(dajax.rk4_growth(jnp.asarray(2j * np.sqrt(2)))) == pytest.approx(1.0, abs=1e-12)
 
 
+@pytest.mark.slow
 def test_an_integrator_failure_diverges_at_its_step_and_not_at_a_shorter_one():
     system = dajax.paper_system()
     coarse, fine = dajax.paper_scenario(**MOVE), dajax.paper_scenario(**MOVE, dt=2.5e-4)
@@ -34,6 +35,7 @@ def test_an_integrator_failure_diverges_at_its_step_and_not_at_a_shorter_one():
     assert not bool(dajax.rollout(system, FAST, fine, SCHEME).diverged)
 
 
+@pytest.mark.slow
 def test_a_control_failure_diverges_whatever_the_step():
     system = dajax.paper_system()
     for dt in (1e-3, 2.5e-4):
@@ -44,6 +46,7 @@ def test_a_control_failure_diverges_whatever_the_step():
         assert bool(dajax.rollout(system, SLOW, scenario, SCHEME).diverged)
 
 
+@pytest.mark.slow
 def test_the_presets_are_neither_and_digital_control_checks_the_plant_between_samples():
     scenario = dajax.paper_scenario(**MOVE)
     for scheme in ("force_position", "position_position"):

@@ -92,6 +92,7 @@ def _twin(run_cli, args: str, *extra) -> str:
     return done.stdout
 
 
+@pytest.mark.slow
 def test_tune_stopped_by_sigint_resumes_to_the_uninterrupted_result(tmp_path, run_cli):
     stopped, whole, cache = tmp_path / "stopped", tmp_path / "whole", tmp_path / "cache"
     proc = _start(TUNE, "--quiet", "--out", stopped, cache=cache)
@@ -109,6 +110,7 @@ def test_tune_stopped_by_sigint_resumes_to_the_uninterrupted_result(tmp_path, ru
         _assert_same_files(stopped, whole, pattern)
 
 
+@pytest.mark.slow
 def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path, run_cli):
     stopped, whole, cache = tmp_path / "stopped", tmp_path / "whole", tmp_path / "cache"
     proc = _start(SWEEP, "--quiet", "--out", stopped, cache=cache)
@@ -127,6 +129,7 @@ def test_sweep_stopped_by_sigterm_resumes_to_the_uninterrupted_result(tmp_path, 
     assert load_checkpoint(checkpoint, SweepCheckpoint).done == 400
 
 
+@pytest.mark.slow
 def test_a_command_stopped_while_it_compiles_exits_cleanly(tmp_path):
     """SIGINT early in a 600 s simulate (tracing or XLA's first compile, with a cold cache):
     status 130 and the one line, never the SIGSEGV (139) that the interpreter's teardown gave

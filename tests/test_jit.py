@@ -2,11 +2,13 @@
 
 import jax
 import numpy as np
+import pytest
 
 import dajax
 import dajax.simulation.rollouts as simulation
 
 
+@pytest.mark.slow
 def test_jit_matches_no_jit():
     scenario = dajax.paper_scenario(horizon=0.002, motion_time=0.002)
     for scheme in dajax.SCHEMES:

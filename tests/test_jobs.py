@@ -99,6 +99,7 @@ def one_process():
     return job_problem.compute()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [2, 3])
 def test_a_job_computes_what_one_process_computes(n, one_process, tmp_path):
     """A sweep of 9 gain sets in chunks of 4 (6 with 3 processes; every chunk split over the processes), the
@@ -136,6 +137,7 @@ SWEEP = (
 )
 
 
+@pytest.mark.slow
 def test_a_sweep_job_that_loses_a_process_stops_and_resumes_without_redoing_a_chunk(
     tmp_path, run_cli
 ):
@@ -182,6 +184,7 @@ def test_a_sweep_job_that_loses_a_process_stops_and_resumes_without_redoing_a_ch
     np.testing.assert_allclose(got, expected, rtol=1e-12, atol=0)
 
 
+@pytest.mark.slow
 def test_importing_dajax_starts_no_backend_so_a_job_can_be_joined_after_it():
     """jax.distributed.initialize must come before JAX's backend starts; importing dajax
     (its command line included) must not start it."""

@@ -24,6 +24,7 @@ def _objective(**options):
     return dajax.objective(dajax.paper_system(), SHORT, "force_position", **options)
 
 
+@pytest.mark.slow
 def test_the_residuals_sum_of_squares_is_the_cost_for_any_weights():
     system = dajax.paper_system()
     rng = np.random.default_rng(2)
@@ -42,6 +43,7 @@ def test_the_residuals_sum_of_squares_is_the_cost_for_any_weights():
         assert bool(tr.diverged) == (gains is SLOW_FORCE_LOOP)
 
 
+@pytest.mark.slow
 def test_an_objective_gives_its_residuals_and_a_custom_cost_its_own():
     gains = dajax.paper_gains("critical")
     standard = _objective()
@@ -77,6 +79,7 @@ def test_an_objective_gives_its_residuals_and_a_custom_cost_its_own():
         _objective(residuals=force_residuals)
 
 
+@pytest.mark.slow
 def test_levenberg_marquardt_lowers_the_cost_at_every_step_and_resumes_exactly(tmp_path):
     objective, start = _objective(), dajax.paper_gains("overdamped")
     full = dajax.tune(objective, start, LM_FLAT_OFF, steps=6)
@@ -107,6 +110,7 @@ def test_levenberg_marquardt_lowers_the_cost_at_every_step_and_resumes_exactly(t
         dajax.tune(objective, start, dajax.LBFGS(), steps=6, resume=loaded)
 
 
+@pytest.mark.slow
 def test_levenberg_marquardt_from_a_diverging_start_stays_finite_and_never_raises_the_cost():
     """(It does not escape divergence as L-BFGS does: see the README's tuning section.)"""
     result = dajax.tune(_objective(), SLOW_FORCE_LOOP, LM_FLAT_OFF, steps=4)
@@ -121,6 +125,7 @@ def test_levenberg_marquardt_needs_residuals():
         dajax.tune(lambda g: jnp.sum(g.K_pb), dajax.paper_gains("critical"), LM())
 
 
+@pytest.mark.slow
 def test_auto_picks_levenberg_marquardt_where_it_can_and_lbfgs_elsewhere():
     """The default optimizer: LM for an objective with residuals from a start that does not
     diverge; L-BFGS from a diverging start (which LM does not escape) and for an objective
@@ -169,6 +174,7 @@ class _CountedObjective:
         return jnp.sum(self.residuals(gains) ** 2)
 
 
+@pytest.mark.slow
 def test_a_default_call_runs_the_objective_as_often_as_it_counts_and_no_more():
     """ "auto" scores the start once, LM's first step starts from that value, and the final
     score is the last accepted trial's: every run of the objective is one of the counted
@@ -217,6 +223,7 @@ class _JointValley(_Valley):
         return r, (jnp.sum(r**2), {})
 
 
+@pytest.mark.slow
 def test_linearising_the_trial_visits_the_same_points_for_fewer_passes():
     """With ``residuals_and_value``, a step's first trial is linearised in the pass that
     values it and the next step computes no Jacobian of its own: the same steps, costs and
@@ -248,6 +255,7 @@ def test_linearising_the_trial_visits_the_same_points_for_fewer_passes():
     )
 
 
+@pytest.mark.slow
 def test_a_run_that_the_flat_rule_stops_linearises_nothing_it_does_not_use():
     """The host tells the step that ends the run by the flat-cost rule, as by ``steps``: it
     does not linearise its taken trial (so no Jacobian is left unused), and every run of the
@@ -294,6 +302,7 @@ class _MismatchedValley(_JointValley):
         return jnp.sum(self._residuals(gains) ** 2), {"first": self._residuals(gains)[0]}
 
 
+@pytest.mark.slow
 def test_linearised_residuals_of_another_dtype_work_and_a_mismatched_aux_is_named():
     start = dajax.paper_gains("critical")
     result = dajax.tune(_Float32Valley(), start, LM(), steps=4, certify=False)
@@ -339,6 +348,7 @@ class _LinearInLogGains:
         return jnp.sum(self.residuals(gains) ** 2)
 
 
+@pytest.mark.slow
 def test_levenberg_marquardt_stops_once_its_model_says_nothing_is_left():
     """On an exactly Gauss-Newton problem LM reaches the least-squares minimum, and the model
     rule (``model_rtol=1e-3``) stops it at the next step, sooner than the flat-cost rule (3
@@ -361,6 +371,7 @@ def test_levenberg_marquardt_stops_once_its_model_says_nothing_is_left():
         LM(model_rtol=-1.0)
 
 
+@pytest.mark.slow
 def test_each_step_records_the_objective_at_its_gains():
     """A step takes its value and aux from the last step's accepted trial instead of computing
     them again: each recorded cost and term equals the objective at that step's gains (read

@@ -69,6 +69,7 @@ def test_every_metric_of_a_known_trajectory():
     assert np.isnan(dajax.trajectory_metrics(tr, (2.0, 0.0, 0.0), transient=2.0)["force_peak_late"])
 
 
+@pytest.mark.slow
 def test_metrics_tell_the_presets_apart_where_the_old_ones_did_not():
     """The paper's 3 s case: force_peak (the preload step) is the same for every preset; the
     settling of the tracking error, the late force peak and the torque rate are not.

@@ -130,6 +130,7 @@ def test_mjcf_structure(system_name):
         assert not M[LEADER_QPOS, FOLLOWER_QPOS].any()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("system_name", SYSTEMS)
 @pytest.mark.parametrize("implementation", IMPLEMENTATIONS)
 def test_dynamics_match_mujoco(implementation, system_name):
@@ -168,6 +169,7 @@ def test_payload_changes_leader_mass_matrix(system_name):
         np.testing.assert_array_equal(M[follower], M0[follower])
 
 
+@pytest.mark.slow
 def test_mjcf_module_does_not_import_mujoco():
     import dajax.model.mjcf
 

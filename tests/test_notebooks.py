@@ -36,6 +36,7 @@ def test_notebook_is_committed_without_outputs(path):
     )
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_runs(path, monkeypatch):
     """The notebook runs in quick mode without an error and draws at least one figure. The

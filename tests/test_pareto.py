@@ -37,6 +37,7 @@ def _terms(point):
     return dajax.cost_terms(tr, w_d=SHORT.w_d)
 
 
+@pytest.mark.slow
 def test_the_front_is_tuned_from_the_default_weighting_outwards(front):
     result, seen = front
     assert [p.trade for p in result.points] == [0.1, 1.0, 10.0]
@@ -62,6 +63,7 @@ def test_the_front_is_tuned_from_the_default_weighting_outwards(front):
     np.testing.assert_array_equal(alone.gains.K_pf, result.points[1].gains.K_pf)
 
 
+@pytest.mark.slow
 def test_weighting_force_more_buys_force_with_tracking(front):
     """A higher weight on the force terms gives a lower force term and a higher rest
     (measured, 6 LM steps per point, trades 0.1, 1, 10: force and moment terms 22.2 -> 14.2
@@ -81,6 +83,7 @@ def test_weighting_force_more_buys_force_with_tracking(front):
     assert result.gains.K_pf.shape == (3, 3)
 
 
+@pytest.mark.slow
 def test_known_points_are_scored_not_retuned(front):
     result, _ = front
     known = {p.trade: p.gains for p in result.points[1:]}
@@ -126,6 +129,7 @@ def test_bad_arguments_are_refused(options, match):
         dajax.pareto_front(SYSTEM, SHORT, SCHEME, dajax.paper_gains("critical"), **options)
 
 
+@pytest.mark.slow
 def test_dajax_pareto_writes_the_front_and_resumes_without_retuning(run_cli, tmp_path):
     out = tmp_path / "front"
     flags = ["--horizon", "0.5", "--motion-time", "0.5", "--trades", "0.1", "10", "--quiet"]
@@ -154,6 +158,7 @@ def test_dajax_pareto_writes_the_front_and_resumes_without_retuning(run_cli, tmp
     assert refused.returncode == 2 and "drop --steps" in refused.stderr
 
 
+@pytest.mark.slow
 def test_the_figure_marks_the_front_the_default_and_the_presets(front, tmp_path):
     from dajax.pictures import pareto_figure, save_figure
     from dajax.tuning.pareto import scores

@@ -25,6 +25,7 @@ def assert_scaled_parity(tr, ref):
         assert err <= PARITY_ATOL * scale, (name, err, scale)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme", dajax.SCHEMES)
 def test_parity_with_reference_over_full_horizon(scheme):
     system, scenario = dajax.paper_system(scheme), dajax.paper_scenario()
@@ -35,6 +36,7 @@ def test_parity_with_reference_over_full_horizon(scheme):
     assert max(errors.values()) <= PARITY_ATOL, errors
 
 
+@pytest.mark.slow
 def test_parity_with_model_mismatch_and_other_parameters(random_system):
     """A non-Table-1 plant that differs from the controllers' model (Table 1)."""
     # A shorter move than the paper's keeps this extra check quick; the full 3 s parity is above.
@@ -49,6 +51,7 @@ def test_parity_with_model_mismatch_and_other_parameters(random_system):
         assert_scaled_parity(tr, ref)
 
 
+@pytest.mark.slow
 def test_parity_through_divergence():
     system, scenario = dajax.paper_system(), dajax.paper_scenario()
     gains = dajax.Gains.from_damping((10.0, 1.0), (20.0, 1.0), scheme="force_position")
@@ -57,3 +60,15 @@ def test_parity_through_divergence():
     assert bool(tr.diverged) and bool(ref.diverged)
     assert int(tr.diverged_step) == int(ref.diverged_step)
     assert_scaled_parity(tr, ref)
+
+
+def test_parity_with_reference_over_a_short_move():
+    """The fast tier's parity check (``pytest -m "not slow"``): the paper's move made in
+    0.1 s (100 steps), force_position, field by field within PARITY_ATOL."""
+    system, scenario = dajax.paper_system(), dajax.paper_scenario(horizon=0.1, motion_time=0.1)
+    gains = dajax.paper_gains("critical")
+    tr = dajax.rollout(system, gains, scenario, "force_position")
+    ref = reference.rollout(system, gains, scenario, "force_position")
+    assert not bool(tr.diverged) and not bool(ref.diverged)
+    errors = max_field_errors(tr, ref)
+    assert max(errors.values()) <= PARITY_ATOL, errors

@@ -37,6 +37,7 @@ def _ylabels(fig):
     return [ax.get_ylabel() for ax in fig.axes if ax.get_ylabel()]
 
 
+@pytest.mark.slow
 def test_trajectory_figure(rollouts):
     fig = plot.trajectory_figure(rollouts["critical"], title="critical")
     assert len(fig.axes) == 6  # four panels, twin axes for y and for the moment
@@ -50,6 +51,7 @@ def test_trajectory_figure(rollouts):
     assert sum(ax.get_legend() is not None for ax in fig.axes) == 4  # one per panel
 
 
+@pytest.mark.slow
 def test_trajectory_figure_marks_divergence(diverged):
     fig = plot.trajectory_figure(diverged)
     assert "DIVERGED" in fig.get_suptitle()
@@ -60,6 +62,7 @@ def test_trajectory_figure_marks_divergence(diverged):
         assert any(len(x) == 2 and np.allclose(x, t_div) for x in xs)  # the vertical line
 
 
+@pytest.mark.slow
 def test_trajectory_figure_float32(rollouts):
     tr = rollouts["critical"]
     tr32 = tr._replace(
@@ -71,6 +74,7 @@ def test_trajectory_figure_float32(rollouts):
     assert isinstance(plot.trajectory_figure(tr32), Figure)
 
 
+@pytest.mark.slow
 def test_damping_comparison_figure(rollouts, diverged):
     cases = dict(rollouts, unstable=diverged)
     fig = plot.damping_comparison_figure(cases, title="damping")
@@ -97,6 +101,7 @@ def _synthetic_sweep():
     return omega, zeta, cost, diverged
 
 
+@pytest.mark.slow
 def test_sweep_heatmap():
     omega, zeta, cost, diverged = _synthetic_sweep()
     fig = plot.sweep_heatmap(
@@ -156,6 +161,7 @@ def test_tuning_history_figure():
         plot.tuning_history_figure({"tracking": history["tracking"]})
 
 
+@pytest.mark.slow
 def test_before_after_figure(rollouts, diverged):
     fig = plot.before_after_figure(rollouts["overdamped"], rollouts["underdamped"])
     assert len(fig.axes) == 3 and fig.get_suptitle()
@@ -170,6 +176,7 @@ def test_before_after_figure(rollouts, diverged):
     assert any("diverged" in t.get_text() for t in fig.axes[0].get_legend().get_texts())
 
 
+@pytest.mark.slow
 def test_save_figure(tmp_path, rollouts, diverged):
     figures = {
         "trajectory": plot.trajectory_figure(rollouts["critical"]),
@@ -190,6 +197,7 @@ def test_save_figure(tmp_path, rollouts, diverged):
     )
 
 
+@pytest.mark.slow
 def test_import_is_cheap():
     code = "import sys, dajax.pictures; print(any(m.startswith('matplotlib') for m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)

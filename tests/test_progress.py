@@ -4,6 +4,7 @@ that a silent run writes nothing."""
 import io
 
 import jax.numpy as jnp
+import pytest
 
 import dajax
 from dajax.core._progress import Progress
@@ -27,6 +28,7 @@ def test_a_disabled_bar_writes_nothing():
     assert out.getvalue() == ""
 
 
+@pytest.mark.slow
 def test_tune_shows_its_bar_on_stderr_only_when_asked(capsys):
     def bowl(gains):  # least at K_pb = 1
         return jnp.sum(jnp.log(gains.K_pb) ** 2)

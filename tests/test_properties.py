@@ -12,8 +12,8 @@ The contract, for every call here:
 - ``rollout`` of built inputs either raises ``ValueError`` (an unreachable or singular
   start, a motion longer than the horizon, ...), or returns a Trajectory that is finite
   everywhere and not flagged, or one flagged as diverged (``diverged`` true and
-  ``diverged_step`` the first rejected sample) whose accepted rows are finite; a non-flagged
-  one has a finite cost.
+  ``diverged_step`` the first rejected sample) whose accepted states are finite; a
+  non-flagged one has a finite cost.
 
 Each property has a fast version (few examples, one scheme, no noise) and a slow one
 (``-m slow``: more examples, every scheme, measurement noise). The rollouts share one short
@@ -190,6 +190,7 @@ def test_constructors_more(index, data):
 
 HORIZON = 0.02  # s: 20 steps of the default dt
 NOISE = [name for name in _fields(dajax.Scenario) if name.startswith("sigma_")]
+STATE = ("q_a", "qd_a", "q_b", "qd_b")  # the Trajectory's fields of the state
 
 
 #: How far a drawn array is from its nominal value: mostly close (each entry 0.8x to 1.25x),
@@ -286,7 +287,8 @@ def _check_rollout(scheme: str, problem) -> None:
     step = int(tr.diverged_step)
     if bool(tr.diverged):  # (step 0: the start itself was rejected)
         assert 0 <= step <= scenario.n_steps, step
-        for f in fields:
+        for f in STATE:  # (what a step is accepted on; a row's outputs, e.g. torques from
+            # readings with a noise of 1e308, may be non-finite in a flagged run)
             assert np.all(np.isfinite(np.asarray(getattr(tr, f))[:step])), (f, step)
     else:
         assert step == -1, step

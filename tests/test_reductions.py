@@ -19,6 +19,7 @@ def _relative(a, b):
     return float(np.max(np.abs(a - b)) / max(float(np.max(np.abs(b))), 1e-300))
 
 
+@pytest.mark.slow
 def test_reductions_of_a_diverging_rollout_equal_its_trajectory():
     system, scenario = dajax.paper_system(), dajax.paper_scenario()
     tr = dajax.rollout(system, SLOW_FORCE_LOOP, scenario, "force_position")
@@ -51,6 +52,7 @@ def test_reductions_of_a_diverging_rollout_equal_its_trajectory():
         )
 
 
+@pytest.mark.slow
 def test_forward_memory_of_a_reduced_rollout_does_not_grow_with_the_horizon():
     """XLA's own accounting of the compiled programs (no timing): the stacked rollout's
     buffers grow with the number of steps, the running cost's do not."""
@@ -90,6 +92,7 @@ def test_an_object_that_is_no_reduction_is_refused():
         )
 
 
+@pytest.mark.slow
 def test_a_reduction_that_cannot_be_hashed_is_folded_as_it_is_now():
     """A user's reduction as a plain dataclass (unhashable): folded with a program of its
     own for each call, so a mutated one gives its new result (the peak of |wrench| over

@@ -58,6 +58,7 @@ def test_risk_measures():
         risk_measure(costs, "cvar", 1.0)
 
 
+@pytest.mark.slow
 def test_robust_tuning_lowers_the_mean_cost_over_the_plants_it_evaluates_consistently():
     # (notebook 04's quick problem, a 0.5 s move on 2 plants: its compiled step is reused)
     nominal = dajax.paper_system()
@@ -86,6 +87,7 @@ def test_robust_tuning_lowers_the_mean_cost_over_the_plants_it_evaluates_consist
     assert result.certificate.margin == min(margins) and margins[0] != margins[1]
 
 
+@pytest.mark.slow
 def test_robust_objective_gradient_is_that_of_the_risk_over_per_plant_objectives():
     """The batched objective is exactly the risk measure of the single-plant objectives, in
     value and gradient, for the mean and the worst case: what the tuner follows is the robust

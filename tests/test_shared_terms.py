@@ -32,6 +32,7 @@ def assert_close(a, b, what, rtol=1e-12):
     np.testing.assert_allclose(a, b, rtol=rtol, atol=rtol * scale, err_msg=what)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("scheme", dajax.SCHEMES)
 def test_sharing_the_plants_terms_changes_no_value_or_gradient(scheme):
     system, gains = dajax.paper_system(scheme), dajax.paper_gains("underdamped", scheme)
@@ -89,6 +90,7 @@ def test_a_law_handed_the_terms_gives_the_torques_it_computes_without_them(schem
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_a_users_law_is_called_with_five_arguments():
     def users_law(model, gains, w_d, v, m):
         return FOLLOWER_LAWS["position_position"](model, gains, w_d, v, m)

@@ -1,6 +1,7 @@
 """The frozen-pose coupling analysis (dajax.model.stability) against rollouts, and implied_damping."""
 
 import numpy as np
+import pytest
 
 import dajax
 from dajax import damping_grid, sweep
@@ -22,6 +23,7 @@ def test_coupling_eigenvalues_are_real_positive_and_scale_with_stiffness():
     np.testing.assert_allclose(force_coupling_eigenvalues(soft, q_b), lam / 10, rtol=1e-10)
 
 
+@pytest.mark.slow
 def test_threshold_separates_diverging_from_clean_rollouts():
     # Below the predicted omega_f the paper's scheme diverges within 3 s, for light and heavy
     # force damping alike; above it, it runs clean.

@@ -51,6 +51,7 @@ def test_float32_uses_jax_sine_and_cosine():
     assert np.array_equal(s, jnp.sin(x)) and np.array_equal(c, jnp.cos(x))
 
 
+@pytest.mark.slow
 def test_the_float64_closed_loop_has_no_library_sine_or_cosine():
     """The rollout's field, its jvp and its vjp: every sine and cosine is sincos's
     polynomial, which XLA vectorises, none a call to the C library's scalar functions."""

@@ -74,6 +74,7 @@ def test_cost_terms_on_a_hand_computable_trajectory():
     )
 
 
+@pytest.mark.slow
 def test_sweep_equals_a_loop_of_single_rollouts():
     scheme, system = "force_position", dajax.paper_system()
     sets = [
@@ -93,6 +94,7 @@ def peak_wrench(tr):
     return jnp.max(jnp.abs(tr.wrench[:, 0])), {"moment": jnp.mean(tr.wrench[:, 2])}
 
 
+@pytest.mark.slow
 def test_sweep_of_a_custom_cost_equals_the_cost_of_each_rollout():
     scheme, system = "position_position", dajax.paper_system("position_position")
     sets = [dajax.paper_gains(case, scheme) for case in dajax.DAMPING_CASES]
@@ -107,6 +109,7 @@ def test_sweep_of_a_custom_cost_equals_the_cost_of_each_rollout():
         assert result.terms["divergence"][i] == 0.0
 
 
+@pytest.mark.slow
 def test_a_custom_cost_may_be_a_callable_instance_that_cannot_be_hashed():
     """A cost as a plain dataclass with ``__call__``: swept (each set's cost that of its
     rollout) and fingerprinted by its fields, where sweep failed on its missing __qualname__."""
@@ -182,6 +185,7 @@ def _run_sweep_subprocess(devices):
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
+@pytest.mark.slow
 def test_sharded_sweep_equals_unsharded():
     """A sweep over 4 host devices equals one device's; so does a tuning step of an
     objective whose arrays a user put on device 0 (which tune must not move)."""
@@ -197,6 +201,7 @@ def _objective(scheme="force_position", **options):
     return dajax.objective(dajax.paper_system(scheme), SHORT, scheme, **options)
 
 
+@pytest.mark.slow
 def test_lbfgs_tuner_lowers_the_cost_from_a_diverging_start():
     """force_position at omega_f = 20 rad/s diverges (at 0.35 s); the tuner must stay finite
     and find gains that do not."""
@@ -218,6 +223,7 @@ def test_lbfgs_tuner_lowers_the_cost_from_a_diverging_start():
     assert result.final_cost == pytest.approx(float(cost(tr, w_d=SHORT.w_d)), rel=1e-12)
 
 
+@pytest.mark.slow
 def test_adam_tuner_lowers_the_cost_at_every_step():
     # (the problem of the CLI's adam tune in test_cli.py and test_interruption.py: its
     # compiled step is reused)
@@ -256,6 +262,7 @@ def test_tune_minimises_a_plain_function_of_the_gains():
     assert result.start_diverged is None and result.diverged is None
 
 
+@pytest.mark.slow
 def test_tune_takes_an_objective_that_cannot_be_hashed_and_sees_it_mutated():
     """A callable instance of a plain dataclass (unhashable: jit cannot key a program on it)
     is tuned with a program compiled for that call; mutated, the next tune compiles again
@@ -279,6 +286,7 @@ def test_tune_takes_an_objective_that_cannot_be_hashed_and_sees_it_mutated():
             np.testing.assert_allclose(np.log(x), target, atol=1e-3)
 
 
+@pytest.mark.slow
 def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     # Same problem as the L-BFGS test above, so the compiled step is reused.
     objective, start = _objective(), dajax.paper_gains("overdamped")
@@ -304,6 +312,7 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
         tune(objective, start, dajax.Adam(), steps=4, resume=loaded)
 
 
+@pytest.mark.slow
 def test_a_tampered_or_truncated_checkpoint_is_refused_and_nothing_else_is_lost(tmp_path):
     objective, start = _objective(), dajax.paper_gains("overdamped")
     path = tmp_path / "checkpoint.npz"

@@ -103,6 +103,7 @@ def test_unreachable_start_raises():
         check_start(dajax.paper_system(), dajax.paper_scenario(x_start=(-4.0, 0.0, 0.0)))
 
 
+@pytest.mark.slow
 def test_singular_follower_start_raises():
     """Put the follower's base exactly at full reach (l1 + l2) from its start wrist."""
     system, scenario = dajax.paper_system(), dajax.paper_scenario()

@@ -6,6 +6,7 @@ import sys
 
 import jax
 import numpy as np
+import pytest
 
 import dajax
 from dajax.core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices
@@ -49,6 +50,7 @@ def test_flags_are_added_once_and_a_users_own_setting_wins():
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)
 
 
+@pytest.mark.slow
 def test_one_function_loops_compile_a_rollout_into_one_function_with_the_same_results(tmp_path):
     runs = {}
     for mode in ("plain", "one"):
