@@ -30,6 +30,8 @@ import dajax
 from dajax import pictures as plot
 from dajax.cli import main
 
+if __name__ == "__main__":  # (as the suite runs it: float64, before any object is built)
+    jax.config.update("jax_enable_x64", True)
 ARM = dict(lengths=(1.0, 1.0, 0.5), masses=(2.0, 2.0, 1.0), inertias=(0.2, 0.2, 0.1), base=(0, 0))
 ONES = dict(K_pb=(1.0,) * 3, K_db=(1.0,) * 3, K_pf=(1.0,) * 3, K_df=(1.0,) * 3)
 SYSTEM = dajax.paper_system()
@@ -333,7 +335,7 @@ API_ELSEWHERE = [
     ("Scenario.x_end shape (2,)", "dajax.paper_scenario(x_end=(1.8, 0.0))", "test_validation.py::test_bad_scenario"),
     ("Scenario.motion_time < 0", "dajax.paper_scenario(motion_time=-2.0)", "test_validation.py::test_bad_scenario"),
     ("end out of reach", "rollout(SYSTEM, G, dajax.paper_scenario(x_end=(3.6, 0.0, 0.0)), FP)", "test_validation.py::test_unreachable_end_pose_raises_before_tracing"),
-    ("start out of reach", "dajax.simulation.rollouts.check_start(SYSTEM, dajax.paper_scenario(x_start=(-4.0, 0.0, 0.0)))", "test_validation.py::test_unreachable_start_raises"),
+    ("start out of reach", "dajax.simulation.start_state.check_start(SYSTEM, dajax.paper_scenario(x_start=(-4.0, 0.0, 0.0)))", "test_validation.py::test_unreachable_start_raises"),
     ("Gains shape (2,)", "Gains(**{**ONES, 'K_pb': (1.0, 1.0)})", "test_validation.py::test_bad_gains"),
     ("Gains entry < 0", "Gains(**{**ONES, 'K_df': (1.0, -1.0, 1.0)})", "test_validation.py::test_bad_gains"),
     ("unknown damping case", "dajax.paper_gains('soft')", "test_validation.py::test_bad_gains"),
@@ -695,7 +697,6 @@ def _table() -> list[str]:
 
 
 if __name__ == "__main__":  # rewrite the table in docs/bad_input.md
-    jax.config.update("jax_enable_x64", True)
     before, rest = DOC.read_text().split(BEGIN)
     after = rest.split(END)[1]
     DOC.write_text(before + BEGIN + "\n" + "\n".join(_table()) + "\n" + END + after)

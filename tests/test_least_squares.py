@@ -112,7 +112,7 @@ def test_levenberg_marquardt_lowers_the_cost_at_every_step_and_resumes_exactly(t
 
 @pytest.mark.slow
 def test_levenberg_marquardt_from_a_diverging_start_stays_finite_and_never_raises_the_cost():
-    """(It does not escape divergence as L-BFGS does: see the README's tuning section.)"""
+    """(It does not escape divergence as L-BFGS does: see docs/concepts/tuner.md.)"""
     result = dajax.tune(_objective(), SLOW_FORCE_LOOP, LM_FLAT_OFF, steps=4)
     costs = result.history["cost"]
     assert np.all(np.isfinite(costs)) and np.all(np.diff(costs) <= 0), costs
