@@ -268,7 +268,7 @@ API = [
     ("tune steps 1.5", "tune(OBJ, G, steps=1.5)", ValueError, r"steps must be an integer >= 1, got 1.5"),
     ("tune steps a string", "tune(OBJ, G, steps='2')", ValueError, r"steps must be an integer >= 1, got '2'"),
     ("tune steps None", "tune(OBJ, G, steps=None)", ValueError, r"steps must be an integer >= 1, got None"),
-    ("tune unknown optimizer", "tune(OBJ, G, optimizer='sgd')", ValueError, r"unknown optimizer 'sgd'; valid: None \(auto\), dajax.LevenbergMarquardt\(\), dajax.LBFGS\(\), dajax.Adam\(\), dajax.Optax\(\.\.\.\) or an optax.GradientTransformation"),
+    ("tune unknown optimizer", "tune(OBJ, G, optimizer='sgd')", ValueError, r"unknown optimizer 'sgd'; valid: None \(auto\), dajax.LevenbergMarquardt\(\), dajax.LBFGS\(\), dajax.Adam\(\), dajax.Optax\(\.\.\.\), an optax.GradientTransformation, or a name: auto, lbfgs, adam, lm"),
     ("tune lm of an objective without residuals", "tune(lambda g: jnp.sum(g.K_pb), G, dajax.LevenbergMarquardt())", ValueError, r"LevenbergMarquardt needs an objective with residuals\(gains\)"),
     ("tune lm of a custom cost without residuals", "tune(objective(SYSTEM, SC, FP, cost=lambda tr: jnp.sum(tr.wrench ** 2)), G, dajax.LevenbergMarquardt())", ValueError, r"this objective's custom cost has no residuals: pass objective\(\.\.\., residuals=f\)"),
     ("tune optimizer a list", "tune(OBJ, G, optimizer=['adam'])", ValueError, r"unknown optimizer \['adam'\]"),
@@ -662,7 +662,10 @@ def test_every_case_is_in_the_table():
 
 
 def _cell(text) -> str:
-    return " ".join(str(text).split()).replace("|", "\\|")
+    """``text`` as one table cell: on one line, pipes escaped, and no memory address (a
+    function's repr has one, which would change the table at each run)."""
+    text = re.sub(r" at 0x[0-9a-f]+>", ">", " ".join(str(text).split()))
+    return text.replace("|", "\\|")
 
 
 def _table() -> list[str]:

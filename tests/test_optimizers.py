@@ -82,5 +82,8 @@ def test_names_stand_for_the_objects_and_unknown_ones_are_refused():
     assert named_optimizer("adam", learning_rate=0.3) == dajax.Adam(0.3)
     with pytest.raises(ValueError, match="unknown optimizer 'sgd'; valid: auto, lbfgs, adam, lm"):
         named_optimizer("sgd")
-    with pytest.raises(ValueError, match=r"unknown optimizer 'lm'; valid: None \(auto\)"):
-        dajax.tune(bowl, START, "lm")
+    # (tune takes the names too, as a cell file's run.optimizer)
+    assert as_optimizer("lbfgs") == dajax.LBFGS() and as_optimizer("auto") is None
+    assert dajax.tune(bowl, START, "adam", steps=2).optimizer == "adam"
+    with pytest.raises(ValueError, match=r"unknown optimizer 'LM'; valid: None \(auto\)"):
+        dajax.tune(bowl, START, "LM")

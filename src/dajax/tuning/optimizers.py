@@ -188,11 +188,13 @@ Optimizer = LevenbergMarquardt | LBFGS | Adam | Optax
 
 
 def as_optimizer(optimizer) -> Optimizer | None:
-    """``optimizer`` as an optimiser object: None stays None (choose for the problem), and an
-    optax transformation is wrapped in ``Optax``.
+    """``optimizer`` as an optimiser object: None stays None (choose for the problem), a name
+    of ``OPTIMIZERS`` is that optimiser at its defaults (as a cell file's ``run.optimizer``),
+    and an optax transformation is wrapped in ``Optax``.
 
     Args:
-        optimizer: None, an optimiser object, or an ``optax.GradientTransformation``.
+        optimizer: None, an optimiser object, a name ("auto", "lm", "lbfgs", "adam"), or an
+            ``optax.GradientTransformation``.
 
     Returns:
         The optimiser object, or None.
@@ -204,9 +206,12 @@ def as_optimizer(optimizer) -> Optimizer | None:
         return optimizer
     if isinstance(optimizer, optax.GradientTransformation):
         return Optax(optimizer)
+    if isinstance(optimizer, str) and optimizer in OPTIMIZERS:
+        return named_optimizer(optimizer)
     raise ValueError(
         f"unknown optimizer {optimizer!r}; valid: None (auto), dajax.LevenbergMarquardt(), "
-        "dajax.LBFGS(), dajax.Adam(), dajax.Optax(...) or an optax.GradientTransformation"
+        "dajax.LBFGS(), dajax.Adam(), dajax.Optax(...), an optax.GradientTransformation, or "
+        f"a name: {', '.join(OPTIMIZERS)}"
     )
 
 

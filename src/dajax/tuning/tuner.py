@@ -85,7 +85,8 @@ def tune(
             start does not diverge, else L-BFGS; the message says which), an optimiser
             object ([`LevenbergMarquardt`][dajax.LevenbergMarquardt], [`LBFGS`][dajax.LBFGS],
             [`Adam`][dajax.Adam], [`Optax`][dajax.Optax]), or any
-            ``optax.GradientTransformation``. Its options hold the stop rule.
+            ``optax.GradientTransformation``. Its options hold the stop rule. A name of
+            [`OPTIMIZERS`][dajax.OPTIMIZERS] stands for that optimiser at its defaults.
         steps: the most steps to take, >= 1.
         progress: a progress bar on stderr: True, or its label.
         on_step: called with a [`TuneCheckpoint`][dajax.TuneCheckpoint] after every step.
