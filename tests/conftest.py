@@ -32,6 +32,8 @@ from typing import NamedTuple
 import jax
 import pytest
 
+from dajax.core.compile_cache import prune
+
 jax.config.update("jax_enable_x64", True)
 FAST_COMPILE = "--xla_cpu_use_fusion_emitters=false"
 DEFAULT_CODEGEN = os.environ.get("DAJAX_TEST_DEFAULT_CODEGEN") == "1"
@@ -50,35 +52,16 @@ _CACHE = os.environ.get("DAJAX_TEST_JAX_CACHE", str(_USER_CACHE / "dajax" / "jax
 CACHE_LIMIT = 2 * 2**30  #: bytes; beyond, a session drops the least recently used half
 
 
-def _prune(folder: Path, limit: int) -> None:
-    """Delete the least recently used entries of the cache ``folder`` until it holds at most
-    ``limit / 2`` bytes, if it holds more than ``limit`` (JAX's own limit needs the filelock
-    package). An entry another process removed first is skipped."""
-    entries = []
-    for path in folder.glob("*"):
-        try:
-            info = path.stat()
-        except FileNotFoundError:
-            continue
-        entries.append((max(info.st_atime, info.st_mtime), info.st_size, path))
-    total = sum(size for _, size, _ in entries)
-    if total <= limit:
-        return
-    for _, size, path in sorted(entries):  # (least recently used first)
-        if total <= limit // 2:
-            break
-        path.unlink(missing_ok=True)
-        total -= size
-
-
 if _CACHE != "none":
     if "PYTEST_XDIST_WORKER" not in os.environ and Path(_CACHE).is_dir():
-        _prune(Path(_CACHE), CACHE_LIMIT)  # (once per session, before the workers start)
+        prune(_CACHE, CACHE_LIMIT)  # (once per session, before the workers start)
     jax.config.update("jax_compilation_cache_dir", _CACHE)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     # (and the subprocesses some tests start, which read these at import)
     os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _CACHE)
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+# The dajax commands that tests run use the suite's cache, or none when it is off.
+os.environ.setdefault("DAJAX_COMPILATION_CACHE", "off" if _CACHE == "none" else _CACHE)
 
 
 @pytest.fixture(scope="session")

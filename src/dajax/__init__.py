@@ -5,6 +5,7 @@ the modules hold the implementation and are named for what they hold.
 """
 
 from ._version import __version__
+from .core.compile_cache import use_compilation_cache
 from .core.jobs import in_job, is_lead, start_job
 from .core.storage import load_checkpoint, save_checkpoint
 from .core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags, host_devices
@@ -169,5 +170,6 @@ __all__ = [
     "pole_report",
     "rk4_growth",
     "tune",
+    "use_compilation_cache",
     "weighted_sum",
 ]

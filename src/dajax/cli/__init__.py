@@ -16,13 +16,14 @@ import signal
 import sys
 import threading
 
+from ..core.compile_cache import use_compilation_cache
 from ..core.jobs import start_job
 from ..core.xla_flags import ONE_FUNCTION_LOOPS, add_xla_flags
 from ._animate import add_parser as _animate_parser
 from ._certify import add_parser as _certify_parser
 from ._config import add_parser as _config_parser
 from ._figures import add_parser as _figures_parser
-from ._options import FLOAT32, Parser
+from ._options import FLOAT32, NO_COMPILATION_CACHE, Parser
 from ._pareto import add_parser as _pareto_parser
 from ._signals import SIGNAL_GRACE, SIGNALS, Interrupted, Watchdog, on_signal
 from ._simulate import add_parser as _simulate_parser
@@ -60,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--float32", **FLOAT32)
+    parser.add_argument("--no-compilation-cache", **NO_COMPILATION_CACHE)
     subparsers = parser.add_subparsers(dest="command", required=True)
     for add_parser in COMMANDS:
         add_parser(subparsers)
@@ -86,6 +88,9 @@ def main(argv=None) -> int:
             # The command line is an application: it picks float64 unless told otherwise.
             # (Importing the dajax package never changes JAX's configuration.)
             jax.config.update("jax_enable_x64", True)
+        _use_cache(
+            None if args.no_compilation_cache else os.environ.get("DAJAX_COMPILATION_CACHE", "")
+        )
         if args.command == "sweep":
             start_job(args.coordinator, args.num_processes, args.process_id, detect=args.detect_job)
         return args.run(args)
@@ -114,6 +119,18 @@ def main(argv=None) -> int:
     finally:
         for sig, handler in handlers.items():
             signal.signal(sig, handler)
+
+
+def _use_cache(setting: str | None) -> None:
+    """The command's persistent compilation cache: ``setting`` None ("--no-compilation-cache")
+    or "off" (``DAJAX_COMPILATION_CACHE=off``, or "0") turns JAX's off for this process; ""
+    (unset) uses the user's cache folder (or JAX's own setting), anything else is a folder."""
+    if setting is None or setting.strip().lower() in ("off", "0", "false", "no", "none"):
+        import jax
+
+        jax.config.update("jax_enable_compilation_cache", False)
+        return
+    use_compilation_cache(setting or None)
 
 
 def _out_of_memory(err: BaseException) -> bool:

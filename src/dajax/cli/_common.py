@@ -69,10 +69,14 @@ def robust_note(problem: Problem, command: str) -> None:
 def resumed(args, command: str, spec: dict) -> tuple:
     """(folder, config, problem) of ``--resume RUN``, with every setting ``spec`` names
     checked (``dajax.app.runs.resume_run``); the problem is the one the run recorded.
-    Options besides ``--resume``, ``--quiet``, ``--no-animation`` and a ``--float32`` that
-    matches the run are refused: the settings come from its config.json."""
+    Options besides ``--resume``, ``--quiet``, ``--no-animation``,
+    ``--no-compilation-cache`` and a ``--float32`` that matches the run are refused: the settings come from its config.json."""
     folder = Path(args.resume)
-    extra = sorted(args.given - {"--resume", "--quiet", "--float32", "--no-animation", *JOB_FLAGS})
+    extra = sorted(
+        args.given
+        - {"--resume", "--quiet", "--float32", "--no-compilation-cache", "--no-animation"}
+        - set(JOB_FLAGS)
+    )
     if extra:
         raise ValueError(
             f"--resume {folder} takes the run's settings from its config.json; "

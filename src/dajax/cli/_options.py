@@ -63,6 +63,12 @@ def margin(text: str) -> float:
 
 
 FLOAT32 = dict(action="store_true", help="run in float32 (default float64)")
+NO_COMPILATION_CACHE = dict(
+    action="store_true",
+    help="compile afresh, without the persistent compilation cache (default: on, in "
+    "$XDG_CACHE_HOME/dajax/jax or ~/.cache/dajax/jax; DAJAX_COMPILATION_CACHE=off turns it "
+    "off too, a folder moves it)",
+)
 CONFIG = dict(
     metavar="TOML",
     help="cell file: system, scenario, cost, run settings (dajax config --paper writes "
@@ -77,7 +83,8 @@ MOTION_TIME = dict(
 
 
 def add_command(subparsers, name: str, help_: str) -> argparse.ArgumentParser:
-    """A command's parser, which also takes ``--float32`` after the command's name."""
+    """A command's parser, which also takes ``--float32`` and ``--no-compilation-cache``
+    after the command's name."""
     command = subparsers.add_parser(
         name,
         help=help_,
@@ -86,6 +93,9 @@ def add_command(subparsers, name: str, help_: str) -> argparse.ArgumentParser:
     )
     # (also after the command; SUPPRESS keeps a --float32 given before it)
     command.add_argument("--float32", **FLOAT32, default=argparse.SUPPRESS)
+    command.add_argument(
+        "--no-compilation-cache", **NO_COMPILATION_CACHE, default=argparse.SUPPRESS
+    )
     return command
 
 
