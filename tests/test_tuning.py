@@ -135,7 +135,9 @@ def test_a_custom_cost_may_be_a_callable_instance_that_cannot_be_hashed():
     partial = functools.partial(Scaled.__call__, Scaled(2.0))
     name = dajax.tuning.objectives._scheme_name(partial)
     assert "Scaled(weight=2.0)" in name and " at 0x" not in name
-    assert " at 0x" not in dajax.tuning.objectives._scheme_name(type("Plain", (), {"__call__": id})())
+    assert " at 0x" not in dajax.tuning.objectives._scheme_name(
+        type("Plain", (), {"__call__": id})()
+    )
 
 
 def test_damping_grid_and_bad_batches():
@@ -298,7 +300,9 @@ def test_resumed_run_equals_an_uninterrupted_one(tmp_path):
     assert loaded.step == 2
     compiled = tune_steps.optax_tune_step._cache_size()
     resumed = tune(objective, start, steps=4, **common, resume=loaded)
-    assert tune_steps.optax_tune_step._cache_size() == compiled  # a loaded state is typed like a live one
+    assert (
+        tune_steps.optax_tune_step._cache_size() == compiled
+    )  # a loaded state is typed like a live one
     for name in ("K_pb", "K_db", "K_pf", "K_df"):
         np.testing.assert_array_equal(getattr(full.gains, name), getattr(resumed.gains, name))
     for key, values in full.history.items():
