@@ -3,18 +3,20 @@ library's kinematics of its sample, files are written atomically, and the comman
 the GIFs (tune and simulate too, unless told not to). Bad input: tests/test_bad_input.py."""
 
 import json
+from io import BytesIO
 
 import jax
 import numpy as np
 import pytest
 from matplotlib import animation as mpl_animation
 from matplotlib.quiver import QuiverKey
-from PIL import Image
+from PIL import Image, ImageSequence
 
 import dajax
 from dajax import pictures as plot
 from dajax.model.dynamics import contact_pose, object_pose
 from dajax.model.kinematics import end_pose
+from dajax.pictures._movie import layered
 
 SCHEME = "force_position"
 SYSTEM = dajax.paper_system(SCHEME)
@@ -151,6 +153,50 @@ def test_save_animation_writes_a_whole_gif_and_leaves_nothing_else(tmp_path, rol
     with Image.open(path) as image:
         assert image.info["duration"] == 40  # [ms]: 25 frames/s, the simulated time's pace
     assert [p.name for p in path.parent.iterdir()] == ["a.gif"]  # no temporary file left
+
+
+def _whole_draw(anim, k, size) -> np.ndarray:
+    """Sample k's frame as matplotlib draws the whole figure (RGB, rows top down)."""
+    anim.draw(k)
+    buf = BytesIO()
+    anim.figure.savefig(buf, format="rgba", dpi=plot.animation.DPI)
+    return np.frombuffer(buf.getvalue(), np.uint8).reshape(size[1], size[0], 4)[..., :3]
+
+
+@pytest.mark.slow
+def test_each_frame_of_the_gif_is_the_whole_draw_of_its_sample(tmp_path, rollouts):
+    # save_animation draws the unchanging parts once and blends them in (the close-up's
+    # axes, whose view follows the reference, shifted by whole pixels), and writes the GIF
+    # on one palette: each frame is still the figure drawn whole, to the eye.
+    anim = plot.animate(SYSTEM, [rollouts["critical"], rollouts["underdamped"]])
+    canvas, dpi = anim.figure.canvas, anim.figure.dpi
+    path = plot.save_animation(anim, tmp_path / "a.gif")
+    assert anim.figure.canvas is canvas and anim.figure.dpi == dpi  # (put back)
+    with Image.open(path) as image:
+        gif = [np.asarray(f.convert("RGB")) for f in ImageSequence.Iterator(image)]
+        size = image.size
+    assert len(gif) == len(FRAMES)
+    for frame, k in zip(gif, FRAMES):
+        miss = np.abs(frame.astype(int) - _whole_draw(anim, k, size)).max(axis=-1)
+        assert miss.mean() < 0.5 and (miss > 32).mean() < 5e-3, (k, miss.mean())
+        assert (frame[0, 0] == 255).all()  # (the white stays white)
+
+
+@pytest.mark.slow
+def test_a_layered_print_is_the_whole_draw_until_the_view_moves(rollouts):
+    anim = plot.animate(SYSTEM, rollouts["critical"])
+    near = anim.panels[1]
+    size = (int(anim.figure.get_figwidth() * 80), int(anim.figure.get_figheight() * 80))
+    whole = {k: _whole_draw(anim, k, size) for k in (0, 120)}
+    moving = [a for panel in anim.artists for fa in panel for a in fa]
+    with layered(anim.figure, [*moving, anim.clock, anim.status], [near.xaxis, near.yaxis], 80):
+        layers = [_whole_draw(anim, k, size) for k in (0, 120)]
+    # the first frame's layers are drawn at its view: only the blends' rounding differs
+    assert np.abs(layers[0].astype(int) - whole[0]).max() <= 1
+    # later the close-up's ticks are its first image shifted by whole pixels: a pixel off
+    shifted = [np.roll(whole[120], dx, axis=1) for dx in (-1, 0, 1)]
+    miss = np.min([np.abs(layers[1].astype(int) - s).max(axis=-1) for s in shifted], axis=0)
+    assert (miss > 8).mean() < 1e-3
 
 
 @pytest.mark.slow
