@@ -220,7 +220,8 @@ def test_gains_files_say_what_they_are_for_and_other_schemes_are_refused(tmp_pat
     assert "does not say which scheme its gains are for" in proc.stderr
     # Gains recorded for this very system and scenario run without a note.
     proc = run_cli(*args[:2], path, *args[3:], "--out", tmp_path / "same")
-    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    assert proc.returncode == 0 and proc.stderr.startswith("dajax simulate: "), proc.stderr
+    assert len(proc.stderr.splitlines()) == 1  # (only the time line: no note)
 
 
 def test_a_run_that_cannot_write_its_folder_fails_before_computing(tmp_path, run_cli):

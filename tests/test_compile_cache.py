@@ -3,10 +3,12 @@ changed program gets an entry of its own, the folder stays bounded, importing da
 nothing on, and the command line uses the cache unless told not to."""
 
 import os
+import re
 import subprocess
 import sys
 import textwrap
 import time
+from pathlib import Path
 
 import pytest
 
@@ -69,12 +71,17 @@ def test_a_program_is_loaded_by_a_later_process_and_a_changed_one_compiles_its_o
 def test_prune_drops_the_least_recently_used_down_to_half_the_bound(tmp_path):
     now = time.time()
     for i in range(6):  # 6 entries of 100 bytes, entry 0 the oldest
-        path = tmp_path / f"entry{i}"
+        path = tmp_path / f"jit_f-{i}-cache"
         path.write_bytes(b"x" * 100)
         os.utime(path, (now - 100 + i, now - 100 + i))
-    assert prune(tmp_path, 600) == 0 and len(list(tmp_path.iterdir())) == 6
+    mine = tmp_path / "notes.txt"  # (not JAX's: never counted, never deleted)
+    mine.write_bytes(b"x" * 1000)
+    os.utime(mine, (now - 1000, now - 1000))
+    assert prune(tmp_path, 600) == 0 and len(list(tmp_path.iterdir())) == 7
     assert prune(tmp_path, 500) == 400  # (down to 250 bytes or less: four entries go)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["entry4", "entry5"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "jit_f-4-cache", "jit_f-5-cache", "notes.txt"
+    ]  # fmt: skip
 
 
 def test_the_default_folder_is_the_users_cache_folder(monkeypatch, tmp_path):
@@ -119,3 +126,51 @@ def test_the_command_line_caches_unless_told_not_to(tmp_path):
         assert proc.returncode == 0, proc.stderr
         cached = folder.is_dir() and any(folder.iterdir())
         assert cached == (label == "on"), (label, proc.stderr)
+
+
+#: The short command the tests below run in fresh processes.
+SHORT = "simulate --horizon 0.05 --motion-time 0.05 --no-animation --case critical".split()
+#: The last line of every command, on stderr: where its time went.
+TIME_LINE = re.compile(
+    r"dajax simulate: [\d.]+ s: start-up [\d.]+ s, compile or load [\d.]+ s \((\d+) programs"
+    r"(: (\d+) loaded from the cache, (\d+) compiled|, no persistent cache)\), "
+    r"run [\d.]+ s, write [\d.]+ s"
+)
+
+
+def _command(tmp_path, cache: str, run: str):
+    """``dajax simulate`` (SHORT) in a fresh process in ``tmp_path``, with the cache setting
+    ``cache``, into the run folder ``tmp_path / run``: (the match of its last line, on stderr,
+    and the lines of stderr before it)."""
+    env = {**_env(), "DAJAX_COMPILATION_CACHE": cache}
+    proc = subprocess.run(
+        [sys.executable, "-m", "dajax.cli", *SHORT, "--out", str(tmp_path / run)],
+        capture_output=True, text=True, env=env, timeout=300, cwd=tmp_path,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    *said, line = proc.stderr.strip().splitlines()
+    match = TIME_LINE.fullmatch(line)
+    assert match, proc.stderr
+    return match, "\n".join(said)
+
+
+@pytest.mark.slow
+def test_a_command_says_where_its_time_went_and_survives_a_bad_cache(tmp_path):
+    cache = tmp_path / "cache"
+    first, err = _command(tmp_path, str(cache), "first")
+    assert err == "" and int(first[4]) > 0  # (compiled, and written to the cache)
+    again, err = _command(tmp_path, str(cache), "again")
+    assert err == "" and int(again[3]) > 0 and int(again[4]) == 0  # (all loaded)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["again", "cache", "first"]
+    for entry in cache.iterdir():  # a corrupt cache: every entry garbage
+        entry.write_bytes(b"not an executable")
+    corrupt, err = _command(tmp_path, str(cache), "corrupt")
+    assert int(corrupt[3]) == 0 and int(corrupt[4]) > 0  # (compiled again, and rewritten)
+    assert len(err.splitlines()) == 1 and "compiled because the compilation cache" in err, err
+    blocked = tmp_path / "a_file"
+    blocked.write_text("")
+    unwritable = [blocked / "cache", Path("/proc/self/fdinfo")]  # (cannot be made; read-only)
+    for i, folder in enumerate(f for f in unwritable if f.parent.exists()):
+        off, err = _command(tmp_path, str(folder), f"off{i}")
+        assert off[2] == ", no persistent cache", off[0]
+        assert len(err.splitlines()) == 1 and "compilation cache off for this run" in err, err

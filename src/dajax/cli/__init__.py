@@ -14,6 +14,7 @@ import os
 import shlex
 import signal
 import sys
+import tempfile
 import threading
 
 from ..core.compile_cache import use_compilation_cache
@@ -28,6 +29,7 @@ from ._pareto import add_parser as _pareto_parser
 from ._signals import SIGNAL_GRACE, SIGNALS, Interrupted, Watchdog, on_signal
 from ._simulate import add_parser as _simulate_parser
 from ._sweep import add_parser as _sweep_parser
+from ._timing import Ledger, process_age
 from ._tune import add_parser as _tune_parser
 
 __all__ = ["SIGNAL_GRACE", "Interrupted", "build_parser", "console", "main"]
@@ -48,6 +50,7 @@ COMMANDS = (
 
 _watchdog: Watchdog | None = None  # the dajax command's (console()), if running
 _running = None  # the parsed arguments of the command that main() runs
+_startup = None  # the seconds the dajax command's process took to start (console())
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -93,7 +96,12 @@ def main(argv=None) -> int:
         )
         if args.command == "sweep":
             start_job(args.coordinator, args.num_processes, args.process_id, detect=args.detect_job)
-        return args.run(args)
+        with Ledger(_startup) as ledger:
+            code = args.run(args)
+        if code == 0 and args.command != "config":  # (config prints a cell file, only that)
+            sys.stdout.flush()  # (the line goes last, on stderr: stdout stays the command's own)
+            print(ledger.line(args.command), file=sys.stderr)
+        return code
     except ValueError as err:
         if _out_of_memory(err):
             print(_memory_line(args, err), file=sys.stderr)
@@ -125,12 +133,18 @@ def _use_cache(setting: str | None) -> None:
     """The command's persistent compilation cache: ``setting`` None ("--no-compilation-cache")
     or "off" (``DAJAX_COMPILATION_CACHE=off``, or "0") turns JAX's off for this process; ""
     (unset) uses the user's cache folder (or JAX's own setting), anything else is a folder."""
-    if setting is None or setting.strip().lower() in ("off", "0", "false", "no", "none"):
-        import jax
+    import jax
 
+    if setting is None or setting.strip().lower() in ("off", "0", "false", "no", "none"):
         jax.config.update("jax_enable_compilation_cache", False)
         return
-    use_compilation_cache(setting or None)
+    try:
+        folder = use_compilation_cache(setting or None)
+        probe = tempfile.NamedTemporaryFile(dir=folder, prefix=".dajax-probe-")
+        probe.close()  # (deleted: the folder takes a new file)
+    except (ValueError, OSError) as err:
+        jax.config.update("jax_enable_compilation_cache", False)
+        print(f"dajax: note: compilation cache off for this run: {err}", file=sys.stderr)
 
 
 def _out_of_memory(err: BaseException) -> bool:
@@ -166,7 +180,9 @@ def console() -> None:
     """The ``dajax`` command: ``main``, and after SIGINT or SIGTERM an exit that skips
     the interpreter's teardown, which can crash (SIGSEGV) when the signal stopped the command
     while XLA's threads were compiling. Everything was written and flushed by then."""
-    global _watchdog
+    global _watchdog, _startup
+
+    _startup = process_age()
 
     def line(signum: int) -> str:
         if _running is None:

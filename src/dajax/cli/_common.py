@@ -12,6 +12,7 @@ from ..app.recorded import recorded_cell
 from ..app.runs import resume_run, start_run
 from ..model.gains import DAMPING_CASES
 from ..pictures.animation import FPS, animate, save_animation
+from ._timing import writing
 
 
 def _cases(case: str) -> list[str]:
@@ -103,6 +104,7 @@ def started(args, command: str, problem: Problem, settings: dict) -> tuple:
     return folder, config, problem
 
 
+@writing()
 def write_animation(stem: Path, system, trajectories: dict, title: str, fps=FPS) -> list[Path]:
     """Write the animation of ``trajectories`` (label -> Trajectory, overlaid) to
     ``stem``.gif, and to ``stem``.mp4 when ffmpeg is installed; returns the paths."""

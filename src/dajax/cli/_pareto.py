@@ -18,6 +18,7 @@ from ..tuning.optimizers import named_optimizer
 from ..tuning.pareto import DEFAULT_TRADES, TRADED_TERMS, pareto_front, preset_scores, trade_factors
 from ._common import problem_of, resumed, robust_note, started
 from ._options import add_command, add_run_options, add_tuner_options, positive
+from ._timing import writing
 
 
 def add_parser(subparsers) -> None:
@@ -116,13 +117,14 @@ def run(args) -> int:
         steps=config["steps"],
     )
     presets = preset_scores(system, scenario, scheme, key=problem.key)
-    fig = pareto_figure(
-        front,
-        presets,
-        title=f"{scheme}: tracking, force and effort ({' and '.join(config['terms'])} "
-        "weights x trade)",
-    )
-    save_figure(fig, folder / "pareto.png")
+    with writing():
+        fig = pareto_figure(
+            front,
+            presets,
+            title=f"{scheme}: tracking, force and effort ({' and '.join(config['terms'])} "
+            "weights x trade)",
+        )
+        save_figure(fig, folder / "pareto.png")
     _write_and_print(folder, front, presets)
     print(f"run folder: {folder}")
     return 0

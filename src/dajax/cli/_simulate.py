@@ -17,6 +17,7 @@ from ..simulation.rollouts import rollout
 from ..tuning.costs import cost
 from ._common import cases_title, problem_of, robust_note, write_animation
 from ._options import CONFIG, MOTION_TIME, NO_ANIMATION, add_command
+from ._timing import writing
 
 
 def add_parser(subparsers) -> None:
@@ -63,10 +64,11 @@ def run(args) -> int:
     for case, gains in cases.items():
         trajectories[case], metrics[case] = _simulated(problem, scheme, case, gains, folder)
     if len(trajectories) > 1:
-        save_figure(
-            damping_comparison_figure(trajectories, title=f"{scheme}: damping cases"),
-            folder / "damping_comparison.png",
-        )
+        with writing():
+            save_figure(
+                damping_comparison_figure(trajectories, title=f"{scheme}: damping cases"),
+                folder / "damping_comparison.png",
+            )
     if not args.no_animation:
         write_animation(folder / "animation", system, trajectories, cases_title(scheme, cases))
     write_json(
@@ -111,9 +113,10 @@ def _simulated(problem, scheme: str, case: str, gains, folder) -> tuple:
         report = pole_report(system, gains, scenario, scheme)
         m["divergence_cause"] = divergence_verdict(report, scenario.dt)
         print(f"  diverged because {m['divergence_cause']}")
-    save_figure(
-        trajectory_figure(tr, title=f"{scheme}, {case} gains"),
-        folder / f"trajectory_{case}.png",
-    )
+    with writing():
+        save_figure(
+            trajectory_figure(tr, title=f"{scheme}, {case} gains"),
+            folder / f"trajectory_{case}.png",
+        )
     write_json(folder / f"gains_{case}.json", gains_record(gains, scheme, system, scenario))
     return tr, m

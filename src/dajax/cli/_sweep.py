@@ -22,6 +22,7 @@ from ..simulation.integrator import pole_report
 from ..tuning.sweeping import SweepCheckpoint, best_cell, damping_grid, sweep
 from ._common import problem_of, resumed, robust_note, started
 from ._options import add_command, add_run_options, positive
+from ._timing import writing
 
 
 def add_parser(subparsers) -> None:
@@ -189,16 +190,17 @@ def _write_results(folder, scheme, problem, gains, omega, zeta, result) -> None:
     title = f"{scheme}: cost over the follower's (omega, zeta)"
     if best.edges:
         title += f"\nbest cell on the grid's edge ({', '.join(best.edges)})"
-    fig = sweep_heatmap(
-        omega,
-        zeta,
-        cost,
-        diverged=diverged,
-        boundary=control if control.any() and not control.all() else None,
-        integrator=integrator & diverged,
-        title=title,
-    )
-    save_figure(fig, folder / "heatmap.png")
+    with writing():
+        fig = sweep_heatmap(
+            omega,
+            zeta,
+            cost,
+            diverged=diverged,
+            boundary=control if control.any() and not control.all() else None,
+            integrator=integrator & diverged,
+            title=title,
+        )
+        save_figure(fig, folder / "heatmap.png")
     print(
         f"best: omega_f = {omega[i]:.4g} rad/s, zeta_f = {zeta[j]:.4g}, cost = {cost[i, j]:.4g}; "
         f"{int(diverged.sum())} of {diverged.size} diverged"

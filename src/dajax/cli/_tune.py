@@ -37,6 +37,7 @@ from ._options import (
     margin,
     positive,
 )
+from ._timing import writing
 
 
 def add_parser(subparsers) -> None:
@@ -178,6 +179,7 @@ def _tuned_row(args, problem, folder, config: dict, scheme: str, case: str) -> d
     return row
 
 
+@writing()
 def _write_pictures(args, folder, label, case, system, result, before, after) -> None:
     """The before/after and history figures of a label, and its animation."""
     save_figure(

@@ -31,10 +31,14 @@ def default_folder() -> Path:
     return Path(base) / "dajax" / "jax"
 
 
+#: The endings of the files JAX writes into a cache folder; ``prune`` touches no other file.
+ENTRY_SUFFIXES = ("-cache", "-atime")
+
+
 def prune(folder, max_bytes: int) -> int:
-    """Delete the least recently used entries of a cache folder that holds more than
-    ``max_bytes``, down to half of it. An entry that another process removed first is
-    skipped.
+    """Delete the least recently used entries of a cache folder whose entries hold more than
+    ``max_bytes``, down to half of it. Only JAX's entry files are counted and deleted (names
+    ending in ``ENTRY_SUFFIXES``); an entry that another process removed first is skipped.
 
     Args:
         folder: the cache folder.
@@ -45,6 +49,8 @@ def prune(folder, max_bytes: int) -> int:
     """
     entries = []
     for path in Path(folder).glob("*"):
+        if not path.name.endswith(ENTRY_SUFFIXES):
+            continue
         try:
             info = path.stat()
         except FileNotFoundError:
