@@ -2,10 +2,15 @@
 XLA's compiling, in seconds, with the program's HLO size (instructions before XLA's passes).
 
     python benchmarks/compile.py [--workloads library simulate tune] [--min-seconds 0.1]
+                                 [--warm]
 
 Each workload runs in a fresh process with the persistent compilation cache off and XLA
 dumping its modules into a temporary folder; the durations are JAX's own monitoring events
-(``/jax/core/compile/...``), summed per program name. Workloads:
+(``/jax/core/compile/...``), summed per program name (an inner program's tracing is also
+inside its outer program's). With ``--warm``, a first fresh process fills a temporary cache
+and a second one, measured, loads from it: what is left is JAX's tracing and lowering (which
+the cache cannot skip: its key is the lowered program) and the cache's loading, in the
+"compile" column. Workloads:
 
 - ``library``: the first ``dajax.tune(dajax.objective(...), preset)`` call of a process, the
   paper's 3 s case (the default optimiser and the certificate);
@@ -35,29 +40,31 @@ STAGES = {
 WORKLOADS = ("library", "simulate", "tune")
 
 
-def _workload(name: str, out: Path) -> None:
-    """Run one workload in this process (the child)."""
+def _workload(name: str, out: Path, cache: str | None) -> None:
+    """Run one workload in this process (the child), with the cache folder ``cache`` (None:
+    off)."""
     import jax
 
     jax.config.update("jax_enable_x64", True)
     import dajax
     from dajax.cli import main
 
+    flags = ["--no-compilation-cache"] if cache is None else []
     if name == "library":
+        if cache is not None:
+            dajax.use_compilation_cache(cache)
         system, scenario = dajax.paper_system(), dajax.paper_scenario()
         objective = dajax.objective(system, scenario, "force_position")
         dajax.tune(objective, dajax.paper_gains("critical"))
     elif name == "simulate":
-        assert (
-            main(["--no-compilation-cache", "simulate", "--no-animation", "--out", str(out)]) == 0
-        )
+        assert main([*flags, "simulate", "--no-animation", "--out", str(out)]) == 0
     else:
         cell = ROOT / "docs" / "cells" / "heavy_payload.toml"
-        argv = ["--no-compilation-cache", "tune", "--config", str(cell), "--no-animation"]
+        argv = [*flags, "tune", "--config", str(cell), "--no-animation"]
         assert main([*argv, "--out", str(out), "--quiet"]) == 0
 
 
-def _child(name: str, out: Path) -> None:
+def _child(name: str, out: Path, cache: str | None) -> None:
     import jax
 
     events = []
@@ -67,9 +74,10 @@ def _child(name: str, out: Path) -> None:
             events.append((STAGES[event], kwargs.get("fun_name", "?"), seconds))
 
     jax.monitoring.register_event_duration_secs_listener(listen)
-    jax.config.update("jax_enable_compilation_cache", False)
+    if cache is None:
+        jax.config.update("jax_enable_compilation_cache", False)
     t0 = time.perf_counter()
-    _workload(name, out)
+    _workload(name, out, cache)
     print(json.dumps({"wall": time.perf_counter() - t0, "events": events}))
 
 
@@ -89,17 +97,23 @@ def _hlo_sizes(dump: Path) -> dict[str, int]:
     return sizes
 
 
-def measure(name: str) -> tuple[float, dict, dict]:
-    """``(wall, {program: {stage: seconds}}, {program: HLO size})`` of one workload."""
+def measure(name: str, warm: bool = False) -> tuple[float, dict, dict]:
+    """``(wall, {program: {stage: seconds}}, {program: HLO size})`` of one workload, with
+    the cache off, or (``warm``) loading from a cache a first process filled."""
     with tempfile.TemporaryDirectory() as tmp:
         dump = Path(tmp) / "hlo"
         env = {**os.environ, "MPLBACKEND": "Agg", "DAJAX_COMPILATION_CACHE": "off"}
         env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_dump_to={dump}".strip()
         env.pop("JAX_COMPILATION_CACHE_DIR", None)
-        argv = [sys.executable, __file__, "--child", name, "--out", str(Path(tmp) / "run")]
-        proc = subprocess.run(argv, capture_output=True, text=True, env=env, cwd=tmp)
-        if proc.returncode != 0:
-            raise RuntimeError(f"workload {name} failed:\n{proc.stderr[-3000:]}")
+        argv = [sys.executable, __file__, "--child", name]
+        if warm:
+            env["DAJAX_COMPILATION_CACHE"] = str(Path(tmp) / "cache")
+            argv += ["--cache", env["DAJAX_COMPILATION_CACHE"]]
+        for run in ("first", "measured") if warm else ("measured",):
+            command = [*argv, "--out", str(Path(tmp) / run)]
+            proc = subprocess.run(command, capture_output=True, text=True, env=env, cwd=tmp)
+            if proc.returncode != 0:
+                raise RuntimeError(f"workload {name} failed:\n{proc.stderr[-3000:]}")
         report = json.loads(proc.stdout.strip().splitlines()[-1])
         programs: dict = defaultdict(lambda: dict.fromkeys(STAGES.values(), 0.0))
         for stage, fun_name, seconds in report["events"]:
@@ -145,14 +159,16 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workloads", nargs="+", choices=WORKLOADS, default=list(WORKLOADS))
     parser.add_argument("--min-seconds", type=float, default=0.1, help="smaller ones: one row")
+    parser.add_argument("--warm", action="store_true", help="measure a run whose cache is warm")
     parser.add_argument("--child", choices=WORKLOADS, help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
+    parser.add_argument("--cache", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
-        _child(args.child, Path(args.out))
+        _child(args.child, Path(args.out), args.cache)
         return
     for name in args.workloads:
-        print(table(name, *measure(name), args.min_seconds), end="\n\n", flush=True)
+        print(table(name, *measure(name, args.warm), args.min_seconds), end="\n\n", flush=True)
 
 
 if __name__ == "__main__":

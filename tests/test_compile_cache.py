@@ -174,3 +174,19 @@ def test_a_command_says_where_its_time_went_and_survives_a_bad_cache(tmp_path):
         off, err = _command(tmp_path, str(folder), f"off{i}")
         assert off[2] == ", no persistent cache", off[0]
         assert len(err.splitlines()) == 1 and "compilation cache off for this run" in err, err
+
+
+def test_the_time_line_counts_nested_compiles_once_and_writing_apart():
+    """JAX traces an inner program inside the outer one: their spans count once; writing
+    that compiled counts its compiling as compiling."""
+    from dajax.cli._timing import Ledger
+
+    ledger = Ledger(0.5)
+    ledger.started = time.perf_counter() - 10.0
+    ledger.compiling = [
+        (ledger.started + a, ledger.started + b) for a, b in [(0, 4), (1, 2), (3, 5)]
+    ]
+    ledger.writing = [(ledger.started + 4, ledger.started + 6)]
+    line = ledger.line("tune")
+    assert line.startswith("dajax tune: 10.5 s: start-up 0.5 s, compile or load 5.0 s (0 programs")
+    assert line.endswith("run 4.0 s, write 1.0 s")

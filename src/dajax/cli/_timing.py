@@ -41,7 +41,7 @@ class Ledger:
         of Python, JAX and dajax), None where unknown or not the command's own process."""
         self.started = time.perf_counter()
         self.startup = startup
-        self.compile = self.write = 0.0
+        self.compiling, self.writing = [], []  # ((start, end) of each, perf_counter s)
         self.programs = self.hits = self.misses = self.cache_errors = 0
         self.cache_error = ""  # (the last such error, as JAX gave it)
 
@@ -77,7 +77,10 @@ class Ledger:
     def line(self, command: str) -> str:
         """The command's last line: where its wall time went, in seconds."""
         total = time.perf_counter() - self.started
-        run = max(0.0, total - self.compile - self.write)
+        compiling, writing = _merged(self.compiling), _merged(self.writing)
+        compile_s = _length(compiling)  # (JAX traces inner programs inside outer ones)
+        write_s = _length(writing) - _length(_common(writing, compiling))
+        run = max(0.0, total - compile_s - write_s)
         if self.hits or self.misses:
             cached = f": {self.hits} loaded from the cache, {self.misses} compiled"
         else:
@@ -85,8 +88,8 @@ class Ledger:
         startup = "" if self.startup is None else f"start-up {self.startup:.1f} s, "
         return (
             f"dajax {command}: {(self.startup or 0.0) + total:.1f} s: {startup}"
-            f"compile or load {self.compile:.1f} s ({self.programs} programs{cached}), "
-            f"run {run:.1f} s, write {self.write:.1f} s"
+            f"compile or load {compile_s:.1f} s ({self.programs} programs{cached}), "
+            f"run {run:.1f} s, write {write_s:.1f} s"
         )
 
 
@@ -103,7 +106,8 @@ def process_age() -> float | None:
 def _on_duration(event: str, seconds: float, **_) -> None:
     ledger = Ledger.current
     if ledger is not None and event in COMPILE_EVENTS:
-        ledger.compile += seconds
+        end = time.perf_counter()
+        ledger.compiling.append((end - seconds, end))
         ledger.programs += event == COMPILE_EVENTS[-1]
 
 
@@ -119,9 +123,34 @@ def writing():
     """Count the time inside as writing (figures, animations, files) for the current
     command, less any compiling it did."""
     ledger, start = Ledger.current, time.perf_counter()
-    compiled = ledger.compile if ledger else 0.0
     try:
         yield
     finally:
         if ledger is not None:
-            ledger.write += time.perf_counter() - start - (ledger.compile - compiled)
+            ledger.writing.append((start, time.perf_counter()))
+
+
+def _merged(spans: list) -> list:
+    """The union of (start, end) spans, as sorted disjoint spans."""
+    out = []
+    for start, end in sorted(spans):
+        if out and start <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], end))
+        else:
+            out.append((start, end))
+    return out
+
+
+def _common(a: list, b: list) -> list:
+    """The intersection of two lists of sorted disjoint spans."""
+    out, i, j = [], 0, 0
+    while i < len(a) and j < len(b):
+        start, end = max(a[i][0], b[j][0]), min(a[i][1], b[j][1])
+        if start < end:
+            out.append((start, end))
+        i, j = (i + 1, j) if a[i][1] < b[j][1] else (i, j + 1)
+    return out
+
+
+def _length(spans: list) -> float:
+    return sum(end - start for start, end in spans)
