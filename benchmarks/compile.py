@@ -2,7 +2,7 @@
 XLA's compiling, in seconds, with the program's HLO size (instructions before XLA's passes).
 
     python benchmarks/compile.py [--workloads library simulate tune] [--min-seconds 0.1]
-                                 [--warm]
+                                 [--warm] [--page]
 
 Each workload runs in a fresh process with the persistent compilation cache off and XLA
 dumping its modules into a temporary folder; the durations are JAX's own monitoring events
@@ -10,7 +10,8 @@ dumping its modules into a temporary folder; the durations are JAX's own monitor
 inside its outer program's). With ``--warm``, a first fresh process fills a temporary cache
 and a second one, measured, loads from it: what is left is JAX's tracing and lowering (which
 the cache cannot skip: its key is the lowered program) and the cache's loading, in the
-"compile" column. Workloads:
+"compile" column. ``--page`` writes the tables into their section of docs/benchmarks.md.
+Workloads:
 
 - ``library``: the first ``dajax.tune(dajax.objective(...), preset)`` call of a process, the
   paper's 3 s case (the default optimiser and the certificate);
@@ -155,11 +156,56 @@ def table(name: str, wall: float, programs: dict, sizes: dict, min_seconds: floa
     return "\n".join(lines)
 
 
+#: The markers of this script's section of the benchmarks page (benchmarks/run.py keeps it).
+BEGIN = "<!-- Written by benchmarks/compile.py --page: edit that script, not this section. -->"
+END = "<!-- End of benchmarks/compile.py's section. -->"
+PAGE = ROOT / "docs" / "benchmarks.md"
+
+
+def section_of(text: str) -> str:
+    """This script's section of a page's text, markers included ("" if it has none)."""
+    if BEGIN not in text or END not in text:
+        return ""
+    return text[text.index(BEGIN) : text.index(END) + len(END)]
+
+
+def with_section(text: str, section: str) -> str:
+    """``text`` with its section of this script replaced by ``section`` (or appended)."""
+    old = section_of(text)
+    return text.replace(old, section) if old else f"{text.rstrip()}\n\n{section}\n"
+
+
+def _section(tables: list[str], warm: bool) -> str:
+    import datetime
+    import platform
+
+    import jax
+
+    cache = "loading from a cache that a first process filled" if warm else "cache off"
+    return "\n".join(
+        [
+            BEGIN,
+            "",
+            "## Where a first run's time goes",
+            "",
+            f"Per program, JAX's tracing, its lowering and XLA's compile in a fresh process "
+            f"({cache}), from `python benchmarks/compile.py --page{' --warm' if warm else ''}`"
+            f"; {platform.machine()}, {os.cpu_count()} CPUs, jax {jax.__version__}, "
+            f"{datetime.date.today().isoformat()}. An inner program's tracing also counts "
+            "in its outer program's.",
+            "",
+            *[t + "\n" for t in tables],
+            END,
+        ]
+    )
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--workloads", nargs="+", choices=WORKLOADS, default=list(WORKLOADS))
     parser.add_argument("--min-seconds", type=float, default=0.1, help="smaller ones: one row")
     parser.add_argument("--warm", action="store_true", help="measure a run whose cache is warm")
+    parser.add_argument("--page", action="store_true", help="write the tables into the docs")
     parser.add_argument("--child", choices=WORKLOADS, help=argparse.SUPPRESS)
     parser.add_argument("--out", help=argparse.SUPPRESS)
     parser.add_argument("--cache", help=argparse.SUPPRESS)
@@ -167,8 +213,13 @@ def main(argv=None) -> None:
     if args.child:
         _child(args.child, Path(args.out), args.cache)
         return
+    tables = []
     for name in args.workloads:
-        print(table(name, *measure(name, args.warm), args.min_seconds), end="\n\n", flush=True)
+        tables.append(table(name, *measure(name, args.warm), args.min_seconds))
+        print(tables[-1], end="\n\n", flush=True)
+    if args.page:
+        PAGE.write_text(with_section(PAGE.read_text(), _section(tables, args.warm)))
+        print(f"wrote its section of {PAGE.relative_to(ROOT)}")
 
 
 if __name__ == "__main__":

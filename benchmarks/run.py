@@ -58,6 +58,7 @@ from dajax.core.storage import versions, write_json  # noqa: E402
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 # the NumPy oracle lives with the tests, outside the installed package
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import compile as compile_bench  # noqa: E402
 import mujoco_bench  # noqa: E402
 import numpy_reference as reference  # noqa: E402
 from _flops import compiled_flops, matmul_gflops  # noqa: E402
@@ -213,7 +214,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.page_from is not None:
         page = args.page if args.page is not None else PAGE
-        page.write_text(benchmarks_page(json.loads(args.page_from.read_text())))
+        page.write_text(_keeping_compile_section(page, json.loads(args.page_from.read_text())))
         print(f"wrote {page} from {args.page_from}")
         return 0
     quick = args.quick
@@ -321,7 +322,7 @@ def main(argv=None) -> int:
     print(f"wrote {args.out}")
     page = args.page if args.page is not None else (None if quick else PAGE)
     if page is not None:
-        page.write_text(benchmarks_page(result))
+        page.write_text(_keeping_compile_section(page, result))
         print(f"wrote {page}")
     print(
         f"peak RSS of this process: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MiB"
@@ -401,6 +402,14 @@ def _mujoco_case(key: str) -> str:
     n = threads.removesuffix("threads").removesuffix("thread")
     size = "one 3 s rollout" if case == "single" else f"{case.removeprefix('batch')} rollouts"
     return f"{size}, {n} thread{'s' if n != '1' else ''}"
+
+
+def _keeping_compile_section(page: Path, r: dict) -> str:
+    """The page of ``r``, with benchmarks/compile.py's section of the old page kept."""
+    old = page.read_text() if page.exists() else ""
+    section = compile_bench.section_of(old)
+    new = benchmarks_page(r)
+    return compile_bench.with_section(new, section) if section else new
 
 
 def benchmarks_page(r: dict) -> str:
