@@ -66,7 +66,8 @@ def _arm(prefix: str, arm, payload=None) -> str:
             f'<inertial pos="0 0 0" mass="{_num(m_o)}" diaginertia="{_vec(I_o, I_o, I_o)}"/>'
             f'<geom type="box" size="{_vec(L_o / 2, 0.03, 0.03)}" contype="0" conaffinity="0"'
             f' mass="0" rgba="0.3 0.7 0.3 1"/>'
-            f'<site name="contact_point" pos="{_vec(L_o / 2, 0, 0)}"/>'
+            # (the contact frame x_c: at the far end, turned by pi to face the follower)
+            f'<site name="contact_point" pos="{_vec(L_o / 2, 0, 0)}" quat="0 0 0 1"/>'
             f"</body>"
         )
     parts.append("</body>" * 3)
