@@ -51,6 +51,10 @@ plugins:
             show_signature_annotations: true
             merge_init_into_class: true
 
+# Pieces that pages include (pymdownx.snippets), not pages of their own.
+exclude_docs: |
+  snippets/
+
 nav:
   - Home: index.md
   - Getting started: getting_started.md
@@ -61,6 +65,7 @@ nav:
       - The tuner: concepts/tuner.md
       - The certificate: concepts/certificate.md
       - The gradient check: concepts/gradient_check.md
+      - Arms from a model file: concepts/model_files.md
   - How-to guides:
       - Your own cell file: howto/cell_file.md
       - Your own objective and follower law: howto/own_objective.md
