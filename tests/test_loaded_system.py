@@ -156,6 +156,14 @@ def test_a_merged_payload_is_the_welded_body(tmp_path):
         np.testing.assert_allclose(bias, data.qfrc_bias, atol=1e-10 * scale)
 
 
+def _spinner(text: str) -> str:  # (a hinge of neither arm)
+    body = (
+        '<body name="spinner" pos="0 0.4 0"><joint name="spin"/>'
+        '<inertial pos="0 0 0" mass="0.2" diaginertia="0.01 0.01 0.01"/></body>'
+    )
+    return text.replace("<!-- arm a: the follower -->", body, 1)
+
+
 def _slide(text: str) -> str:
     return text.replace('<joint name="a_joint3"', '<joint name="a_joint3" type="slide"', 1)
 
@@ -171,6 +179,7 @@ def _slide(text: str) -> str:
             "follower_tool 'a_gripper' is neither a site nor a body",
         ),
         (_slide, {}, "joint 'a_joint3' is of type mjJNT_SLIDE"),
+        (_spinner, {}, "joints 'spin' move neither arm's tool"),
         (None, {"payload": RigidPayload(0.0, np.zeros(3), np.eye(3))}, "payload.mass must be > 0"),
         (None, {"stiffness": [1.0, 2.0, 3.0]}, "stiffness must be 6 finite values > 0"),
         (None, {"task": "plane"}, "task 'plane' needs every joint axis parallel"),

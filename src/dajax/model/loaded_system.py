@@ -137,6 +137,10 @@ def load_system(
         raise ValueError(f"{source}: contact {contact!r} is not fixed to the leader's tool")
     if set(follower_dofs) & set(leader_dofs):
         raise ValueError(f"{source}: the follower's and the leader's tools share joints")
+    others = sorted(set(range(tree.nv)) - set(follower_dofs) - set(leader_dofs))
+    if others:
+        names = ", ".join(repr(tree.joint_names[d]) for d in others)
+        raise ValueError(f"{source}: joints {names} move neither arm's tool; remove them")
     if payload is not None:
         tree = _with_payload(tree, leader, payload, source)
     plane = _plane(model, follower_dofs + leader_dofs)
