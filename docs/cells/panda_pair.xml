@@ -11,7 +11,8 @@
 
   Arm a (the follower) stands at x = -0.5 m facing +x; arm b (the leader) at x = +0.5 m,
   turned by pi about z. Sites a_tool and b_tool: the tool centre point, 0.1034 m along the
-  hand's z axis. Units SI; gravity -9.81 m/s^2 along z.
+  hand's z axis. Site b_contact: where arm a's sensor touches what arm b holds, 0.16 m along
+  b's hand axis, turned by pi about x to face arm a. Units SI; gravity -9.81 m/s^2 along z.
 -->
 <mujoco model="panda_pair">
   <compiler angle="radian" autolimits="true"/>
@@ -114,6 +115,7 @@
                       <inertial mass="0.73" pos="-0.01 0 0.03" diaginertia="0.001 0.0025 0.0017"/>
                       <geom type="box" size="0.03 0.1 0.03" pos="0 0 0.03" rgba="0.8 0.3 0.2 1"/>
                       <site name="b_tool" pos="0 0 0.1034"/>
+                      <site name="b_contact" pos="0 0 0.16" quat="0 1 0 0"/>
                       <body name="b_left_finger" pos="0 0 0.0584">
                         <inertial mass="0.015" pos="0 0 0" diaginertia="2.375e-6 2.375e-6 7.5e-7"/>
                       </body>

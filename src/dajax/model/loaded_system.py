@@ -332,3 +332,37 @@ def joint_forces(system: LoadedSystem, q: jax.Array, qd: jax.Array):
     w = contact_wrench(system, kin)
     tau_contact = (task_jacobian(system, kin, 2) - task_jacobian(system, kin, 0)).T @ w
     return mass_matrix(system.tree, kin), bias_forces(system.tree, kin, qd), tau_contact
+
+
+def tool_pose_ik(system: LoadedSystem, q: jax.Array, which: int, target, iterations: int = 30):
+    """The joint angles that put a tool frame at a target pose, by damped Gauss-Newton from
+    ``q`` on that arm's joints (the other arm's stay), in the task's axes.
+
+    Args:
+        system: the system.
+        q: every joint angle to start from, shape (nv,), rad.
+        which: 0 the follower's tool, 1 the leader's (static).
+        target: ``(p, R)``: the position, shape (3,), m, and the rotation, shape (3, 3).
+        iterations: Gauss-Newton steps (static).
+
+    Returns:
+        ``(q, residual)``: the joint angles, shape (nv,), and the largest entry of the
+        remaining pose error in the task's axes (m, rad).
+    """
+    dofs = np.asarray(system.follower_dofs if which == 0 else system.leader_dofs)
+    p_t, R_t = (jnp.asarray(x, q.dtype) for x in target)
+
+    def error(q):
+        kin = kinematics(system.tree, q)
+        p, R = site_pose(system.tree, kin, system.sites[which])
+        return _task_rows(system, p_t - p, log_map(R_t @ R.T)), kin
+
+    def step(q, _):
+        e, kin = error(q)
+        J = task_jacobian(system, kin, which)[:, dofs]
+        damping = 1e-6 * jnp.eye(J.shape[0], dtype=q.dtype)
+        dq = J.T @ jnp.linalg.solve(J @ J.T + damping, e)
+        return q.at[dofs].add(dq), None
+
+    q, _ = jax.lax.scan(step, jnp.asarray(q), None, length=iterations)
+    return q, jnp.max(jnp.abs(error(q)[0]))

@@ -12,8 +12,8 @@ PD, ``-k_p (q - q_posture) - k_d q'``, which keeps the spare joints near a postu
 arm away from singular poses. With as many joints as axes ``Jbar = J^-1``, ``N = 0`` and the
 laws are the closed forms' (tests/test_task_control.py).
 
-Gains are duck-typed here: any object with ``K_pb``, ``K_db``, ``K_pf``, ``K_df``, each of
-shape (n_task,) (a [`Gains`][dajax.Gains] in the plane).
+Gains are duck-typed here: any pytree with ``K_pb``, ``K_db``, ``K_pf``, ``K_df``, each of
+shape (n_task,): a [`Gains`][dajax.Gains] in the plane, a ``TaskGains`` in SE(3).
 """
 
 from __future__ import annotations
@@ -91,6 +91,24 @@ def task_terms(system: LoadedSystem, q: jax.Array, qd: jax.Array) -> TaskTerms:
         Jd_c=Jd[2],
         e=contact_offset(system, kin),
     )
+
+
+class TaskGains(NamedTuple):
+    """The four gain diagonals of a loaded system's controllers, unchecked (until
+    [`Gains`][dajax.Gains] takes six axes).
+
+    Attributes:
+        K_pb: the leader's proportional gains, per joint (joint-space law) or per task axis
+            (pose law), 1/s^2.
+        K_db: its derivative gains, same shape, 1/s.
+        K_pf: the follower's proportional gains, shape (n_task,).
+        K_df: its derivative gains, shape (n_task,).
+    """
+
+    K_pb: jax.Array
+    K_db: jax.Array
+    K_pf: jax.Array
+    K_df: jax.Array
 
 
 class Posture(NamedTuple):

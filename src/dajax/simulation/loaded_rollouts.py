@@ -21,7 +21,7 @@ import numpy as np
 
 from ..model.controllers import leader_command, leader_reference
 from ..model.loaded_system import LoadedSystem
-from ..model.task_control import force_position, position_position, task_terms
+from ..model.task_control import Posture, force_position, position_position, task_terms
 from .stepping import _rk4_step
 
 #: The follower schemes a loaded system runs: name -> (law, its variant flag).
@@ -51,7 +51,7 @@ class LoadedTrajectory(NamedTuple):
     tau: jax.Array
 
 
-def _field(system: LoadedSystem, gains, scheme: str, q_start, q_end, motion_time, w_d):
+def _field(system: LoadedSystem, gains, scheme: str, q_start, q_end, motion_time, w_d, posture):
     """``field(t, x) -> (x', (wrench, tau))`` of the closed loop, ``x = (q, q')``."""
     law, variant = LOADED_SCHEMES[scheme]
     F, L = np.asarray(system.follower_dofs), np.asarray(system.leader_dofs)
@@ -67,9 +67,10 @@ def _field(system: LoadedSystem, gains, scheme: str, q_start, q_end, motion_time
         tau_b = terms.M_b @ v + terms.b_b
         if law is force_position:
             w_rate = K.astype(x.dtype) * (terms.J_a @ qd[F] - terms.J_c @ qd[L])
-            tau_a, _ = law(system, terms, gains, w_d, v, w, w_rate, q[F], qd[F], **variant)
+            args = (w, w_rate, q[F], qd[F])
         else:
-            tau_a, _ = law(system, terms, gains, w_d, v, q[F], qd[F], qd[L], **variant)
+            args = (q[F], qd[F], qd[L])
+        tau_a, _ = law(system, terms, gains, w_d, v, *args, posture=posture, **variant)
         # (the arms are separate subtrees: M is block diagonal, one block per arm)
         qdd_a = jnp.linalg.solve(terms.M_a, tau_a - terms.J_a.T @ w - terms.b_a)
         qdd_b = jnp.linalg.solve(terms.M_b, tau_b + terms.J_c.T @ w - terms.b_b)
@@ -93,6 +94,7 @@ def loaded_rollout(
     dt,
     n_steps: int,
     w_d,
+    posture: Posture | None = None,
 ) -> LoadedTrajectory:
     """Simulate a loaded system's closed loop by RK4.
 
@@ -108,11 +110,12 @@ def loaded_rollout(
         dt: the step, s.
         n_steps: the number of steps (static).
         w_d: the desired wrench, shape (n_task,) (N, N m).
+        posture: the null-space posture PD of a redundant follower, or None.
 
     Returns:
         The ``LoadedTrajectory``, ``n_steps + 1`` rows.
     """
-    field = _field(system, gains, scheme, q_start, q_end, motion_time, jnp.asarray(w_d))
+    field = _field(system, gains, scheme, q_start, q_end, motion_time, jnp.asarray(w_d), posture)
     nv = system.tree.nv
 
     def step(x, k):
