@@ -132,15 +132,7 @@ def load_system(
         (tree, leader) if contact is None else _frame(tree, model, contact, source, "contact")
     )
     tree = fold_welded(tree)  # (after the frames: a body named as a frame is a site of its own)
-    follower_dofs, leader_dofs = _dofs(tree, follower), _dofs(tree, leader)
-    if _dofs(tree, touch) != leader_dofs:
-        raise ValueError(f"{source}: contact {contact!r} is not fixed to the leader's tool")
-    if set(follower_dofs) & set(leader_dofs):
-        raise ValueError(f"{source}: the follower's and the leader's tools share joints")
-    others = sorted(set(range(tree.nv)) - set(follower_dofs) - set(leader_dofs))
-    if others:
-        names = ", ".join(repr(tree.joint_names[d]) for d in others)
-        raise ValueError(f"{source}: joints {names} move neither arm's tool; remove them")
+    follower_dofs, leader_dofs = _arm_joints(tree, follower, leader, touch, contact, source)
     if payload is not None:
         tree = _with_payload(tree, leader, payload, source)
     plane = _plane(model, follower_dofs + leader_dofs)
@@ -170,6 +162,21 @@ def load_system(
         task=task,
         source=source,
     )
+
+
+def _arm_joints(tree: RigidBodyTree, follower: int, leader: int, touch: int, contact, source):
+    """The follower's and the leader's joints (from their tools' sites), checked: the contact
+    fixed to the leader's tool, no joint shared, and no joint of neither arm."""
+    follower_dofs, leader_dofs = _dofs(tree, follower), _dofs(tree, leader)
+    if _dofs(tree, touch) != leader_dofs:
+        raise ValueError(f"{source}: contact {contact!r} is not fixed to the leader's tool")
+    if set(follower_dofs) & set(leader_dofs):
+        raise ValueError(f"{source}: the follower's and the leader's tools share joints")
+    others = sorted(set(range(tree.nv)) - set(follower_dofs) - set(leader_dofs))
+    if others:
+        names = ", ".join(repr(tree.joint_names[d]) for d in others)
+        raise ValueError(f"{source}: joints {names} move neither arm's tool; remove them")
+    return follower_dofs, leader_dofs
 
 
 def _mujoco_model(source: str):
