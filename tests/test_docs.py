@@ -55,6 +55,7 @@ def test_the_entry_pattern_sees_an_entry():
 def test_the_site_builds_strictly(tmp_path):
     """``mkdocs build --strict``: a broken link or anchor, a reference that does not
     resolve, a docstring that griffe cannot parse, any warning fails it."""
+    # (Material for MkDocs' end-of-life banner is no build warning: docs/development.md)
     env = {**os.environ, "NO_MKDOCS_2_WARNING": "1"}
     try:
         done = subprocess.run(

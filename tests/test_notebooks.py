@@ -13,11 +13,14 @@ import nbformat
 import pytest
 from nbclient import NotebookClient
 
-NOTEBOOKS = sorted((Path(__file__).resolve().parents[1] / "notebooks").glob("*.ipynb"))
+FOLDER = Path(__file__).resolve().parents[1] / "notebooks"
+#: Every notebook under notebooks/, at any depth (Jupyter's checkpoint copies aside).
+NOTEBOOKS = sorted(p for p in FOLDER.rglob("*.ipynb") if ".ipynb_checkpoints" not in p.parts)
 
 
 def test_there_are_notebooks():
-    assert [p.stem for p in NOTEBOOKS] == [
+    """The list the tests below run is every notebook there is (a new one is added here)."""
+    assert [p.relative_to(FOLDER).with_suffix("").as_posix() for p in NOTEBOOKS] == [
         "01_paper_reproduction",
         "02_gradient_tuning",
         "03_sweeps_and_stability",

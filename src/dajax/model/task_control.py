@@ -143,12 +143,13 @@ def task_inverse(M: jax.Array, J: jax.Array) -> tuple[jax.Array, jax.Array]:
     return Jbar, jnp.eye(M.shape[0], dtype=M.dtype) - Jbar @ J
 
 
-def _joint_acceleration(M, J, a, q, qd, posture: Posture | None):
+def _joint_acceleration(inverse, a, q, qd, posture: Posture | None):
     """``Jbar a + N z``: the joint acceleration that meets the task acceleration ``a`` with
-    the posture PD ``z`` in the null space (none when ``posture`` is None)."""
-    Jbar, N = task_inverse(M, J)
+    the posture PD ``z`` in the null space (none when ``posture`` is None); ``inverse`` is
+    ``task_inverse``'s ``(Jbar, N)``."""
+    Jbar, N = inverse
     qdd = Jbar @ a
-    if posture is not None:
+    if posture is not None and Jbar.shape[0] > Jbar.shape[1]:  # (a square arm: N = 0)
         qdd = qdd + N @ (-posture.k_p * (q - posture.q) - posture.k_d * qd)
     return qdd
 
@@ -186,9 +187,10 @@ def force_position(
     K = jnp.asarray(system.stiffness, w.dtype)
     xdd_c = _contact_acceleration(t, w, v if decoupled else None)
     feedback = -(gains.K_df * w_rate + gains.K_pf * (w - w_d)) / K
-    qdd = _joint_acceleration(t.M_a, t.J_a, xdd_c + feedback - t.Jd_a, q_a, qd_a, posture)
+    inverse = task_inverse(t.M_a, t.J_a)
+    qdd = _joint_acceleration(inverse, xdd_c + feedback - t.Jd_a, q_a, qd_a, posture)
     tau = t.M_a @ qdd + t.b_a + t.J_a.T @ w
-    return tau, t.M_a @ (task_inverse(t.M_a, t.J_a)[0] @ feedback)
+    return tau, t.M_a @ (inverse[0] @ feedback)
 
 
 def _position_command(system, t: TaskTerms, gains, w_d, qd_a, qd_b):
@@ -221,13 +223,14 @@ def position_position(
         ``(tau_a, tau_fb_a)``, shape (nf,) each, N m.
     """
     P = _position_command(system, t, gains, w_d, qd_a, qd_b)
-    fb = t.M_a @ (task_inverse(t.M_a, t.J_a)[0] @ P)
+    inverse = task_inverse(t.M_a, t.J_a)
+    fb = t.M_a @ (inverse[0] @ P)
     if not feedforward:
-        qdd = _joint_acceleration(t.M_a, t.J_a, P, q_a, qd_a, posture)
+        qdd = _joint_acceleration(inverse, P, q_a, qd_a, posture)
         return t.M_a @ qdd + t.b_a, fb
     w_hat = jnp.asarray(system.stiffness, t.e.dtype) * t.e
     a = _contact_acceleration(t, w_hat, v) + P - t.Jd_a
-    qdd = _joint_acceleration(t.M_a, t.J_a, a, q_a, qd_a, posture)
+    qdd = _joint_acceleration(inverse, a, q_a, qd_a, posture)
     return t.M_a @ qdd + t.b_a + t.J_a.T @ w_hat, fb
 
 
@@ -253,5 +256,5 @@ def leader_pose_torque(
         contact's wrench is not cancelled, as in the paper.
     """
     a = a_ref + gains.K_db * velocity_error + gains.K_pb * pose_error
-    v = _joint_acceleration(t.M_b, t.J_b, a - t.Jd_b, q_b, qd_b, posture)
+    v = _joint_acceleration(task_inverse(t.M_b, t.J_b), a - t.Jd_b, q_b, qd_b, posture)
     return t.M_b @ v + t.b_b, v

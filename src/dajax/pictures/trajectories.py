@@ -26,6 +26,17 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..simulation.rollouts import Trajectory
 
 
+def _joint_panel(ax, t, solid, dashed, t_div) -> None:
+    """One panel of per-joint curves: ``solid`` and ``dashed`` each ``(values (N+1, 3),
+    line width, label pattern with {} for the joint number)``, one colour per joint, the
+    divergence marked, and a legend of one entry per joint and style on top."""
+    for (values, width, label), style in ((solid, "-"), (dashed, "--")):
+        for j, c in enumerate(_JOINT_COLOURS):
+            ax.plot(t, values[:, j], color=c, lw=width, ls=style, label=label.format(j + 1))
+    _mark_divergence(ax, t_div, float(t[-1]))
+    _legend_on_top(ax, [ax.lines[i] for i in _BY_JOINT], ncol=3)
+
+
 def _object_panel(ax_x, t, x_obj, x_ref, t_div, t_end: float) -> None:
     """Panel (b) of ``trajectory_figure``: the object centre's x against its reference on
     ``ax_x``, and y on a twin axis of its own scale (it moves millimetres while x moves
@@ -89,29 +100,17 @@ def trajectory_figure(tr: Trajectory, title: str | None = None) -> Figure:
     (ax_q, ax_x), (ax_w, ax_tau) = fig.subplots(2, 2, sharex=True)
     t_end = float(t[-1])
 
-    # (a) leader joints
-    for j, c in enumerate(_JOINT_COLOURS):
-        ax_q.plot(t, q_b[:, j], color=c, lw=1.6, label=f"$q_{{b{j + 1}}}$")
-    for j, c in enumerate(_JOINT_COLOURS):
-        ax_q.plot(t, q_ref[:, j], color=c, lw=1.2, ls="--", label=f"$q_{{r{j + 1}}}$ (ref.)")
-    _mark_divergence(ax_q, t_div, t_end)
+    _joint_panel(ax_q, t, (q_b, 1.6, "$q_{{b{}}}$"), (q_ref, 1.2, "$q_{{r{}}}$ (ref.)"), t_div)
     ax_q.set_ylabel("leader joint angle [rad]")
     ax_q.set_title("(a) leader joints $q_b$ (solid) vs reference $q_r$ (dashed)")
-    _legend_on_top(ax_q, [ax_q.lines[i] for i in _BY_JOINT], ncol=3)
 
     _object_panel(ax_x, t, x_obj, x_ref, t_div, t_end)
     _wrench_panel(ax_w, t, w, t_div, t_end)
 
-    # (d) torques
-    for j, c in enumerate(_JOINT_COLOURS):
-        ax_tau.plot(t, tau_a[:, j], color=c, lw=1.5, label=rf"$\tau_{{a{j + 1}}}$")
-    for j, c in enumerate(_JOINT_COLOURS):
-        ax_tau.plot(t, tau_b[:, j], color=c, lw=1.2, ls="--", label=rf"$\tau_{{b{j + 1}}}$")
-    _mark_divergence(ax_tau, t_div, t_end)
+    _joint_panel(ax_tau, t, (tau_a, 1.5, r"$\tau_{{a{}}}$"), (tau_b, 1.2, r"$\tau_{{b{}}}$"), t_div)
     ax_tau.set_ylabel("joint torque [N m]")
     ax_tau.set_xlabel("time t [s]")
     ax_tau.set_title("(d) torques: follower $a$ (solid), leader $b$ (dashed)")
-    _legend_on_top(ax_tau, [ax_tau.lines[i] for i in _BY_JOINT], ncol=3)
 
     for ax in (ax_q, ax_x, ax_w, ax_tau):
         ax.grid(True, alpha=0.3)

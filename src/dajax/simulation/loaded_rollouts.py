@@ -22,7 +22,7 @@ import numpy as np
 from ..model.controllers import leader_command, leader_reference
 from ..model.loaded_system import LoadedSystem
 from ..model.task_control import Posture, force_position, position_position, task_terms
-from .stepping import _rk4_step
+from .stepping import _rk4_step, _scan_steps
 
 #: The follower schemes a loaded system runs: name -> (law, its variant flag).
 LOADED_SCHEMES = {
@@ -122,7 +122,7 @@ def loaded_rollout(
         x_new, out = _rk4_step(field, k * dt, x, dt)
         return x_new, (x, *out)
 
-    x_end, (xs, w, tau) = jax.lax.scan(step, x0, jnp.arange(n_steps))
+    x_end, (xs, w, tau) = _scan_steps(step, x0, n_steps, None)
     w_end, tau_end = field(n_steps * dt, x_end)[1]
     xs = jnp.concatenate([xs, x_end[None]])
     return LoadedTrajectory(
